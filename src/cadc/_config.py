@@ -1,0 +1,44 @@
+"""Base class for validated, frozen configuration objects (pydantic)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from cadc.errors import ConfigError, format_validation_error
+
+
+class FrozenModel(BaseModel):
+    """A frozen pydantic model whose validation errors are ``ConfigError``s naming the key.
+
+    Unknown keys are errors; floats must be finite (NaN and inf are rejected).
+    """
+
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", allow_inf_nan=False, validate_default=True, strict=False
+    )
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise ConfigError(
+                f"invalid {type(self).__name__}: {format_validation_error(exc)}"
+            ) from None
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str = "") -> FrozenModel:
+        """Build from a raw mapping (a TOML table); errors name keys as ``where.key``."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            prefix = f"{where}." if where else ""
+            raise ConfigError(format_validation_error(exc, prefix)) from None
+
+
+def check_finite(name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    return value

@@ -1,0 +1,215 @@
+"""Foundation: eq. (6), the rigid body, the Remark 1 chain, mixing, hover linearisation."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from cadc import QuadrotorParams
+from cadc.models import (
+    NominalPlant,
+    RigidBodyPlant,
+    actuate,
+    from_flat_state,
+    hover_linearisation,
+    lumped_disturbance,
+    nominal_dynamics,
+    pseudo_to_wrench,
+    rigid_body_dynamics,
+    rk4_step,
+    rotation_matrix,
+    rotor_speeds_squared,
+    to_flat_state,
+    wrench_from_rotors,
+    wrench_to_pseudo,
+)
+
+P = QuadrotorParams()
+ZERO3 = np.zeros(3)
+
+
+def _hover_input(p=P):
+    return np.array([p.mass * p.gravity, 0.0, 0.0, 0.0])
+
+
+def test_hover_is_equilibrium_of_both_models():
+    x = np.zeros(12)
+    x[0:3] = [1.0, -2.0, -5.0]
+    x[8] = 0.7  # any yaw
+    assert np.allclose(nominal_dynamics(x, _hover_input(), np.zeros(6), P), 0.0, atol=1e-14)
+    s = from_flat_state(x)
+    wrench = pseudo_to_wrench(x, _hover_input(), P)
+    assert np.allclose(rigid_body_dynamics(s, wrench, ZERO3, ZERO3, P), 0.0, atol=1e-14)
+    # and through the rotors: four equal speeds
+    rotor_sq = rotor_speeds_squared(wrench, P)
+    assert np.allclose(rotor_sq, rotor_sq[0])
+    plant = RigidBodyPlant(P, x)
+    for _ in range(100):
+        plant.step(rotor_sq, ZERO3, ZERO3, 1e-3)
+    assert np.allclose(plant.x, x, atol=1e-12)
+
+
+def test_hover_linearisation_matches_finite_differences():
+    A, B, Bd = hover_linearisation(P)
+    x0 = np.zeros(12)
+    u0 = _hover_input()
+    d0 = np.zeros(6)
+    h = 1e-6
+    A_fd = np.column_stack(
+        [
+            (nominal_dynamics(x0 + h * e, u0, d0, P) - nominal_dynamics(x0 - h * e, u0, d0, P))
+            / (2 * h)
+            for e in np.eye(12)
+        ]
+    )
+    B_fd = np.column_stack(
+        [
+            (nominal_dynamics(x0, u0 + h * e, d0, P) - nominal_dynamics(x0, u0 - h * e, d0, P))
+            / (2 * h)
+            for e in np.eye(4)
+        ]
+    )
+    Bd_fd = np.column_stack(
+        [
+            (nominal_dynamics(x0, u0, d0 + h * e, P) - nominal_dynamics(x0, u0, d0 - h * e, P))
+            / (2 * h)
+            for e in np.eye(6)
+        ]
+    )
+    assert np.allclose(A, A_fd, atol=1e-6)
+    assert np.allclose(B, B_fd, atol=1e-6)
+    assert np.allclose(Bd, Bd_fd, atol=1e-6)
+    assert A[3, 7] == -P.gravity and A[4, 6] == P.gravity and B[5, 0] == -1 / P.mass
+
+
+def test_rotation_is_ry_rx_rz():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        phi, theta, psi = rng.uniform(-1.5, 1.5, 3)
+        Rx = np.array([[1, 0, 0], [0, np.cos(phi), -np.sin(phi)], [0, np.sin(phi), np.cos(phi)]])
+        Ry = np.array(
+            [[np.cos(theta), 0, np.sin(theta)], [0, 1, 0], [-np.sin(theta), 0, np.cos(theta)]]
+        )
+        Rz = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
+        assert np.allclose(rotation_matrix(np.array([phi, theta, psi])), Ry @ Rx @ Rz)
+
+
+def _aggressive_pseudo_controls(t):
+    """Roll and pitch swing beyond ±30°, yaw spins up; thrust varies by ±20 %."""
+    return np.array(
+        [
+            P.mass * P.gravity * (1.0 + 0.2 * np.sin(t)),
+            -0.6 * 4.0 * np.sin(2.0 * t),
+            -0.65 * 1.7**2 * np.sin(1.7 * t + 0.3),
+            0.5 * np.cos(t),
+        ]
+    )
+
+
+def _aggressive_initial_state():
+    x0 = np.zeros(12)
+    x0[7] = 0.65 * np.sin(0.3)
+    x0[9] = 0.6 * 2.0  # phi = 0.6 sin 2t
+    x0[10] = 0.65 * 1.7 * np.cos(0.3)
+    x0[11] = 0.8
+    return x0
+
+
+def test_rigid_body_through_remark1_chain_equals_eq6():
+    x0 = _aggressive_initial_state()
+    tol = dict(rtol=1e-12, atol=1e-12, method="DOP853")
+
+    def f_nominal(t, x):
+        return nominal_dynamics(x, _aggressive_pseudo_controls(t), np.zeros(6), P)
+
+    def f_rigid(t, s):
+        wrench = pseudo_to_wrench(to_flat_state(s), _aggressive_pseudo_controls(t), P)
+        return rigid_body_dynamics(s, wrench, ZERO3, ZERO3, P)
+
+    t_eval = np.linspace(0.0, 5.0, 501)
+    nom = solve_ivp(f_nominal, (0, 5), x0, t_eval=t_eval, **tol)
+    rb = solve_ivp(f_rigid, (0, 5), from_flat_state(x0), t_eval=t_eval, **tol)
+    x_rb = np.array([to_flat_state(s) for s in rb.y.T])
+    assert np.max(np.abs(np.rad2deg(nom.y[6]))) > 30 and np.max(np.abs(np.rad2deg(nom.y[7]))) > 30
+    assert np.max(np.abs(nom.y[11])) > 0.5  # a yaw rate
+    assert np.max(np.abs(x_rb[:, 0:3] - nom.y[0:3].T)) <= 1e-6
+    assert np.max(np.abs(x_rb[:, 6:12] - nom.y[6:12].T)) <= 1e-6
+
+
+def test_lumped_disturbance_matches_acceleration_difference():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x = rng.normal(size=12) * 0.5
+        u = np.array([6.0, 1.0, -2.0, 0.5])
+        force, torque = rng.normal(size=3), 0.1 * rng.normal(size=3)
+        s = from_flat_state(x)
+        wrench = pseudo_to_wrench(x, u, P)
+        sdot_d = rigid_body_dynamics(s, wrench, force, torque, P)
+        sdot_0 = rigid_body_dynamics(s, wrench, ZERO3, ZERO3, P)
+        d = lumped_disturbance(x, force, torque, P)
+        # translational: the accelerations differ by d_trans
+        assert np.allclose(sdot_d[3:6] - sdot_0[3:6], d[0:3], atol=1e-12)
+        # rotational: eta_ddot differs by d_rot; eta_ddot = Phi (Omega_dot - Psi_dot eta_dot)
+        from cadc.models import euler_rate_matrix, euler_rate_matrix_dot
+
+        Psi = euler_rate_matrix(x[6:9])
+        Psid = euler_rate_matrix_dot(x[6:9], x[9:12])
+        eta_dd = np.linalg.solve(Psi, sdot_d[9:12] - Psid @ x[9:12])
+        assert np.allclose(eta_dd, u[1:4] + d[3:6], atol=1e-10)
+        assert np.allclose(nominal_dynamics(x, u, d, P)[3:6], sdot_d[3:6], atol=1e-12)
+
+
+def test_mixing_round_trips_and_pseudo_controls_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        wrench = np.array([rng.uniform(0, 15), *rng.normal(size=3) * 0.1])
+        assert np.allclose(wrench_from_rotors(rotor_speeds_squared(wrench, P), P), wrench)
+        x = rng.normal(size=12) * 0.4
+        u = rng.normal(size=4)
+        assert np.allclose(wrench_to_pseudo(x, pseudo_to_wrench(x, u, P), P), u)
+
+
+def test_saturation_clips_and_is_reported():
+    x = np.zeros(12)
+    out = actuate(x, np.array([30.0, 0.0, 0.0, 0.0]), P)  # beyond 4 rho w_max^2 = 17.28 N
+    assert out.saturated
+    assert np.all(out.rotor_sq_applied <= P.max_rotor_speed**2)
+    assert out.u_applied[0] == pytest.approx(P.max_thrust)
+    assert out.u_commanded[0] == 30.0
+    out = actuate(x, np.array([0.0, 500.0, 0.0, 0.0]), P)  # needs negative rotor speeds^2
+    assert out.saturated and np.all(out.rotor_sq_applied >= 0.0)
+    out = actuate(x, _hover_input(), P)
+    assert not out.saturated
+    assert np.allclose(out.u_applied, out.u_commanded)
+
+
+def test_free_fall_with_zero_thrust_falls_at_g():
+    x0 = np.zeros(12)
+    for plant in (RigidBodyPlant(P, x0), NominalPlant(P, x0)):
+        for _ in range(1000):
+            x = plant.step(np.zeros(4), ZERO3, ZERO3, 1e-3)
+        assert x[2] == pytest.approx(0.5 * P.gravity, rel=1e-9)
+        assert x[5] == pytest.approx(P.gravity, rel=1e-9)
+
+
+def test_rk4_is_fourth_order():
+    f = lambda x: -x  # noqa: E731
+    errs = []
+    for dt in (0.1, 0.05):
+        x = np.array([1.0])
+        for _ in range(round(1.0 / dt)):
+            x = rk4_step(f, x, dt)
+        errs.append(abs(x[0] - np.exp(-1.0)))
+    assert errs[0] / errs[1] == pytest.approx(16, rel=0.1)
+
+
+def test_plants_agree_with_held_rotor_speeds():
+    x0 = _aggressive_initial_state()
+    rb, nom = RigidBodyPlant(P, x0), NominalPlant(P, x0)
+    force, torque = np.array([0.3, -0.2, 0.1]), np.array([0.01, 0.0, -0.01])
+    for k in range(200):
+        out = actuate(rb.x, _aggressive_pseudo_controls(k * 1e-3), P)
+        rb.step(out.rotor_sq_applied, force, torque, 1e-3)
+        out = actuate(nom.x, _aggressive_pseudo_controls(k * 1e-3), P)
+        nom.step(out.rotor_sq_applied, force, torque, 1e-3)
+    # the two differ only in what is held over a step (rotor speeds vs pseudo-controls)
+    assert np.max(np.abs(rb.x[0:3] - nom.x[0:3])) < 1e-4

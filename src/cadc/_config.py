@@ -28,6 +28,10 @@ class FrozenModel(BaseModel):
                 f"invalid {type(self).__name__}: {format_validation_error(exc)}"
             ) from None
 
+    # Pydantic calls an overridden __init__ for nested models too; this marker makes it
+    # validate nested tables directly, so their errors keep full key paths (mpc.horizon).
+    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]
+
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str = "") -> FrozenModel:
         """Build from a raw mapping (a TOML table); errors name keys as ``where.key``."""

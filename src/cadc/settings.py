@@ -1,0 +1,110 @@
+"""Settings of the outer loop (``[mpc]``) and the inner loop (``[inner]``) of a scenario (SPEC §6).
+
+Frozen, validated; unknown keys are errors. The defaults are cadc's configuration; the
+``paper-*`` scenarios pin the paper's values (SPEC §5).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Literal
+
+from pydantic import Field, PositiveFloat, field_validator, model_validator
+
+from cadc._config import FrozenModel
+
+PAPER_INTERIOR_KNOTS = (0.3, 0.6)
+DEFAULT_INTERIOR_KNOTS = (0.1, 0.2, 0.3, 0.45, 0.6, 0.8)
+
+
+class MpcSettings(FrozenModel):
+    """The flatness B-spline MPC of section 4."""
+
+    horizon: PositiveFloat = Field(6.0, description="[s] prediction horizon T")
+    replan_interval: PositiveFloat = Field(1.0, description="[s] sampling interval delta")
+    degree: int = Field(7, ge=4, le=15, description="B-spline degree mu (snap needs >= 4)")
+    interior_knots: tuple[float, ...] = Field(
+        DEFAULT_INTERIOR_KNOTS, description="interior knots in (0, 1), strictly increasing"
+    )
+    terminal_weight: float = Field(1.0, ge=0.0, description="Q in eq. (21), times identity")
+    tracking_weight: PositiveFloat = Field(1.0, description="R in eq. (21), times identity")
+    acceleration_weight: float = Field(1.0, ge=0.0, description="S in eq. (21), times identity")
+    max_tilt_deg: float = Field(45.0, gt=0.0, lt=90.0, description="[deg] |phi|, |theta| bound")
+    solver: str = Field("daqp", description="QP backend: daqp, qpoases, or a qpsolvers name")
+    initial_condition: Literal["plan", "measured"] = "plan"
+    continuity: Literal[2, 4] = Field(4, description="derivatives matched at a re-plan")
+    constraint_form: Literal["continuous", "samples"] = "continuous"
+    samples: int = Field(40, ge=2, le=1000, description="sample points (constraint_form=samples)")
+    hull_refinement: int = Field(
+        4, ge=0, le=32, description="knots inserted per span to tighten the convex hull"
+    )
+    vertical_accel_margin: PositiveFloat = Field(
+        0.5, description="[m/s^2] epsilon in z'' <= g - epsilon (thrust floor m epsilon)"
+    )
+
+    @field_validator("interior_knots")
+    @classmethod
+    def _knots_increasing(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not (0.0 < k < 1.0) for k in v):
+            raise ValueError("interior knots must lie strictly inside (0, 1)")
+        if any(b <= a for a, b in itertools.pairwise(v)):
+            raise ValueError("interior knots must be strictly increasing")
+        return v
+
+    @field_validator("solver")
+    @classmethod
+    def _solver_name(cls, v: str) -> str:
+        if not v or not v.replace("_", "").replace("-", "").isalnum():
+            raise ValueError("expected a solver name such as 'daqp', 'qpoases' or 'osqp'")
+        return v.lower()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> MpcSettings:
+        if self.replan_interval > self.horizon:
+            raise ValueError(
+                f"replan_interval ({self.replan_interval} s) must not exceed the horizon "
+                f"({self.horizon} s): the plan would run out before the next re-plan"
+            )
+        if self.continuity >= self.degree:
+            raise ValueError(
+                f"continuity {self.continuity} needs a B-spline degree above it, got {self.degree}"
+            )
+        n_ctrl = self.degree + 1 + len(self.interior_knots)
+        if n_ctrl <= self.continuity + 1:
+            raise ValueError(
+                f"{n_ctrl} control points leave nothing to optimise after fixing "
+                f"{self.continuity + 1} by the initial condition: add interior knots"
+            )
+        return self
+
+    @property
+    def n_control_points(self) -> int:
+        """Control points per flat output: degree + 1 + number of interior knots."""
+        return self.degree + 1 + len(self.interior_knots)
+
+    @property
+    def tan_tilt(self) -> float:
+        return math.tan(math.radians(self.max_tilt_deg))
+
+
+class InnerSettings(FrozenModel):
+    """The inner loop of section 5 (or the integral H-infinity baseline)."""
+
+    controller: Literal["chadc", "hinf-integral"] = "chadc"
+    gains: str = Field("paper", description='"paper", "synthesize" or a gains TOML path')
+    gamma: PositiveFloat = Field(0.8, description="H-infinity level gamma of Theorem 5.1")
+    lam: PositiveFloat = Field(2.0, description="lambda of Theorem 5.1")
+    integral_weight: PositiveFloat = Field(
+        0.3, description="w on the error integrals in z of the baseline (SPEC §4.8)"
+    )
+    observer_enabled: bool = Field(
+        True, description="CHADC only: False turns the disturbance observer off (ablation)"
+    )
+
+    @field_validator("gains")
+    @classmethod
+    def _gains_nonempty(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError('expected "paper", "synthesize" or the path of a gains file')
+        return v

@@ -1,0 +1,203 @@
+"""QP backends for the MPC: ``min 1/2 v'Hv + f'v  s.t.  lower <= A v <= upper``.
+
+``H`` and ``A`` never change between re-plans, so a backend is built once with them and each
+``solve`` passes only the vectors. DAQP (a dual active-set solver for small dense MPC QPs) is the
+default and keeps its factorisation and active set between solves (warm start). Other solvers
+come through ``qpsolvers`` (extra ``cadc[solvers]``) and qpOASES, the paper's solver, through
+CasADi's ``conic`` interface (extra ``cadc[bench]``).
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib.util
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+from scipy.sparse import csc_matrix
+
+from cadc._typing import FloatArray
+from cadc.errors import ConfigError, SolverUnavailableError
+
+#: magnitude that DAQP treats as an absent bound
+INFINITY = 1e30
+
+
+class QpStatus(enum.Enum):
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    SOLVER_ERROR = "solver_error"
+
+
+@dataclass(frozen=True, slots=True)
+class QpSolution:
+    x: FloatArray | None
+    status: QpStatus
+    iterations: int = 0
+    detail: str = ""
+
+
+class QpBackend(Protocol):
+    name: str
+
+    def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution: ...
+
+
+class DaqpBackend:
+    """DAQP with a persistent workspace: setup once, then update ``f`` and bounds, warm start."""
+
+    name = "daqp"
+    _FLAGS: ClassVar[dict[int, QpStatus]] = {
+        1: QpStatus.OPTIMAL,
+        2: QpStatus.OPTIMAL,  # soft optimal
+        -1: QpStatus.INFEASIBLE,
+        -6: QpStatus.INFEASIBLE,  # initial active set infeasible
+    }
+
+    def __init__(self, H: FloatArray, A: FloatArray, primal_tol: float = 1e-9) -> None:
+        import daqp
+
+        self._H = np.ascontiguousarray(H, dtype=float)
+        self._A = np.ascontiguousarray(A, dtype=float)
+        self._model = daqp.Model()
+        self._ready = False
+        self._primal_tol = primal_tol
+
+    def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
+        if not self._ready:
+            flag, _ = self._model.setup(self._H, f, self._A, upper, lower)
+            self._model.settings = {"primal_tol": self._primal_tol}
+            self._ready = flag >= 0
+            if not self._ready:
+                return QpSolution(None, QpStatus.SOLVER_ERROR, 0, f"daqp setup flag {flag}")
+        else:
+            self._model.update(f=f, bupper=upper, blower=lower)
+        x, _, flag, info = self._model.solve()
+        status = self._FLAGS.get(flag, QpStatus.SOLVER_ERROR)
+        if status is not QpStatus.OPTIMAL:
+            # a failed solve leaves a stale active set: start the next one from scratch
+            self._ready = False
+            self._model = type(self._model)()
+            return QpSolution(None, status, int(info["iterations"]), f"daqp exitflag {flag}")
+        return QpSolution(np.asarray(x), status, int(info["iterations"]))
+
+
+class QpsolversBackend:
+    """Any solver of ``qpsolvers`` (``G v <= h`` form: two-sided rows are split)."""
+
+    #: tolerances that make each solver agree with DAQP to 1e-6 on the plan
+    _OPTIONS: ClassVar[dict[str, dict[str, Any]]] = {
+        "osqp": {
+            "eps_abs": 1e-10,
+            "eps_rel": 1e-10,
+            "max_iter": 200000,
+            "polishing": True,
+            "raise_error": False,
+        },
+        "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+        "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+        "cvxopt": {"abstol": 1e-11, "reltol": 1e-11, "feastol": 1e-11},
+        "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+        "highs": {
+            "primal_feasibility_tolerance": 1e-10,
+            "dual_feasibility_tolerance": 1e-10,
+            "qp_regularization_value": 0.0,
+            "output_flag": False,
+        },
+        "quadprog": {},
+        "scs": {"eps_abs": 1e-11, "eps_rel": 1e-11, "max_iters": 200000},
+        "daqp": {},
+    }
+
+    _SPARSE: ClassVar[frozenset[str]] = frozenset({"clarabel", "highs", "osqp", "scs", "piqp"})
+
+    def __init__(self, name: str, H: FloatArray, A: FloatArray) -> None:
+        if importlib.util.find_spec("qpsolvers") is None:
+            raise SolverUnavailableError(
+                f"solver {name!r} needs qpsolvers: pip install 'cadc[solvers]'"
+            )
+        import qpsolvers
+
+        if name not in qpsolvers.available_solvers:
+            raise SolverUnavailableError(
+                f"QP solver {name!r} is not installed; available: "
+                f"{', '.join(sorted(qpsolvers.available_solvers))} (pip install 'cadc[solvers]')"
+            )
+        self.name = name
+        self._qps = qpsolvers
+        self._H = np.asarray(H, dtype=float)
+        self._A = np.asarray(A, dtype=float)
+
+    def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
+        up = upper < INFINITY
+        lo = lower > -INFINITY
+        G = np.vstack([self._A[up], -self._A[lo]])
+        h = np.concatenate([upper[up], -lower[lo]])
+        H = self._H
+        if self.name in self._SPARSE:
+            H, G = csc_matrix(H), csc_matrix(G)
+        try:
+            x = self._qps.solve_qp(H, f, G, h, solver=self.name, **self._OPTIONS.get(self.name, {}))
+        except Exception as exc:  # a third-party solver may raise anything
+            return QpSolution(None, QpStatus.SOLVER_ERROR, 0, f"{self.name}: {exc}")
+        if x is None or not np.all(np.isfinite(x)):
+            return QpSolution(None, QpStatus.INFEASIBLE, 0, f"{self.name} found no solution")
+        return QpSolution(np.asarray(x, dtype=float), QpStatus.OPTIMAL)
+
+
+class QpoasesBackend:
+    """qpOASES (the paper's solver) through CasADi's ``conic`` plugin, as a Python user calls it."""
+
+    name = "qpoases"
+
+    def __init__(self, H: FloatArray, A: FloatArray) -> None:
+        if importlib.util.find_spec("casadi") is None:
+            raise SolverUnavailableError("solver 'qpoases' needs CasADi: pip install 'cadc[bench]'")
+        import casadi
+
+        self._H = casadi.DM(H)
+        self._A = casadi.DM(A)
+        self._solver = casadi.conic(
+            "mpc_qp",
+            "qpoases",
+            {"h": self._H.sparsity(), "a": self._A.sparsity()},
+            {"printLevel": "none", "error_on_fail": False},
+        )
+
+    def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
+        out = self._solver(
+            h=self._H,
+            g=f,
+            a=self._A,
+            lba=np.maximum(lower, -INFINITY),
+            uba=np.minimum(upper, INFINITY),
+        )
+        stats = self._solver.stats()
+        if not stats.get("success", False):
+            return QpSolution(None, QpStatus.INFEASIBLE, 0, str(stats.get("return_status")))
+        return QpSolution(np.asarray(out["x"]).ravel(), QpStatus.OPTIMAL)
+
+
+def make_backend(name: str, H: FloatArray, A: FloatArray) -> QpBackend:
+    """Build a backend by name: ``daqp``, ``qpoases`` or any ``qpsolvers`` solver name."""
+    name = name.lower()
+    if name == "daqp":
+        return DaqpBackend(H, A)
+    if name == "qpoases":
+        return QpoasesBackend(H, A)
+    if not name.isidentifier():
+        raise ConfigError(f"mpc.solver: unknown QP solver {name!r}")
+    return QpsolversBackend(name, H, A)
+
+
+def available_backends() -> list[str]:
+    """Names of the QP backends that can be built here (daqp first)."""
+    names = ["daqp"]
+    if importlib.util.find_spec("casadi") is not None:
+        names.append("qpoases")
+    if importlib.util.find_spec("qpsolvers") is not None:
+        import qpsolvers
+
+        names += [s for s in sorted(qpsolvers.available_solvers) if s not in names]
+    return names

@@ -1,0 +1,74 @@
+"""The disturbance observer of eq. (38) on the error model (12), exactly discretised.
+
+``d_hat = xi + L x``, ``xi' = -L Bd (xi + L x) - L (A x + B u)`` is linear and time-invariant, so
+with ``x`` and ``u`` held over the inner-loop step (as the controller samples them) the matrix
+exponential gives the exact update ``xi+ = Phi xi + Gamma [x; u]``: one small matrix-vector
+product per step, stable for any step, no integration error. (RK4 would cost four evaluations
+and add a truncation error for nothing.) The estimation error obeys eq. (39): with a constant
+disturbance and no linearisation error, ``d~' = -L Bd d~``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+from cadc._typing import FloatArray
+from cadc.errors import ShapeError
+
+
+def discretise_observer(
+    L: FloatArray, A: FloatArray, B: FloatArray, Bd: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Zero-order-hold discretisation of eq. (38).
+
+    Returns
+    -------
+    Phi : (6, 6) ndarray
+    Gamma : (6, 16) ndarray — acting on ``[x (12); u (4)]``
+    """
+    M = -L @ Bd
+    N = np.hstack([-L @ Bd @ L - L @ A, -L @ B])
+    n, m = M.shape[0], N.shape[1]
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = M
+    big[:n, n:] = N
+    ed = expm(big * dt)
+    return ed[:n, :n], ed[:n, n:]
+
+
+class DisturbanceObserver:
+    """Eq. (38), stepped at the inner-loop rate.
+
+    Parameters
+    ----------
+    L : (6, 12) ndarray — observer gain
+    A, B, Bd : hover linearisation (12, 12), (12, 4), (12, 6)
+    dt : float — [s] step
+    """
+
+    def __init__(
+        self, L: FloatArray, A: FloatArray, B: FloatArray, Bd: FloatArray, dt: float
+    ) -> None:
+        L = np.asarray(L, dtype=float)
+        if L.shape != (6, 12):
+            raise ShapeError(f"L: expected (6, 12), got {L.shape}")
+        self.L = L
+        self.Phi, self.Gamma = discretise_observer(L, A, B, Bd, dt)
+        self.xi = np.zeros(6)
+        self._xu = np.zeros(16)
+
+    def reset(self, x_e: FloatArray, d_hat: FloatArray | None = None) -> None:
+        """Start so that the estimate is ``d_hat`` (zero by default) at the error ``x_e``."""
+        d0 = np.zeros(6) if d_hat is None else np.asarray(d_hat, dtype=float)
+        self.xi = d0 - self.L @ x_e
+
+    def estimate(self, x_e: FloatArray) -> FloatArray:
+        """(6,) current estimate ``d_hat = xi + L x_e`` [m/s^2, rad/s^2]."""
+        return self.xi + self.L @ x_e
+
+    def step(self, x_e: FloatArray, u_fb: FloatArray) -> None:
+        """Advance one step with the error state (12,) and the *applied* feedback input (4,)."""
+        self._xu[:12] = x_e
+        self._xu[12:] = u_fb
+        self.xi = self.Phi @ self.xi + self.Gamma @ self._xu

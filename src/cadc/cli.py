@@ -1,10 +1,28 @@
-"""The ``cadc`` command line (SPEC §7). Thin: it parses, calls the library, prints."""
+"""The ``cadc`` command line (SPEC §7). Thin: it parses, calls the library, prints.
+
+A bad argument or scenario exits 2 with one line on standard error and writes nothing; a run
+that went wrong at run time (diverged, non-finite state) exits 1 after writing what it has.
+"""
 
 from __future__ import annotations
 
+import json
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 import cadc
+from cadc.errors import CadcError
 
 app = typer.Typer(
     name="cadc",
@@ -13,6 +31,88 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+err = Console(stderr=True)
+out = Console()
+
+
+class Controller(StrEnum):
+    chadc = "chadc"
+    hinf_integral = "hinf-integral"
+
+
+class Engine(StrEnum):
+    compiled = "compiled"
+    python = "python"
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+@contextmanager
+def _errors() -> Iterator[None]:
+    """CadcError -> one line on stderr and exit status 2 (no traceback)."""
+    try:
+        yield
+    except CadcError as exc:
+        raise _fail(str(exc)) from None
+    except OSError as exc:
+        raise _fail(f"{exc.filename or ''}: {exc.strerror}".strip(": ")) from None
+
+
+class _LazyProgress:
+    """A progress bar that appears only when a job takes longer than a second."""
+
+    def __init__(self, quiet: bool = False) -> None:
+        self._progress: Progress | None = None
+        self._tasks: dict[str, Any] = {}
+        self._start = time.perf_counter()
+        self._quiet = quiet
+
+    def update(self, key: str, fraction: float) -> None:
+        if self._quiet:
+            return
+        if self._progress is None:
+            if time.perf_counter() - self._start < 1.0:
+                return
+            self._progress = Progress(
+                TextColumn("{task.description:<16}"),
+                BarColumn(),
+                TextColumn("{task.percentage:>3.0f}%"),
+                TimeRemainingColumn(),
+                console=err,
+                transient=False,
+            )
+            self._progress.start()
+        if key not in self._tasks:
+            self._tasks[key] = self._progress.add_task(key, total=1.0)
+        self._progress.update(self._tasks[key], completed=fraction)
+
+    def callback(self, key: str) -> Callable[[float], None]:
+        return lambda f: self.update(key, f)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+
+
+@contextmanager
+def _staging(target: Path) -> Iterator[Path]:
+    """Write into a fresh folder beside ``target`` and move it into place only when done."""
+    target = target.resolve()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=target.parent))
+    try:
+        yield tmp
+        target.mkdir(exist_ok=True)
+        for item in tmp.iterdir():
+            dest = target / item.name
+            if dest.exists():
+                dest.unlink()
+            shutil.move(str(item), dest)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _version(value: bool) -> None:
@@ -30,6 +130,162 @@ def _root(
     """Constrained anti-disturbance control of quadrotors."""
 
 
+@app.command()
+def scenarios() -> None:
+    """List the built-in scenarios, a line each."""
+    from cadc.scenario import builtin_scenarios
+
+    with _errors():
+        items = builtin_scenarios()
+    width = max(len(n) for n in items)
+    for name, desc in items.items():
+        typer.echo(f"{name:<{width}}  {desc}")
+
+
+@app.command()
+def run(
+    scenario: str = typer.Argument(..., help="A built-in scenario name or a TOML file."),
+    controller: Controller | None = typer.Option(
+        None, "--controller", "-c", help="Override the scenario's inner.controller."
+    ),
+    out_dir: Path = typer.Option(Path("cadc-out"), "--out", "-o", help="Output folder."),
+    engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Write PNG figures."),
+    csv: bool = typer.Option(True, "--csv/--no-csv", help="Write log.csv."),
+) -> None:
+    """Run a scenario: writes metrics.json, log.csv and figures to --out."""
+    from cadc.scenario import load_scenario
+    from cadc.sim.simulator import simulate
+
+    bar = _LazyProgress()
+    with _errors():
+        sc = load_scenario(scenario)
+        try:
+            result = simulate(
+                sc,
+                controller=controller.value if controller else None,
+                engine=engine.value,
+                progress=bar.callback(sc.name),
+            )
+        finally:
+            bar.close()
+        with _staging(out_dir) as stage:
+            result.write_metrics(stage / "metrics.json")
+            if csv:
+                result.write_csv(stage / "log.csv")
+            if figures:
+                from cadc.plots import run_figures
+
+                run_figures(result, stage, sc.mpc.max_tilt_deg)
+    m = result.metrics
+    out.print(
+        f"{m['scenario']} ({m['controller']}): {m['status']}; position RMSE "
+        f"{m['position_rmse_m']:.3f} m, tracking RMSE {m['tracking_rmse_m']:.3f} m, max pitch "
+        f"{m['attitude_max_deg']['pitch']:.1f}°, MPC {m['mpc']['solves']} solves / "
+        f"{m['mpc']['failures']} failures, {m['realtime_factor']:.0f}x real time -> {out_dir}",
+        highlight=False,
+    )
+    if not result.ok:
+        raise _fail(result.message, code=1)
+
+
+@app.command()
+def reproduce(
+    out_dir: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
+    engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
+) -> None:
+    """Run the paper's section 6 and the smooth steps; write fig03..fig11 and summary.json."""
+    from cadc import plots
+    from cadc.reproduce import run_studies, square_event_times, summary
+
+    bar = _LazyProgress()
+    start = time.perf_counter()
+    with _errors():
+        try:
+            res = run_studies(on_run=bar.update, engine=engine.value)
+        finally:
+            bar.close()
+        events = square_event_times()
+        with _staging(out_dir) as stage:
+            s20, s25 = res["step20"], res["step25"]
+            sq = [res["square-chadc"], res["square-hinf"]]
+            plots.save(plots.plot_attitude(s20, "pitch"), stage / "fig03.png")
+            plots.save(plots.plot_attitude(s25, "pitch"), stage / "fig04.png")
+            plots.save(plots.plot_positions([s20, s25]), stage / "fig05.png")
+            plots.save(plots.plot_trajectory_3d(sq), stage / "fig06.png")
+            plots.save(plots.plot_trajectory_xy(sq), stage / "fig07.png")
+            plots.save(plots.plot_components(sq, events), stage / "fig08.png")
+            plots.save(plots.plot_inputs(sq[0]), stage / "fig09.png")
+            plots.save(plots.plot_inputs(sq[1]), stage / "fig10.png")
+            plots.save(plots.plot_disturbance_estimate(sq[0]), stage / "fig11.png")
+            plots.save(plots.plot_attitude(res["smooth-step20"], "pitch"), stage / "fig12.png")
+            plots.save(plots.plot_attitude(res["smooth-step25"], "pitch"), stage / "fig13.png")
+            doc = summary(res)
+            doc["wall_time_s"] = time.perf_counter() - start
+            (stage / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    _print_summary(res)
+    out.print(f"wrote fig03..fig13 and summary.json to {out_dir} in {doc['wall_time_s']:.1f} s")
+    bad = [k for k, r in res.items() if not r.ok]
+    if bad:
+        raise _fail(f"runs that did not complete: {', '.join(bad)}", code=1)
+
+
+def _print_summary(res: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    table = Table(title="cadc reproduce")
+    for col in ("run", "status", "pos RMSE m", "track RMSE m", "track max m", "ref pitch min°",
+                "pitch max°", "viol", "MPC fail"):  # fmt: skip
+        table.add_column(col)
+    for key, r in res.items():
+        m = r.metrics
+        table.add_row(
+            key,
+            m["status"],
+            f"{m['position_rmse_m']:.3f}",
+            f"{m['tracking_rmse_m']:.3f}",
+            f"{m['tracking_error_max_m']:.3f}",
+            f"{m['reference_attitude_min_deg']['pitch']:.2f}",
+            f"{m['attitude_max_deg']['pitch']:.2f}",
+            f"{m['reference_constraint_violation']:.1e}",
+            str(m["mpc"]["failures"]),
+        )
+    out.print(table)
+
+
+@app.command()
+def synth(
+    mass: float = typer.Option(0.5, "--mass", help="Vehicle mass [kg]."),
+    gamma: float = typer.Option(0.8, "--gamma", help="H∞ level γ of Theorem 5.1."),
+    lam: float = typer.Option(2.0, "--lam", help="λ of Theorem 5.1."),
+    controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
+    integral_weight: float = typer.Option(0.3, "--integral-weight", help="Baseline only: w."),
+    out_file: Path | None = typer.Option(None, "--out", "-o", help="Write a gains TOML file."),
+) -> None:
+    """Solve the LMIs of Theorem 5.1 (or the baseline's); print and optionally save the gains."""
+    from cadc.params import QuadrotorParams
+    from cadc.synthesis import (
+        format_report,
+        save_gains,
+        synthesize_chadc,
+        synthesize_integral_hinf,
+    )
+
+    with _errors():
+        params = QuadrotorParams(mass=mass)
+        if controller is Controller.chadc:
+            gains: Any = synthesize_chadc(params, gamma=gamma, lam=lam)
+        else:
+            gains = synthesize_integral_hinf(params, integral_weight=integral_weight)
+        typer.echo(format_report(gains))
+        if out_file is not None:
+            save_gains(out_file, gains)
+            typer.echo(f"wrote {out_file}")
+
+
 def main() -> None:
     """Console-script entry point."""
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)

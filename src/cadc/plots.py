@@ -1,0 +1,216 @@
+"""Figures after the paper's figures 3-10, and the observer figure the paper lacks.
+
+Every function takes simulation results (and optionally an ``ax``) and draws on it; nothing in
+cadc imports this module except the command line. Axes carry units, constraint bounds are drawn.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from cadc.sim.result import SimulationResult
+
+_COLORS = {
+    "reference": "0.35",
+    "plan": "tab:green",
+    "chadc": "tab:blue",
+    "hinf-integral": "tab:red",
+}
+_LABELS = {"chadc": "CHADC", "hinf-integral": "integral H∞"}
+
+
+def _label(r: SimulationResult) -> str:
+    return _LABELS.get(r.controller, r.controller)
+
+
+def _new(ax: Axes | None, **kw: Any) -> tuple[Figure, Axes]:
+    if ax is not None:
+        return ax.figure, ax  # type: ignore[return-value]
+    fig, ax = plt.subplots(figsize=kw.get("figsize", (7.0, 4.0)), constrained_layout=True)
+    return fig, ax
+
+
+def plot_attitude(
+    r: SimulationResult,
+    angle: str = "pitch",
+    bound_deg: float | None = 45.0,
+    ax: Axes | None = None,
+) -> Figure:
+    """Reference (MPC plan) and actual roll or pitch [deg] with the ±bound lines (figs 3-4)."""
+    fig, ax = _new(ax)
+    i = 7 if angle == "pitch" else 6
+    ax.plot(
+        r.t, np.degrees(r.x_ref[:, i]), "--", color=_COLORS["plan"], label=f"{angle} command (MPC)"
+    )
+    ax.plot(
+        r.t,
+        np.degrees(r.x[:, i]),
+        color=_COLORS.get(r.controller, "k"),
+        label=f"{angle} ({_label(r)})",
+    )
+    if bound_deg is not None:
+        for b in (-bound_deg, bound_deg):
+            ax.axhline(b, color="k", lw=0.8, ls=":")
+        ax.text(r.t[-1], bound_deg, f" ±{bound_deg:g}° bound", va="bottom", ha="right", fontsize=8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"{angle} [deg]")
+    ax.set_title(f"{r.scenario}: {angle} response")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_positions(
+    results: Sequence[SimulationResult], axis: int = 0, ax: Axes | None = None
+) -> Figure:
+    """One position component [m] of several runs with their user references (fig 5)."""
+    fig, ax = _new(ax)
+    name = "xyz"[axis]
+    for r in results:
+        line = ax.plot(r.t, r.x[:, axis], label=f"{r.scenario} ({_label(r)})")[0]
+        ax.plot(
+            r.t,
+            r.y_ref[:, axis],
+            ":",
+            color=line.get_color(),
+            lw=1.0,
+            label=f"{r.scenario} reference",
+        )
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"{name} [m] (NED)")
+    ax.set_title(f"position responses, {name}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_trajectory_3d(results: Sequence[SimulationResult]) -> Figure:
+    """The flown paths in 3-D with the reference (fig 6); altitude up = -z."""
+    fig = plt.figure(figsize=(7.0, 5.5), constrained_layout=True)
+    ax = fig.add_subplot(projection="3d")
+    r0 = results[0]
+    ax.plot(
+        r0.y_ref[:, 0],
+        r0.y_ref[:, 1],
+        -r0.y_ref[:, 2],
+        "--",
+        color=_COLORS["reference"],
+        label="reference",
+    )
+    for r in results:
+        ax.plot(r.x[:, 0], r.x[:, 1], -r.x[:, 2], color=_COLORS.get(r.controller), label=_label(r))
+    ax.set_xlabel("x north [m]")
+    ax.set_ylabel("y east [m]")
+    ax.set_zlabel("altitude -z [m]")
+    ax.set_title(f"{r0.scenario}: 3-D trajectory")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_trajectory_xy(results: Sequence[SimulationResult], ax: Axes | None = None) -> Figure:
+    """Horizontal projection (fig 7): y east against x north."""
+    fig, ax = _new(ax, figsize=(6.0, 5.5))
+    r0 = results[0]
+    ax.plot(r0.y_ref[:, 1], r0.y_ref[:, 0], "--", color=_COLORS["reference"], label="reference")
+    for r in results:
+        ax.plot(r.x[:, 1], r.x[:, 0], color=_COLORS.get(r.controller), label=_label(r))
+    ax.set_xlabel("y east [m]")
+    ax.set_ylabel("x north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{r0.scenario}: horizontal projection")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_components(results: Sequence[SimulationResult], events: Sequence[float] = ()) -> Figure:
+    """x, y, z against time for each run with the reference (fig 8); disturbance changes marked."""
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True, constrained_layout=True)
+    r0 = results[0]
+    for i, ax in enumerate(axes):
+        ax.plot(r0.t, r0.y_ref[:, i], "--", color=_COLORS["reference"], label="reference")
+        for r in results:
+            ax.plot(r.t, r.x[:, i], color=_COLORS.get(r.controller), label=_label(r))
+        for te in events:
+            ax.axvline(te, color="k", lw=0.6, ls=":")
+        ax.set_ylabel(f"{'xyz'[i]} [m]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title(f"{r0.scenario}: position components (dotted: disturbance changes)")
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def plot_inputs(r: SimulationResult) -> Figure:
+    """Thrust [N] and pseudo-controls [rad/s^2], commanded and applied (figs 9-10)."""
+    fig, axes = plt.subplots(4, 1, figsize=(7.5, 8.0), sharex=True, constrained_layout=True)
+    names = ["thrust u [N]", "u_φ [rad/s²]", "u_θ [rad/s²]", "u_ψ [rad/s²]"]
+    for i, ax in enumerate(axes):
+        ax.plot(r.t, r.u_cmd[:, i], color=_COLORS.get(r.controller), lw=0.9, label="commanded")
+        ax.plot(
+            r.t, r.u_applied[:, i], color="k", lw=0.6, ls="--", label="applied (after rotor limits)"
+        )
+        ax.set_ylabel(names[i])
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"{r.scenario}: control inputs under {_label(r)}")
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def plot_disturbance_estimate(r: SimulationResult) -> Figure:
+    """The observer's estimate against the true lumped disturbance, all six channels."""
+    fig, axes = plt.subplots(3, 2, figsize=(9.0, 7.0), sharex=True, constrained_layout=True)
+    names = [
+        "d_x [m/s²]",
+        "d_y [m/s²]",
+        "d_z [m/s²]",
+        "d_φ [rad/s²]",
+        "d_θ [rad/s²]",
+        "d_ψ [rad/s²]",
+    ]
+    for i in range(6):
+        ax = axes[i % 3, i // 3]
+        ax.plot(r.t, r.d_true[:, i], color="k", lw=1.0, label="true")
+        ax.plot(
+            r.t, r.d_hat[:, i], color=_COLORS.get(r.controller), lw=0.9, ls="--", label="estimate"
+        )
+        ax.set_ylabel(names[i])
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    axes[0, 0].set_title("translational")
+    axes[0, 1].set_title("rotational")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(f"{r.scenario}: disturbance observer (eq. 38) vs true lumped disturbance")
+    return fig
+
+
+def save(fig: Figure, path: str | Path) -> Path:
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def run_figures(r: SimulationResult, out: Path, bound_deg: float) -> list[Path]:
+    """The figures ``cadc run`` writes for one run."""
+    paths = [
+        save(plot_attitude(r, "pitch", bound_deg), out / "pitch.png"),
+        save(plot_attitude(r, "roll", bound_deg), out / "roll.png"),
+        save(plot_components([r]), out / "position.png"),
+        save(plot_inputs(r), out / "inputs.png"),
+    ]
+    if np.any(np.isfinite(r.d_hat)):
+        paths.append(save(plot_disturbance_estimate(r), out / "disturbance.png"))
+    return paths

@@ -3,9 +3,26 @@
 A flatness-based B-spline MPC (outer loop) plans constrained references; a composite hierarchical
 anti-disturbance controller (inner loop: disturbance observer, coordinate shift, matched
 cancellation, H-infinity feedback) makes the vehicle follow them despite disturbances.
+
+The public API (SPEC §8)::
+
+    cadc.QuadrotorParams()
+    cadc.models.nominal_dynamics(x, u, d, params)
+    cadc.models.hover_linearisation(params)
+    cadc.flatness.flat_to_state_input(sigma, params)
+    cadc.synthesis.synthesize_chadc(params, gamma=0.8, lam=2.0)
+    cadc.load_scenario(name_or_path)
+    cadc.simulate(scenario)
+
+The simulator and the synthesis (numba, cvxpy) are imported on first use.
 """
 
-from cadc import models
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from cadc import flatness, models
 from cadc.errors import (
     CadcError,
     ConfigError,
@@ -15,6 +32,11 @@ from cadc.errors import (
     SynthesisError,
 )
 from cadc.params import QuadrotorParams
+from cadc.scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    from cadc import mpc, sim, synthesis
+    from cadc.sim import SimulationResult, simulate
 
 __version__ = "0.1.0"
 
@@ -22,10 +44,28 @@ __all__ = [
     "CadcError",
     "ConfigError",
     "QuadrotorParams",
+    "Scenario",
     "ShapeError",
+    "SimulationResult",
     "SingularityError",
     "SolverUnavailableError",
     "SynthesisError",
     "__version__",
+    "flatness",
+    "load_scenario",
     "models",
+    "mpc",
+    "sim",
+    "simulate",
+    "synthesis",
 ]
+
+_LAZY_MODULES = {"mpc", "sim", "synthesis", "control", "observer", "reproduce"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("simulate", "SimulationResult"):
+        return getattr(importlib.import_module("cadc.sim"), name)
+    if name in _LAZY_MODULES:
+        return importlib.import_module(f"cadc.{name}")
+    raise AttributeError(f"module 'cadc' has no attribute {name!r}")

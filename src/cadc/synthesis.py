@@ -14,6 +14,7 @@ Gains are saved to and loaded from small TOML files (:func:`save_gains`, :func:`
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import tomllib
@@ -855,6 +856,7 @@ def synthesize_integral_hinf(
     radius: float = BASELINE_RADIUS,
     margin: float = DEFAULT_MARGIN,
     gamma_slack: float = 0.1,
+    max_gain: float | None = None,
 ) -> IntegralHinfGains:
     """State-feedback H-infinity gain with integral action (SPEC §4.8).
 
@@ -887,6 +889,13 @@ def synthesize_integral_hinf(
         Strictness margin of the LMIs.
     gamma_slack : float
         Relative slack above the smallest level that stage 2 may spend on smaller gains.
+    max_gain : float, optional
+        Bound on the largest gain entry ``max |K_ij|``. When given, ``radius`` is searched
+        (up to the value passed) for the largest pole region whose gain respects the bound:
+        the smallest gamma the method reaches with gains no larger than that bound. The
+        simulator passes the largest entry of the CHADC gains the baseline is compared with,
+        so that both inner loops fly with the same gain budget (SPEC §4.8, issue: "gains
+        bounded the same way as CHADC's").
 
     Returns
     -------
@@ -907,8 +916,85 @@ def synthesize_integral_hinf(
     gamma_slack = _positive("gamma_slack", gamma_slack)
     if radius <= decay:
         raise ConfigError(f"the pole region is empty: radius {radius:g} <= decay {decay:g}")
-    return _synthesize_integral_cached(
-        params, integral_weight, str(solver).upper(), decay, radius, margin, gamma_slack
+    solver = str(solver).upper()
+    if max_gain is None:
+        return _synthesize_integral_cached(
+            params, integral_weight, solver, decay, radius, margin, gamma_slack
+        )
+    max_gain = _positive("max_gain", max_gain)
+    return _integral_with_gain_bound(
+        params, integral_weight, solver, decay, radius, margin, gamma_slack, max_gain
+    )
+
+
+#: relative tolerance of the pole-radius search under a gain bound
+_GAIN_BOUND_RTOL = 0.02
+
+
+@functools.lru_cache(maxsize=32)
+def _integral_with_gain_bound(
+    params: QuadrotorParams,
+    integral_weight: float,
+    solver: str,
+    decay: float,
+    radius_max: float,
+    margin: float,
+    gamma_slack: float,
+    max_gain: float,
+) -> IntegralHinfGains:
+    """Largest pole radius in (decay, radius_max] whose baseline gain has max |K| <= max_gain.
+
+    The largest gain grows monotonically (about as r^3.8 here) with the region's radius, so a
+    safeguarded secant search on log max|K| against log r converges in a few SDP solves.
+    """
+
+    def attempt(r: float) -> IntegralHinfGains | None:
+        try:
+            return _synthesize_integral_cached(
+                params, integral_weight, solver, decay, r, margin, gamma_slack
+            )
+        except SynthesisError:
+            return None
+
+    def peak(g: IntegralHinfGains) -> float:
+        return float(np.max(np.abs(g.K)))
+
+    top = attempt(radius_max)
+    if top is not None and peak(top) <= max_gain:
+        return _with_source(top, radius_max, max_gain)
+    lo_r, hi_r = decay * 1.5, radius_max
+    lo = attempt(lo_r)
+    if lo is None or peak(lo) > max_gain:
+        raise SynthesisError(
+            f"no integral H-infinity baseline with max |K| <= {max_gain:g} found for pole radii "
+            f"down to {lo_r:g}; raise max_gain"
+        )
+    hi_gain = peak(top) if top is not None else math.inf
+    best, best_r = lo, lo_r
+    for _ in range(12):
+        lg_lo, lg_hi = math.log(peak(lo)), math.log(hi_gain)
+        if math.isfinite(lg_hi) and lg_hi > lg_lo:
+            frac = (math.log(max_gain) - lg_lo) / (lg_hi - lg_lo)
+            r = math.exp(math.log(lo_r) + frac * (math.log(hi_r) - math.log(lo_r)))
+            r = min(max(r, lo_r + 0.05 * (hi_r - lo_r)), hi_r - 0.05 * (hi_r - lo_r))
+        else:
+            r = 0.5 * (lo_r + hi_r)
+        g = attempt(r)
+        if g is not None and peak(g) <= max_gain:
+            lo, lo_r = g, r
+            best, best_r = g, r
+            if peak(g) >= max_gain * (1.0 - _GAIN_BOUND_RTOL):
+                break
+        else:
+            hi_r, hi_gain = r, (peak(g) if g is not None else math.inf)
+        if hi_r - lo_r < 1e-3 * hi_r:
+            break
+    return _with_source(best, best_r, max_gain)
+
+
+def _with_source(g: IntegralHinfGains, radius: float, max_gain: float) -> IntegralHinfGains:
+    return dataclasses.replace(
+        g, source=f"synthesized (pole radius {radius:.3g} 1/s, max |K| <= {max_gain:g})"
     )
 
 

@@ -61,16 +61,34 @@ DIVERGED_TILT_RAD = np.radians(85.0)
 def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains | IntegralHinfGains:
     """The gains an ``[inner]`` table asks for: the paper's, synthesised, or read from a file.
 
-    For the baseline, ``"paper"`` means synthesised (the paper prints no baseline gains).
+    The paper prints no baseline gains: for ``controller = "hinf-integral"`` both ``"paper"``
+    and ``"synthesize"`` synthesise it (SPEC §4.8) at the smallest gamma the bounded real lemma
+    reaches with its largest gain entry no larger than that of the CHADC gains the same
+    ``gains`` setting gives (the paper's 154, or the synthesised CHADC's): both inner loops
+    fly with the same gain budget.
     """
-    if inner.controller == "chadc":
-        if inner.gains == "paper":
-            return paper_gains(params)
-        if inner.gains == "synthesize":
-            return synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
-    else:
-        if inner.gains in ("paper", "synthesize"):
-            return synthesize_integral_hinf(params, integral_weight=inner.integral_weight)
+    if inner.gains == "paper" or (inner.gains == "synthesize" and inner.controller == "chadc"):
+        chadc = (
+            paper_gains(params)
+            if inner.gains == "paper"
+            else synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
+        )
+        if inner.controller == "chadc":
+            return chadc
+        return synthesize_integral_hinf(
+            params,
+            integral_weight=inner.integral_weight,
+            max_gain=float(np.max(np.abs(chadc.K))),
+            radius=12.0,
+        )
+    if inner.gains == "synthesize":
+        chadc = synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
+        return synthesize_integral_hinf(
+            params,
+            integral_weight=inner.integral_weight,
+            max_gain=float(np.max(np.abs(chadc.K))),
+            radius=12.0,
+        )
     gains = load_gains(inner.gains)
     wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
     if not isinstance(gains, wanted):

@@ -179,3 +179,29 @@ def test_replan_updates_only_vectors():
         mpc.step(float(k), np.zeros(12), P.hover_thrust)
     assert np.array_equal(H, mpc.H) and np.array_equal(A, mpc.A)
     assert mpc.stats.solves == 3 and mpc.stats.failures == 0
+
+
+def test_compiled_replan_equals_the_numpy_reference():
+    for name in ("paper-step20", "paper-square", "smooth-step20"):
+        sc = load_scenario(name)
+        a = FlatnessMPC(sc.mpc, P, sc.reference, compiled=True)
+        b = FlatnessMPC(sc.mpc, P, sc.reference, compiled=False)
+        rng = np.random.default_rng(3)
+        for t in (0.0, 3.5, 13.2):
+            sigma0 = rng.normal(size=(4, sc.mpc.continuity + 1)) * 0.1
+            sigma0[3, 0] += 2 * np.pi  # exercises the yaw unwrap
+            for va, vb in zip(a.qp_vectors(t, sigma0), b.qp_vectors(t, sigma0), strict=True):
+                assert np.allclose(va, vb, rtol=1e-12, atol=1e-12)
+            pa, pb = a.solve(t, sigma0).plan, b.solve(t, sigma0).plan
+            assert np.allclose(pa.coeffs, pb.coeffs, rtol=1e-11, atol=1e-11)
+            for tt in (t, t + 0.7, t + 5.9, t + 7.0):
+                assert np.allclose(pa.evaluate(tt), pb.evaluate_reference(tt), atol=1e-10)
+
+
+def test_reference_tables_match_evaluate_many():
+    from cadc.references import interpolate_table
+
+    for name in ("paper-step20", "paper-square"):
+        ref = load_scenario(name).reference
+        ts = np.linspace(-1.0, 50.0, 997)
+        assert np.allclose(interpolate_table(*ref.table(), ts), ref.evaluate_many(ts))

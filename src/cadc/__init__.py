@@ -60,7 +60,7 @@ __all__ = [
     "synthesis",
 ]
 
-_LAZY_MODULES = {"mpc", "sim", "synthesis", "control", "observer", "reproduce"}
+_LAZY_MODULES = {"mpc", "sim", "synthesis", "control", "observer", "reproduce", "bench"}
 
 
 def __getattr__(name: str) -> Any:

@@ -186,11 +186,19 @@ class BSplineBasis:
             t = np.insert(t, k + 1, u)
         return M
 
-    def refined_knots(self, per_span: int) -> FloatArray:
-        """Knots that split every non-empty span into ``per_span + 1`` equal pieces."""
+    def refined_knots(
+        self, per_span: int, tail: int | None = None, split: float = 1.0
+    ) -> FloatArray:
+        """Knots that split each non-empty span into equal pieces.
+
+        Spans that start before ``split`` get ``per_span`` new knots, later ones ``tail``
+        (default ``per_span``).
+        """
+        tail = per_span if tail is None else tail
         out = []
         for a, b in zip(self.spans[:-1], self.spans[1:], strict=True):
-            out.extend(a + (b - a) * np.arange(1, per_span + 1) / (per_span + 1))
+            k = per_span if a < split else tail
+            out.extend(a + (b - a) * np.arange(1, k + 1) / (k + 1))
         return np.asarray(out, dtype=float)
 
     # ------------------------------------------------------------------ piecewise polynomial

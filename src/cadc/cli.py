@@ -283,6 +283,71 @@ def synth(
             typer.echo(f"wrote {out_file}")
 
 
+@app.command()
+def bench(
+    quick: bool = typer.Option(
+        False, "--quick", help="Few repetitions (seconds, for a smoke test)."
+    ),
+    json_file: Path | None = typer.Option(None, "--json", help="Write the results as JSON."),
+) -> None:
+    """Benchmarks: MPC re-plan per QP backend, the NMPC peer, inner step, closed loop, scaling."""
+    from cadc.bench.suite import run_all
+
+    with _errors():
+        res = run_all(quick=quick, progress=lambda msg: err.print(f"[dim]bench:[/] {msg}"))
+    _print_bench(res)
+    if json_file is not None:
+        with _errors():
+            json_file.parent.mkdir(parents=True, exist_ok=True)
+            json_file.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+        out.print(f"wrote {json_file}")
+
+
+def _print_bench(res: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    m = res["machine"]
+    out.print(f"machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}", highlight=False)
+    for key, title in (("mpc_replan_us", "paper configuration"),
+                       ("mpc_replan_default_us", "cadc default configuration")):  # fmt: skip
+        table = Table(title=f"MPC re-plan, {title} [µs]")
+        for col in ("backend", "median", "p99", "vs daqp", "plan diff m"):
+            table.add_column(col)
+        base = res[key]["daqp"]["median"]
+        for name, st in res[key].items():
+            table.add_row(
+                name, f"{st['median']:.1f}", f"{st['p99']:.1f}", f"{st['median'] / base:.1f}x",
+                f"{st['max_plan_difference_m']:.1e}",
+            )  # fmt: skip
+        out.print(table)
+    if "nmpc_ipopt_replan_us" in res:
+        n = res["nmpc_ipopt_replan_us"]
+        out.print(
+            f"NMPC (CasADi multiple shooting + IPOPT) re-plan: median {n['median']:.0f} µs, "
+            f"p99 {n['p99']:.0f} µs; position RMSE {n['position_rmse_m']:.3f} m vs cadc "
+            f"{n['cadc_position_rmse_m']:.3f} m over {n['duration_s']:g} s; NMPC max pitch "
+            f"{n['max_pitch_deg']:.1f}° (bound at the nodes only)",
+            highlight=False,
+        )
+    i = res["inner_step_us"]
+    out.print(
+        f"inner-loop step: {i['median']:.2f} µs median, {i['p99']:.2f} µs p99 (compiled); "
+        f"{i['python']['median']:.0f} µs (Python blocks)",
+        highlight=False,
+    )
+    out.print(f"closed loop paper-square: {res['closed_loop_realtime_factor']:.0f}x real time")
+    for row in res["scaling"]:
+        out.print(
+            f"scaling: {row['control_points']} control points, {row['constraint_rows']} rows: "
+            f"{row['median_us']:.1f} µs median",
+            highlight=False,
+        )
+    for name, ratio in res.get("ratios", {}).items():
+        out.print(f"ratio {name}: {ratio:.1f}")
+    for name, note in res.get("notes", {}).items():
+        out.print(f"note: {name}: {note}", highlight=False)
+
+
 def main() -> None:
     """Console-script entry point."""
     try:

@@ -20,8 +20,9 @@ import enum
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, NamedTuple, Protocol
 
+import numba
 import numpy as np
 
 from cadc._typing import FloatArray
@@ -53,9 +54,8 @@ class MpcStatus(enum.Enum):
     SOLVER_ERROR = "solver_error"
 
 
-@dataclass(frozen=True, slots=True)
-class MpcResult:
-    """Outcome of one re-plan: the plan to fly now, and what happened."""
+class MpcResult(NamedTuple):
+    """Outcome of one re-plan: the plan to fly now, and what happened (immutable)."""
 
     plan: Plan
     status: MpcStatus
@@ -111,6 +111,118 @@ def constraint_violation(
     return np.maximum((acc @ C[:, :3].T - b).max(axis=1), 0.0)
 
 
+@numba.njit(cache=True, nogil=True)
+def _sample_table(tab_t, tab_v, t, offsets, ref):  # pragma: no cover
+    """ref[q] = the piecewise-linear table at t + offsets[q] (cadc.references.interpolate_table)."""
+    n = tab_t.size
+    k = 0
+    for q in range(offsets.size):
+        tq = t + offsets[q]
+        if tq < tab_t[0]:
+            for j in range(4):
+                ref[q, j] = tab_v[0, j]
+        elif tq >= tab_t[n - 1]:
+            for j in range(4):
+                ref[q, j] = tab_v[n - 1, j]
+        else:
+            while k > 0 and tq < tab_t[k]:
+                k -= 1
+            while k < n - 2 and tq >= tab_t[k + 1]:
+                k += 1
+            w = (tq - tab_t[k]) / (tab_t[k + 1] - tab_t[k])
+            for j in range(4):
+                ref[q, j] = (1.0 - w) * tab_v[k, j] + w * tab_v[k + 1, j]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _replan_vectors(
+    sigma0,
+    ref,
+    t,
+    F_sigma,
+    F_ref,
+    Ca_fixed,
+    C,
+    row_point,
+    row_type,
+    b_rows,
+    n_qp,
+    acc,
+    f,
+    upper,
+    tab_t,
+    tab_v,
+    offsets,
+):  # pragma: no cover
+    """Compiled :meth:`FlatnessMPC.qp_vectors` using the block structure (no Kronecker zeros).
+
+    ``f[j nv + i] = F_sigma[i] . sigma0[j] + F_ref[i] . ref[:, j]``; the slack of row q (point
+    i, type r) is ``b_q - C[r] . acc[i]`` with ``acc = Ca_fixed sigma0^T`` the accelerations
+    the initial condition fixes. Returns the largest violation of the rows no QP variable
+    reaches.
+    """
+    if tab_t.size > 0:  # the reference is a table: sample it here
+        _sample_table(tab_t, tab_v, t, offsets, ref)
+    nv, c = F_sigma.shape
+    nq = F_ref.shape[1]
+    # unwrap the reference yaw next to the current one
+    turns = np.round((sigma0[3, 0] - ref[0, 3]) / (2.0 * np.pi))
+    for j in range(4):
+        shift = 2.0 * np.pi * turns if j == 3 else 0.0
+        for i in range(nv):
+            a = 0.0
+            for k in range(c):
+                a += F_sigma[i, k] * sigma0[j, k]
+            for q in range(nq):
+                a += F_ref[i, q] * (ref[q, j] + shift)
+            f[j * nv + i] = a
+    for i in range(Ca_fixed.shape[0]):
+        for j in range(3):
+            a = 0.0
+            for k in range(c):
+                a += Ca_fixed[i, k] * sigma0[j, k]
+            acc[i, j] = a
+    violation = 0.0
+    for q in range(b_rows.size):
+        i = row_point[q]
+        r = row_type[q]
+        v = b_rows[q] - (C[r, 0] * acc[i, 0] + C[r, 1] * acc[i, 1] + C[r, 2] * acc[i, 2])
+        if q < n_qp:
+            upper[q] = v
+        elif -v > violation:
+            violation = -v
+    return violation
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _assemble_coeffs(
+    sigma0, free_xyz, f_yaw, H_inv, T_sigma, T_free, span_ends, yaw, t, out, breaks
+):  # pragma: no cover
+    """Compiled plan extraction: yaw ``-H^-1 f_yaw``; per output ``T_sigma s0_j + T_free P_j``;
+    the span boundaries ``t + span_ends``."""
+    for i in range(span_ends.size):
+        breaks[i] = t + span_ends[i]
+    nv = H_inv.shape[0]
+    for i in range(nv):
+        y = 0.0
+        for k in range(nv):
+            y -= H_inv[i, k] * f_yaw[k]
+        yaw[i] = y
+    rows, c = T_sigma.shape
+    for j in range(4):
+        for r in range(rows):
+            a = 0.0
+            for k in range(c):
+                a += T_sigma[r, k] * sigma0[j, k]
+            if j < 3:
+                for i in range(nv):
+                    a += T_free[r, i] * free_xyz[j * nv + i]
+            else:
+                for i in range(nv):
+                    a += T_free[r, i] * yaw[i]
+            out[r, j] = a
+
+
 class FlatnessMPC:
     """The outer loop: re-plans every ``replan_interval`` from the current initial condition.
 
@@ -120,6 +232,8 @@ class FlatnessMPC:
     params : QuadrotorParams — the controller's model of the vehicle
     reference : object with ``evaluate_many(ts (k,)) -> (k, 4)`` — the user's y_r(t)
     solver : str, optional — QP backend name, overriding ``settings.solver``
+    compiled : bool — form the QP vectors and the plan with the compiled (numba) helpers;
+        False uses numpy (the reference; both give the same numbers)
     """
 
     def __init__(
@@ -128,7 +242,9 @@ class FlatnessMPC:
         params: QuadrotorParams,
         reference: ReferenceLike,
         solver: str | None = None,
+        compiled: bool = True,
     ) -> None:
+        self.compiled = compiled
         self.settings = settings
         self.params = params
         self.reference = reference
@@ -157,43 +273,97 @@ class FlatnessMPC:
         G_ref = np.column_stack(
             [wr * T * (basis.evaluate(nodes) * weights[:, None]).T, wq * N1[:, None]]
         )
-        self._F_sigma = 2.0 * H0[free, fixed] @ self._E_inv  # (nv, c)
-        self._F_ref = -2.0 * G_ref[free]  # (nv, nodes + 1)
+        F_sigma = 2.0 * H0[free, fixed] @ self._E_inv  # (nv, c)
+        F_ref = -2.0 * G_ref[free]  # (nv, nodes + 1)
+        eye4 = np.eye(4)
+        # Flattened so that a re-plan is two matrix-vector products: f = [x, y, z, yaw] blocks
+        # from sigma0.ravel() (order [output, derivative]) and ref.ravel() (order [node, output]).
+        self._Mf_sigma = np.kron(eye4, F_sigma)
+        self._Mf_ref = np.einsum("iq,jk->jiqk", F_ref, eye4).reshape(4 * nv, -1)
+        self._F_sigma, self._F_ref = F_sigma, np.ascontiguousarray(F_ref)
         H_free = 2.0 * H0[free, free]
         self._H_free_inv = np.linalg.inv(H_free)  # yaw: unconstrained optimum
 
-        # Constraints on the accelerations: Acc = Ca @ P (eps control points -> m/s^2).
+        # Constraints on the accelerations: Acc = Ca @ P (eps control points -> m/s^2). Each
+        # row is (point p, type r) of constraint_rows: C[r] . acc[p] <= b[r].
+        C, b = constraint_rows(settings, params)
         if settings.constraint_form == "continuous":
+            # Tilt rows on the refined hull (tight where the manoeuvre saturates); the
+            # vertical rows (thrust floor and ceiling) on the coarse hull, which bounds the
+            # curve as well: they rarely bind, and each refined point costs QP rows.
             acc_basis = basis.derivative_basis(2)
+            D2 = basis.derivative_matrix(2) / T**2
             refine = acc_basis.insert_knots_matrix(
-                acc_basis.refined_knots(settings.hull_refinement)
+                acc_basis.refined_knots(
+                    settings.hull_refinement,
+                    settings.hull_refinement_tail,
+                    split=settings.replan_interval / T,
+                )
             )
-            Ca: FloatArray = refine @ basis.derivative_matrix(2) / T**2
+            Ca: FloatArray = np.vstack([refine @ D2, D2])
+            m_t = refine.shape[0]
+            pairs = [(q, r) for q in range(m_t) for r in range(4)]
+            pairs += [(m_t + q, r) for q in range(D2.shape[0]) for r in (4, 5)]
         else:
             Ca = basis.evaluate(np.linspace(0.0, 1.0, settings.samples), 2) / T**2
-        C, b = constraint_rows(settings, params)
-        m_pts = Ca.shape[0]
-        A_full = np.zeros((m_pts * 6, 3 * nv))
+            pairs = [(q, r) for q in range(Ca.shape[0]) for r in range(6)]
+        row_point = np.array([q for q, _ in pairs], dtype=np.int64)
+        row_type = np.array([r for _, r in pairs], dtype=np.int64)
+        A_full = np.zeros((len(pairs), 3 * nv))
         for j in range(3):
-            A_full[:, j * nv : (j + 1) * nv] = np.kron(Ca[:, free], C[:, j : j + 1])
-        # rows fixed by sigma0: value = R_sigma @ sigma0.T.ravel() (sigma0 ordered [k, j])
-        R_sigma = np.kron(Ca[:, fixed] @ self._E_inv, C)
-        b_full = np.tile(b, m_pts)
+            A_full[:, j * nv : (j + 1) * nv] = C[row_type, j : j + 1] * Ca[row_point][:, free]
+        Ca_fixed = Ca[:, fixed] @ self._E_inv  # accelerations from sigma0 alone
+        # rows fixed by sigma0: value = R_sigma @ sigma0.ravel() (sigma0 ordered [j, k])
+        R_sigma = (C[row_type][:, :, None] * Ca_fixed[row_point][:, None, :]).reshape(
+            len(pairs), 4 * c
+        )
         # rows that involve free control points go to the QP (first), the others are checked
-        order = np.argsort(np.linalg.norm(A_full, axis=1) <= 1e-12, kind="stable")
-        self._n_qp_rows = n_qp = int(np.count_nonzero(np.linalg.norm(A_full, axis=1) > 1e-12))
+        reaches = np.linalg.norm(A_full, axis=1) > 1e-12
+        order = np.argsort(~reaches, kind="stable")
+        self._n_qp_rows = n_qp = int(np.count_nonzero(reaches))
         self._R_sigma = np.ascontiguousarray(R_sigma[order])
-        self._b_rows = b_full[order].copy()
+        self._Ca_fixed = np.ascontiguousarray(Ca_fixed)
+        self._C_rows = C
+        self._row_point = row_point[order]
+        self._row_type = row_type[order]
+        self._acc = np.empty((Ca.shape[0], 3))
+        self._b_rows = b[row_type][order].copy()
         self._b_rows[:n_qp] -= BOUND_MARGIN
         self._lower = np.full(n_qp, -INFINITY)
         self.H = np.kron(np.eye(3), H_free)
         self.A = np.ascontiguousarray(A_full[order][:n_qp])
         self.backend: QpBackend = make_backend(solver or settings.solver, self.H, self.A)
         taylor = basis.taylor_matrix(T).reshape(-1, n)  # (s (p+1), n)
-        self._taylor_sigma = taylor[:, fixed] @ self._E_inv
-        self._taylor_free = np.ascontiguousarray(taylor[:, free])
+        # plan coefficients (s, p+1, 4).ravel() = C_sigma @ sigma0.ravel() + C_free @ free
+        self._C_sigma = np.einsum("rk,jl->rjlk", taylor[:, fixed] @ self._E_inv, eye4).reshape(
+            4 * taylor.shape[0], 4 * c
+        )
+        self._C_free = np.einsum("ri,jl->rjli", taylor[:, free], eye4).reshape(
+            4 * taylor.shape[0], 4 * nv
+        )
         self._coef_shape = (basis.spans.size - 1, p + 1, 4)
+        self._T_sigma = np.ascontiguousarray(taylor[:, fixed] @ self._E_inv)
+        self._T_free = np.ascontiguousarray(taylor[:, free])
+        # buffers and argument tuples of the compiled re-plan (built once)
         self._span_ends = basis.spans * T
+        self._f: FloatArray = np.empty(4 * nv)
+        self._f_xyz, self._f_yaw = self._f[: 3 * nv], self._f[3 * nv :]
+        self._upper: FloatArray = np.empty(n_qp)
+        self._vector_args: tuple[Any, ...] = (
+            self._F_sigma, self._F_ref, self._Ca_fixed, self._C_rows, self._row_point,
+            self._row_type, self._b_rows, n_qp, self._acc, self._f, self._upper,
+        )  # fmt: skip
+        self._assemble_args = (
+            self._H_free_inv, self._T_sigma, self._T_free, self._span_ends, np.empty(nv)
+        )  # fmt: skip
+        # a piecewise-linear reference (step, waypoints) is sampled inside the compiled kernel
+        table = getattr(reference, "table", None)
+        tab = table() if callable(table) else None
+        self._ref_buffer: FloatArray = np.empty((self._node_times.size, 4))
+        empty = (np.zeros(0), np.zeros((0, 4)))
+        self._table = (np.ascontiguousarray(tab[0]), np.ascontiguousarray(tab[1])) if tab else empty
+        self._vector_args = (*self._vector_args, *self._table, self._node_times)
+        self._free = np.empty(4 * nv)
         self._start_violation = 0.0
 
         self.plan: Plan | None = None
@@ -210,14 +380,21 @@ class FlatnessMPC:
         f_yaw : (nv,) ndarray — linear cost of the yaw free control points
         """
         ref = self.reference.evaluate_many(t + self._node_times)
-        if sigma0[3, 0] != ref[0, 3]:  # unwrap the reference yaw next to the current one
+        n_qp, nv3 = self._n_qp_rows, 3 * self.n_free
+        if self.compiled:
+            empty = (np.zeros(0), np.zeros((0, 4)), self._node_times)
+            args = (*self._vector_args[:-3], *empty)
+            self._start_violation = _replan_vectors(sigma0, ref, t, *args)
+            return self._f[:nv3].copy(), self._upper.copy(), self._f[nv3:].copy()
+        turns = round((sigma0[3, 0] - ref[0, 3]) / (2.0 * math.pi))
+        if turns:  # unwrap the reference yaw next to the current one
             ref = ref.copy()
-            ref[:, 3] += 2.0 * math.pi * round((sigma0[3, 0] - ref[0, 3]) / (2.0 * math.pi))
-        f_mat = self._F_sigma @ sigma0.T + self._F_ref @ ref  # (nv, 4)
-        rows = self._b_rows - self._R_sigma @ sigma0.T.ravel()  # slack of every row
-        n_qp = self._n_qp_rows
+            ref[:, 3] += 2.0 * math.pi * turns
+        s0 = sigma0.ravel()
+        f = self._Mf_sigma @ s0 + self._Mf_ref @ ref.ravel()
+        rows = self._b_rows - self._R_sigma @ s0  # slack of every row
         self._start_violation = float(max(-rows[n_qp:].min(initial=0.0), 0.0))
-        return f_mat[:, :3].T.ravel(), rows[:n_qp], f_mat[:, 3]
+        return f[:nv3], rows[:n_qp], f[nv3:]
 
     def solve(self, t: float, sigma0: FloatArray) -> MpcResult:
         """Solve the QP for a plan starting at ``t`` with initial condition ``sigma0`` (4, c).
@@ -226,8 +403,17 @@ class FlatnessMPC:
         ``plan`` is the previous plan (or a hold plan when there is none).
         """
         start = time.perf_counter()
-        sigma0 = np.asarray(sigma0, dtype=float)
-        f, upper, f_yaw = self.qp_vectors(t, sigma0)
+        sigma0 = np.ascontiguousarray(sigma0, dtype=float)
+        if self.compiled:  # the lean path: vectors straight into preallocated buffers
+            ref = self._ref_buffer
+            if self._table[0].size == 0:
+                ref = self.reference.evaluate_many(t + self._node_times)
+            self._start_violation = _replan_vectors(sigma0, ref, t, *self._vector_args)
+            f: FloatArray = self._f_xyz
+            upper: FloatArray = self._upper
+            f_yaw: FloatArray = self._f_yaw
+        else:
+            f, upper, f_yaw = self.qp_vectors(t, sigma0)
         if self._start_violation > START_TOLERANCE:
             return self._fail(
                 t,
@@ -245,25 +431,36 @@ class FlatnessMPC:
                 else MpcStatus.SOLVER_ERROR
             )
             return self._fail(t, sigma0, status, start, sol.iterations, sol.detail)
-        plan = self._assemble(t, sigma0, sol.x, -self._H_free_inv @ f_yaw)
+        plan = self._assemble(t, sigma0, sol.x, f_yaw)
         elapsed = time.perf_counter() - start
         return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, sol.iterations)
 
     def _assemble(
-        self, t: float, sigma0: FloatArray, free_xyz: FloatArray, free_yaw: FloatArray
+        self, t: float, sigma0: FloatArray, free_xyz: FloatArray, f_yaw: FloatArray
     ) -> Plan:
-        nv = self.n_free
-        free = np.empty((nv, 4))
-        free[:, :3] = free_xyz.reshape(3, nv).T
-        free[:, 3] = free_yaw
-        coeffs = self._taylor_sigma @ sigma0.T + self._taylor_free @ free
+        """The plan from the QP's x, y, z solution and the yaw optimum ``-H^-1 f_yaw``."""
+        if self.compiled:
+            coeffs = np.empty((self._T_sigma.shape[0], 4))
+            breaks = np.empty(self._span_ends.size)
+            _assemble_coeffs(sigma0, free_xyz, f_yaw, *self._assemble_args, t, coeffs, breaks)
+            return Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
+        else:
+            free = self._free
+            free[: free_xyz.size] = free_xyz
+            free[free_xyz.size :] = -self._H_free_inv @ f_yaw
+            coeffs = self._C_sigma @ sigma0.ravel() + self._C_free @ free
         return Plan(
-            t0=t,
-            horizon=self.horizon,
-            breaks=t + self._span_ends,
+            t0=t, horizon=self.horizon, breaks=t + self._span_ends,
             coeffs=coeffs.reshape(self._coef_shape),
-            control_points=np.vstack([self._E_inv @ sigma0.T, free]),
-        )
+        )  # fmt: skip
+
+    def control_points(self, sigma0: FloatArray, free_xyz: FloatArray) -> FloatArray:
+        """(n, 4) B-spline control points of the x, y, z plan (yaw column zero) — for checks."""
+        nv = self.n_free
+        P = np.zeros((self.basis.n, 4))
+        P[: self.n_fixed] = self._E_inv @ np.asarray(sigma0, dtype=float).T
+        P[self.n_fixed :, :3] = np.asarray(free_xyz).reshape(3, nv).T
+        return P
 
     def _fail(
         self, t: float, sigma0: FloatArray, status: MpcStatus, start: float, iters: int, detail: str

@@ -8,15 +8,47 @@ and yaw with zero derivatives.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
 from math import factorial
+from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from cadc._typing import FloatArray
 
 N_DERIV = 5  # value .. snap
+
+
+@numba.njit(cache=True, nogil=True)
+def plan_eval(breaks, coeffs, t, sig):
+    """Compiled :meth:`Plan.evaluate` into ``sig`` (4, 5): Horner per derivative, no allocation."""
+    S = coeffs.shape[0]
+    P = coeffs.shape[1] - 1
+    hold = t >= breaks[S]
+    if hold:
+        k = S - 1
+        tau = breaks[S] - breaks[S - 1]
+    else:
+        k = 0
+        while k < S - 1 and t >= breaks[k + 1]:
+            k += 1
+        tau = t - breaks[k]
+        if tau < 0.0:
+            tau = 0.0
+    for j in range(4):
+        for r in range(5):
+            acc = 0.0
+            if r <= P:
+                for i in range(P, r - 1, -1):
+                    fac = 1.0
+                    for q in range(i - r + 1, i + 1):
+                        fac *= q
+                    acc = acc * tau + coeffs[k, i, j] * fac
+            sig[j, r] = acc
+        if hold:
+            for r in range(1, 5):
+                sig[j, r] = 0.0
 
 
 @lru_cache(maxsize=16)
@@ -31,8 +63,7 @@ def _derivative_factors(degree: int) -> tuple[FloatArray, FloatArray]:
     return fac, expo
 
 
-@dataclass(frozen=True, slots=True)
-class Plan:
+class Plan(NamedTuple):
     """Flat-output plan from ``t0`` over ``horizon`` seconds.
 
     Attributes
@@ -41,14 +72,12 @@ class Plan:
     horizon : float — [s] T
     breaks : (s + 1,) ndarray — [s] absolute span boundaries, ``breaks[0] = t0``
     coeffs : (s, p + 1, 4) ndarray — Taylor coefficients per span, power, output (x, y, z, psi)
-    control_points : (n, 4) ndarray — the B-spline control points (eps units), or empty
     """
 
     t0: float
     horizon: float
     breaks: FloatArray
     coeffs: FloatArray
-    control_points: FloatArray
 
     @property
     def degree(self) -> int:
@@ -69,16 +98,21 @@ class Plan:
             horizon=float(horizon),
             breaks=np.array([t0, t0 + horizon], dtype=float),
             coeffs=coeffs,
-            control_points=np.zeros((0, 4)),
         )
 
     def evaluate(self, t: float) -> FloatArray:
-        """Flat outputs and derivatives at time ``t``.
+        """Flat outputs and derivatives at time ``t`` (compiled; see :meth:`evaluate_reference`).
 
         Returns
         -------
         (4, 5) ndarray — rows x, y, z [m], psi [rad]; columns d^0..d^4/dt^k
         """
+        out = np.empty((4, N_DERIV))
+        plan_eval(self.breaks, self.coeffs, float(t), out)
+        return out
+
+    def evaluate_reference(self, t: float) -> FloatArray:
+        """:meth:`evaluate` in plain numpy (the reference the compiled one is tested against)."""
         p = self.degree
         fac, expo = _derivative_factors(p)
         if t >= self.breaks[-1]:

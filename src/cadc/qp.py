@@ -9,10 +9,13 @@ CasADi's ``conic`` interface (extra ``cadc[bench]``).
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import importlib.util
-from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol
+import os
+import sys
+from collections.abc import Iterator
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 from scipy.sparse import csc_matrix
@@ -30,8 +33,7 @@ class QpStatus(enum.Enum):
     SOLVER_ERROR = "solver_error"
 
 
-@dataclass(frozen=True, slots=True)
-class QpSolution:
+class QpSolution(NamedTuple):
     x: FloatArray | None
     status: QpStatus
     iterations: int = 0
@@ -65,22 +67,23 @@ class DaqpBackend:
         self._primal_tol = primal_tol
 
     def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
-        if not self._ready:
-            flag, _ = self._model.setup(self._H, f, self._A, upper, lower)
-            self._model.settings = {"primal_tol": self._primal_tol}
+        model = self._model
+        if self._ready:
+            model.update(f=f, bupper=upper)  # H, A and the lower bounds never change
+        else:
+            flag, _ = model.setup(self._H, f, self._A, upper, lower)
+            model.settings = {"primal_tol": self._primal_tol}
             self._ready = flag >= 0
             if not self._ready:
                 return QpSolution(None, QpStatus.SOLVER_ERROR, 0, f"daqp setup flag {flag}")
-        else:
-            self._model.update(f=f, bupper=upper, blower=lower)
-        x, _, flag, info = self._model.solve()
+        x, _, flag, info = model.solve()
+        if flag == 1 or flag == 2:  # optimal, soft optimal
+            return QpSolution(x, QpStatus.OPTIMAL, info["iterations"])
+        # a failed solve leaves a stale active set: start the next one from scratch
+        self._ready = False
+        self._model = type(model)()
         status = self._FLAGS.get(flag, QpStatus.SOLVER_ERROR)
-        if status is not QpStatus.OPTIMAL:
-            # a failed solve leaves a stale active set: start the next one from scratch
-            self._ready = False
-            self._model = type(self._model)()
-            return QpSolution(None, status, int(info["iterations"]), f"daqp exitflag {flag}")
-        return QpSolution(np.asarray(x), status, int(info["iterations"]))
+        return QpSolution(None, status, int(info["iterations"]), f"daqp exitflag {flag}")
 
 
 class QpsolversBackend:
@@ -94,6 +97,7 @@ class QpsolversBackend:
             "max_iter": 200000,
             "polishing": True,
             "raise_error": False,
+            "verbose": False,
         },
         "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
         "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
@@ -138,12 +142,29 @@ class QpsolversBackend:
         if self.name in self._SPARSE:
             H, G = csc_matrix(H), csc_matrix(G)
         try:
-            x = self._qps.solve_qp(H, f, G, h, solver=self.name, **self._OPTIONS.get(self.name, {}))
+            with _quiet_stdout():  # some solvers print from C even when asked not to
+                x = self._qps.solve_qp(
+                    H, f, G, h, solver=self.name, **self._OPTIONS.get(self.name, {})
+                )
         except Exception as exc:  # a third-party solver may raise anything
             return QpSolution(None, QpStatus.SOLVER_ERROR, 0, f"{self.name}: {exc}")
         if x is None or not np.all(np.isfinite(x)):
             return QpSolution(None, QpStatus.INFEASIBLE, 0, f"{self.name} found no solution")
         return QpSolution(np.asarray(x, dtype=float), QpStatus.OPTIMAL)
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence a C library's banner on file descriptor 1 (qpOASES prints one when built)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 class QpoasesBackend:
@@ -158,14 +179,20 @@ class QpoasesBackend:
 
         self._H = casadi.DM(H)
         self._A = casadi.DM(A)
-        self._solver = casadi.conic(
-            "mpc_qp",
-            "qpoases",
-            {"h": self._H.sparsity(), "a": self._A.sparsity()},
-            {"printLevel": "none", "error_on_fail": False},
-        )
+        self._quiet_first = True
+        with _quiet_stdout():
+            self._solver = casadi.conic(
+                "mpc_qp",
+                "qpoases",
+                {"h": self._H.sparsity(), "a": self._A.sparsity()},
+                {"printLevel": "none", "error_on_fail": False},
+            )
 
     def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
+        if self._quiet_first:  # the first call prints qpOASES' licence banner
+            self._quiet_first = False
+            with _quiet_stdout():
+                return self.solve(f, upper, lower)
         out = self._solver(
             h=self._H,
             g=f,

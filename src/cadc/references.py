@@ -137,7 +137,20 @@ class StepReference(_ReferenceBase):
             Rows ``[x, y, z, psi]`` [m, m, m, rad].
         """
         t = _as_times(ts)
-        return np.where((t < self.at)[:, None], self._start, self._target)
+        out = np.empty((t.size, 4))
+        out[:] = self._target
+        before = t < self.at
+        if before.any():
+            out[before] = self._start
+        return out
+
+    def table(self) -> tuple[FloatArray, FloatArray]:
+        """Exact piecewise-linear form ``(times (2,), values (2, 4))``: a jump at ``at``.
+
+        Read as: ``values[0]`` before ``times[0]``, ``values[-1]`` from ``times[-1]`` on, linear
+        in between (see :func:`interpolate_table`).
+        """
+        return np.array([self.at, self.at]), np.vstack([self._start, self._target])
 
 
 class WaypointsReference(_ReferenceBase):
@@ -199,6 +212,13 @@ class WaypointsReference(_ReferenceBase):
         out[:, 3] = math.radians(self.yaw_deg)
         return out
 
+    def table(self) -> tuple[FloatArray, FloatArray]:
+        """Exact piecewise-linear form ``(times (k,), values (k, 4))`` of the waypoints."""
+        values = np.empty((self._t.size, 4))
+        values[:, :3] = self._p
+        values[:, 3] = math.radians(self.yaw_deg)
+        return self._t.copy(), values
+
 
 class CircleReference(_ReferenceBase):
     """A horizontal circle: ``x = cx + r cos(w t)``, ``y = cy + r sin(w t)``, ``z = cz``.
@@ -243,3 +263,20 @@ Reference: TypeAlias = Annotated[
 """Any reference; the TOML key ``kind`` ("step" | "waypoints" | "circle") picks the class."""
 
 REFERENCE_KINDS = ("step", "waypoints", "circle")
+
+
+def interpolate_table(times: FloatArray, values: FloatArray, ts: FloatArray) -> FloatArray:
+    """Evaluate a piecewise-linear table at ``ts`` (the reading :meth:`StepReference.table` and
+    :meth:`WaypointsReference.table` use): hold before the first and from the last time on."""
+    ts = _as_times(ts)
+    out = np.empty((ts.size, values.shape[1]))
+    for i, t in enumerate(ts):
+        if t < times[0]:
+            out[i] = values[0]
+        elif t >= times[-1]:
+            out[i] = values[-1]
+        else:
+            k = int(np.searchsorted(times, t, side="right") - 1)
+            w = (t - times[k]) / (times[k + 1] - times[k])
+            out[i] = (1.0 - w) * values[k] + w * values[k + 1]
+    return out

@@ -37,7 +37,17 @@ class MpcSettings(FrozenModel):
     constraint_form: Literal["continuous", "samples"] = "continuous"
     samples: int = Field(40, ge=2, le=1000, description="sample points (constraint_form=samples)")
     hull_refinement: int = Field(
-        4, ge=0, le=32, description="knots inserted per span to tighten the convex hull"
+        4,
+        ge=0,
+        le=64,
+        description="knots inserted per span to tighten the convex hull, in the spans that "
+        "overlap the first replan_interval (the part of each plan that is flown)",
+    )
+    hull_refinement_tail: int | None = Field(
+        None,
+        ge=0,
+        le=64,
+        description="knots inserted per span in the later spans (default: hull_refinement)",
     )
     vertical_accel_margin: PositiveFloat = Field(
         0.5, description="[m/s^2] epsilon in z'' <= g - epsilon (thrust floor m epsilon)"

@@ -18,6 +18,7 @@ from cadc._typing import FloatArray
 from cadc.control import CompositeController, InnerController, IntegralHinfController
 from cadc.mpc import FlatnessMPC
 from cadc.params import QuadrotorParams
+from cadc.plan import plan_eval
 from cadc.scenario import Scenario
 from cadc.sim.result import SimStatus, StepLog
 
@@ -39,37 +40,6 @@ def pack_params(p: QuadrotorParams) -> FloatArray:
     out[_MIX : _MIX + 16] = p.mixing.ravel()
     out[_MIXINV : _MIXINV + 16] = p.mixing_inverse.ravel()
     return out
-
-
-@_jit
-def plan_eval(breaks, coeffs, t, sig):
-    """Flat outputs and 4 derivatives (4, 5) of a plan at t (see cadc.plan.Plan.evaluate)."""
-    S = coeffs.shape[0]
-    P = coeffs.shape[1] - 1
-    hold = t >= breaks[S]
-    if hold:
-        k = S - 1
-        tau = breaks[S] - breaks[S - 1]
-    else:
-        k = 0
-        while k < S - 1 and t >= breaks[k + 1]:
-            k += 1
-        tau = t - breaks[k]
-        if tau < 0.0:
-            tau = 0.0
-    for j in range(4):
-        for r in range(5):
-            acc = 0.0
-            if r <= P:
-                for i in range(P, r - 1, -1):
-                    fac = 1.0
-                    for q in range(i - r + 1, i + 1):
-                        fac *= q
-                    acc = acc * tau + coeffs[k, i, j] * fac
-            sig[j, r] = acc
-        if hold:
-            for r in range(1, 5):
-                sig[j, r] = 0.0
 
 
 @_jit

@@ -1,0 +1,40 @@
+"""paper-square: CHADC (paper gains) against integral H-infinity baselines of growing gain budget.
+
+The baseline is synthesised (SPEC §4.8) at its smallest gamma with the largest gain entry bounded
+by ``max_gain``; cadc's default bound is CHADC's own largest entry (154, the paper's K). This
+shows how the comparison depends on that budget.
+"""
+
+import numpy as np
+
+from _common import dump, header
+from cadc.scenario import load_scenario
+from cadc.sim import simulate
+from cadc.synthesis import save_gains, synthesize_integral_hinf
+
+if __name__ == "__main__":
+    import tempfile
+    from pathlib import Path
+
+    header("paper-square: tracking RMSE against the baseline's gain budget")
+    sc = load_scenario("paper-square")
+    chadc = simulate(sc).metrics
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for budget in (60.0, 100.0, 154.0, 250.0, 600.0):
+            g = synthesize_integral_hinf(sc.vehicle, max_gain=budget, radius=12.0)
+            path = Path(tmp) / f"b{budget:g}.toml"
+            save_gains(path, g)
+            inner = sc.inner.model_copy(update={"controller": "hinf-integral", "gains": str(path)})
+            m = simulate(sc.model_copy(update={"inner": inner})).metrics
+            rows.append(
+                {
+                    "max_gain_bound": budget,
+                    "max_gain": float(np.abs(g.K).max()),
+                    "gamma": g.gamma,
+                    "tracking_rmse_m": m["tracking_rmse_m"],
+                    "position_rmse_m": m["position_rmse_m"],
+                    "chadc_over_baseline": chadc["tracking_rmse_m"] / m["tracking_rmse_m"],
+                }
+            )
+    dump({"chadc_tracking_rmse_m": chadc["tracking_rmse_m"], "baselines": rows})

@@ -1,0 +1,1 @@
+"""Benchmarks against peer controllers (optional extra: ``pip install 'cadc[bench]'``)."""

@@ -1,0 +1,295 @@
+"""The benchmarks of ``cadc bench`` and ``benchmarks/`` (timings live here, never in tests).
+
+Every figure is a median (and a 99th percentile) over many repetitions, measured side by side in
+one process; the machine is reported with the numbers. Optional peers (qpOASES through CasADi,
+OSQP, proxsuite and the other qpsolvers backends, the CasADi/IPOPT nonlinear MPC) are skipped
+with a note when their package is missing (``pip install 'cadc[bench]'``).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from cadc._typing import FloatArray
+from cadc.errors import SolverUnavailableError
+from cadc.mpc import FlatnessMPC, MpcStatus
+from cadc.qp import available_backends
+from cadc.scenario import Scenario, load_scenario
+from cadc.settings import MpcSettings
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model and core count (and the Python and numpy versions)."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count() or 1,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
+
+
+def _stats(samples_s: list[float] | FloatArray) -> dict[str, float]:
+    us = np.asarray(samples_s) * 1e6
+    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "n": int(us.size)}
+
+
+def replan_sequence(settings: MpcSettings, scenario: Scenario) -> list[tuple[float, FloatArray]]:
+    """The re-plan instants and initial conditions of the scenario's receding horizon.
+
+    The MPC is run on its own plan (``initial_condition = "plan"``) from the initial state; the
+    benchmark replays these re-plans, so consecutive solves differ as they do in flight.
+    """
+    mpc = FlatnessMPC(settings, scenario.vehicle, scenario.reference)
+    x0 = scenario.initial_state()
+    out = []
+    n = round(scenario.duration / settings.replan_interval)
+    for k in range(n):
+        t = k * settings.replan_interval
+        sigma0 = mpc.initial_condition(t, x0, scenario.vehicle.hover_thrust)
+        out.append((t, sigma0.copy()))
+        mpc.step(t, x0, scenario.vehicle.hover_thrust)
+    return out
+
+
+def bench_replan(
+    scenario: Scenario,
+    solver: str = "daqp",
+    repeats: int = 200,
+    settings: MpcSettings | None = None,
+) -> tuple[dict[str, float], list[Any]]:
+    """One re-plan = previous plan at t (initial condition) + vector update + solve + plan.
+
+    Returns the timing statistics [us] and the plans of the first pass (to compare backends).
+    """
+    settings = settings or scenario.mpc
+    seq = replan_sequence(settings, scenario)
+    mpc = FlatnessMPC(settings, scenario.vehicle, scenario.reference, solver=solver)
+    mpc.step(0.0, scenario.initial_state(), scenario.vehicle.hover_thrust)  # setup, warm
+    c = mpc.n_fixed
+    times: list[float] = []
+    plans: list[Any] = []
+    clock = time.perf_counter
+    for rep in range(repeats):
+        for t, sigma0 in seq:
+            start = clock()
+            assert mpc.plan is not None
+            mpc.plan.evaluate(t)[:, :c]  # the initial condition from the previous plan
+            res = mpc.solve(t, sigma0)
+            mpc.plan = res.plan
+            times.append(clock() - start)
+            if rep == 0:
+                plans.append(res.plan if res.status is MpcStatus.OPTIMAL else None)
+    return _stats(times), plans
+
+
+def _plan_difference(a: list[Any], b: list[Any], horizon: float) -> float:
+    worst = 0.0
+    for pa, pb in zip(a, b, strict=True):
+        if pa is None or pb is None:
+            return float("inf")
+        for t in np.linspace(pa.t0, pa.t0 + horizon, 61):
+            worst = max(worst, float(np.abs(pa.evaluate(t)[:3, 0] - pb.evaluate(t)[:3, 0]).max()))
+    return worst
+
+
+def bench_backends(
+    scenario: Scenario, repeats: int, settings: MpcSettings | None = None
+) -> tuple[dict[str, dict[str, float]], dict[str, str]]:
+    """Every available backend on the same QP sequence; plans checked against DAQP's."""
+    out: dict[str, dict[str, float]] = {}
+    notes: dict[str, str] = {}
+    ref_stats, ref_plans = bench_replan(scenario, "daqp", repeats, settings)
+    out["daqp"] = {**ref_stats, "max_plan_difference_m": 0.0}
+    for name in available_backends():
+        if name == "daqp":
+            continue
+        try:
+            reps = repeats if name in ("qpoases", "proxqp", "quadprog") else max(repeats // 10, 3)
+            stats, plans = bench_replan(scenario, name, reps, settings)
+        except SolverUnavailableError as exc:
+            notes[name] = str(exc)
+            continue
+        diff = _plan_difference(ref_plans, plans, scenario.mpc.horizon)
+        out[name] = {**stats, "max_plan_difference_m": diff}
+    for missing in ("qpoases", "osqp", "proxqp"):
+        if missing not in out and missing not in notes:
+            notes[missing] = "not installed: pip install 'cadc[bench]'"
+    return out, notes
+
+
+def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
+    """One inner-loop step (plan evaluation, flatness maps, observer, control law, actuator chain,
+    RK4 of the rigid body, logging) in the compiled kernel, and in the Python blocks."""
+    from cadc.models.rigid_body import from_flat_state
+    from cadc.sim import kernel
+    from cadc.sim.result import StepLog
+    from cadc.sim.simulator import _reference_at, build_inner_controller, build_plant
+
+    sc = load_scenario("paper-square")
+    params = sc.vehicle
+    mpc = FlatnessMPC(sc.mpc, params, sc.reference)
+    x0 = sc.initial_state()
+    plan = mpc.step(0.0, x0, params.hover_thrust).plan
+    inner = build_inner_controller(sc.inner, params, sc.dt)
+    inner.reset(x0, _reference_at(plan, 0.0, params)[0])
+    kernel.warm_up()
+    n = blocks * steps
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    force[:, :] = (1.0, 1.0, 1.0)
+    log = StepLog.empty(n)
+    cp = pp = kernel.pack_params(params)
+    from cadc.control import CompositeController
+
+    assert isinstance(inner, CompositeController)
+    obs = inner.observer
+    s = from_flat_state(x0)
+    per_step: list[float] = []
+    thrust = params.hover_thrust
+    for b in range(blocks + 1):
+        k0 = (b % blocks) * steps
+        xi = obs.xi.copy()
+        s_run = s.copy()
+        start = time.perf_counter()
+        kernel.run_segment(
+            k0, k0 + steps, sc.dt, True, s_run, kernel.CTRL_CHADC, cp, pp,
+            inner.K, obs.L, obs.Phi, obs.Gamma, xi, np.zeros(4),
+            plan.breaks, plan.coeffs, 0, force, torque,
+            log.x, log.x_ref, log.u_cmd, log.u_applied, log.d_true, log.d_hat, log.ref_accel,
+            log.flags, 1e9, 10.0, thrust,
+        )  # fmt: skip
+        if b:
+            per_step.append((time.perf_counter() - start) / steps)
+    compiled = _stats(per_step)
+    # the Python reference blocks, same work per step
+    plant = build_plant(sc)
+    py: list[float] = []
+    x = plant.x
+    for k in range(min(2000, n)):
+        start = time.perf_counter()
+        t = k * sc.dt
+        x_ref, u_ref, _, _ = _reference_at(plan, t, params)
+        out = inner.step(x, x_ref, u_ref)
+        x = plant.step(out.rotor_sq_applied, force[k], torque[k], sc.dt)
+        py.append(time.perf_counter() - start)
+    return {**compiled, "python": _stats(py)}
+
+
+def bench_closed_loop(name: str = "paper-square", repeats: int = 3) -> dict[str, Any]:
+    """Real-time factor of a whole closed-loop run (compiled engine), median of ``repeats``."""
+    from cadc.sim import simulate
+
+    sc = load_scenario(name)
+    simulate(sc)  # warm: compile or load the kernel, synthesise nothing twice
+    walls, rtf = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        r = simulate(sc)
+        walls.append(time.perf_counter() - start)
+        rtf.append(r.metrics["realtime_factor"])
+    return {
+        "scenario": name,
+        "duration_s": sc.duration,
+        "realtime_factor": float(np.median(rtf)),
+        "realtime_factor_including_setup": float(sc.duration / np.median(walls)),
+    }
+
+
+def bench_scaling(
+    control_points: tuple[int, ...] = (10, 20, 40), repeats: int = 100
+) -> list[dict[str, Any]]:
+    """Re-plan time against the number of control points per output (paper's degree 7,
+    uniform interior knots, continuity 2, convex-hull constraints with 4 knots per span)."""
+    base = load_scenario("paper-step20")
+    out = []
+    for n in control_points:
+        k = n - base.mpc.degree - 1
+        knots = tuple(float(v) for v in np.linspace(0.0, 1.0, k + 2)[1:-1])
+        settings = base.mpc.model_copy(update={"interior_knots": knots, "hull_refinement": 4})
+        settings = MpcSettings(**settings.model_dump())
+        mpc = FlatnessMPC(settings, base.vehicle, base.reference)
+        stats, _ = bench_replan(base, "daqp", repeats, settings)
+        out.append(
+            {
+                "control_points": n,
+                "variables": int(mpc.A.shape[1]),
+                "constraint_rows": int(mpc.A.shape[0]),
+                "median_us": stats["median"],
+                "p99_us": stats["p99"],
+            }
+        )
+    return out
+
+
+def bench_nmpc(quick: bool = False) -> dict[str, Any]:
+    """The CasADi/IPOPT multiple-shooting NMPC on paper-step20, and cadc's closed loop on it."""
+    from cadc.bench.nmpc import run_receding_horizon
+    from cadc.sim import simulate
+
+    sc = load_scenario("paper-step20")
+    duration = 3.0 if quick else sc.duration
+    run = run_receding_horizon(
+        sc.vehicle, sc.reference, duration=duration, replan_interval=sc.mpc.replan_interval,
+        horizon=sc.mpc.horizon, intervals=30,
+    )  # fmt: skip
+    ours = simulate(sc.model_copy(update={"duration": duration})).metrics
+    return {
+        **_stats(run.solve_times_s),
+        "failures": run.failures,
+        "position_rmse_m": run.position_rmse_m,
+        "final_position_error_m": run.final_position_error_m,
+        "max_pitch_deg": run.max_pitch_deg,
+        "duration_s": duration,
+        "cadc_position_rmse_m": ours["position_rmse_m"],
+        "cadc_final_position_error_m": ours["final_position_error_m"],
+        "cadc_mpc_solve_time_us": ours["mpc"]["solve_time_us"],
+    }
+
+
+def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Every benchmark; the dictionary ``cadc bench --json`` writes."""
+    say = progress or (lambda _msg: None)
+    repeats = 20 if quick else 300
+    result: dict[str, Any] = {"machine": machine_info(), "quick": quick, "notes": {}}
+    say("MPC re-plan, paper configuration, all backends")
+    paper = load_scenario("paper-step20")
+    result["mpc_replan_us"], notes = bench_backends(paper, repeats)
+    result["notes"].update(notes)
+    say("MPC re-plan, cadc's default configuration")
+    result["mpc_replan_default_us"], _ = bench_backends(load_scenario("smooth-step20"), repeats)
+    say("inner-loop step")
+    result["inner_step_us"] = bench_inner_step(blocks=30 if quick else 300)
+    say("closed loop, paper-square")
+    cl = bench_closed_loop(repeats=1 if quick else 3)
+    result["closed_loop_realtime_factor"] = cl["realtime_factor"]
+    result["closed_loop"] = cl
+    say("scaling")
+    result["scaling"] = bench_scaling(repeats=10 if quick else 100)
+    say("nonlinear MPC peer (CasADi + IPOPT)")
+    try:
+        result["nmpc_ipopt_replan_us"] = bench_nmpc(quick)
+    except SolverUnavailableError as exc:
+        result["notes"]["nmpc_ipopt"] = str(exc)
+    d = result["mpc_replan_us"]["daqp"]["median"]
+    ratios: dict[str, float] = {}
+    if "qpoases" in result["mpc_replan_us"]:
+        ratios["qpoases_over_daqp"] = result["mpc_replan_us"]["qpoases"]["median"] / d
+    if "nmpc_ipopt_replan_us" in result:
+        ratios["nmpc_ipopt_over_daqp"] = result["nmpc_ipopt_replan_us"]["median"] / d
+    result["ratios"] = ratios
+    return result

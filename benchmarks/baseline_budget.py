@@ -10,7 +10,7 @@ import numpy as np
 from _common import dump, header
 from cadc.scenario import load_scenario
 from cadc.sim import simulate
-from cadc.synthesis import save_gains, synthesize_integral_hinf
+from cadc.synthesis import save_gains, synthesize_chadc, synthesize_integral_hinf
 
 if __name__ == "__main__":
     import tempfile
@@ -37,4 +37,21 @@ if __name__ == "__main__":
                     "chadc_over_baseline": chadc["tracking_rmse_m"] / m["tracking_rmse_m"],
                 }
             )
-    dump({"chadc_tracking_rmse_m": chadc["tracking_rmse_m"], "baselines": rows})
+        # for contrast: CHADC with synthesised gains (Theorem 5.1, gamma 0.2) instead of the paper's
+        g = synthesize_chadc(sc.vehicle, gamma=0.2)
+        path = Path(tmp) / "chadc.toml"
+        save_gains(path, g)
+        inner = sc.inner.model_copy(update={"gains": str(path)})
+        synth = simulate(sc.model_copy(update={"inner": inner})).metrics
+    dump(
+        {
+            "chadc_tracking_rmse_m": chadc["tracking_rmse_m"],
+            "baselines": rows,
+            "chadc_synthesized_gamma_0.2": {
+                "max_gain": float(np.abs(g.K).max()),
+                "observer_eigenvalues": sorted(float(v) for v in -g.observer_poles.real),
+                "tracking_rmse_m": synth["tracking_rmse_m"],
+                "position_rmse_m": synth["position_rmse_m"],
+            },
+        }
+    )

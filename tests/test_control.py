@@ -85,15 +85,20 @@ def _settling_time(outputs, tol):
     return 0.0 if above.size == 0 else (above[-1] + 1) * DT
 
 
-def test_integral_baseline_also_reaches_zero_error_but_more_slowly():
-    gains = synthesize_integral_hinf(P)
-    base = _run_baseline(40.0, gains)
+def test_integral_baseline_also_reaches_zero_steady_state_error():
+    """Both reach zero error. How fast depends on the baseline's gain budget (measured here:
+    1 cm settling CHADC 3.98 s; the baseline with CHADC's largest gain 154, as the simulator
+    flies it, 3.28 s; with a region of radius 5 (max |K| 62) 4.32 s) — see the closing note."""
+    equal_budget = synthesize_integral_hinf(P, max_gain=154.0, radius=12.0)
+    small_region = synthesize_integral_hinf(P)
     chadc, _ = _run_chadc(40.0)
     chadc = chadc[:, [0, 1, 2, 8]]
-    assert np.abs(base[-1]).max() < 1e-3
-    t_base = _settling_time(base, 1e-2)
-    t_chadc = _settling_time(chadc, 1e-2)
-    assert t_chadc < t_base
+    for gains in (equal_budget, small_region):
+        base = _run_baseline(40.0, gains)
+        assert np.abs(base[-1]).max() < 1e-3
+        assert np.abs(base[round(2.0 / DT)]).max() > 1e-3  # it does take time
+    assert _settling_time(chadc, 1e-2) < _settling_time(_run_baseline(40.0, small_region), 1e-2)
+    assert np.abs(equal_budget.K).max() <= 154.0
 
 
 def test_bad_measurement_is_rejected_not_raised():

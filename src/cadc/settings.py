@@ -108,6 +108,11 @@ class InnerSettings(FrozenModel):
     integral_weight: PositiveFloat = Field(
         0.3, description="w on the error integrals in z of the baseline (SPEC §4.8)"
     )
+    baseline_max_gain: PositiveFloat | None = Field(
+        None,
+        description="hinf-integral only: bound on the largest gain entry of the synthesised "
+        "baseline; default: the largest entry of the CHADC gains of the same gains setting",
+    )
     observer_enabled: bool = Field(
         True, description="CHADC only: False turns the disturbance observer off (ablation)"
     )

@@ -80,16 +80,15 @@ def bench_replan(
     seq = replan_sequence(settings, scenario)
     mpc = FlatnessMPC(settings, scenario.vehicle, scenario.reference, solver=solver)
     mpc.step(0.0, scenario.initial_state(), scenario.vehicle.hover_thrust)  # setup, warm
-    c = mpc.n_fixed
+    x0, thrust = scenario.initial_state(), scenario.vehicle.hover_thrust
     times: list[float] = []
     plans: list[Any] = []
     clock = time.perf_counter
     for rep in range(repeats):
         for t, sigma0 in seq:
             start = clock()
-            assert mpc.plan is not None
-            mpc.plan.evaluate(t)[:, :c]  # the initial condition from the previous plan
-            res = mpc.solve(t, sigma0)
+            mpc.initial_condition(t, x0, thrust)  # from the previous plan (timed, then replaced
+            res = mpc.solve(t, sigma0)  # by the recorded one so every backend sees one sequence)
             mpc.plan = res.plan
             times.append(clock() - start)
             if rep == 0:

@@ -65,9 +65,9 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
     and ``"synthesize"`` synthesise it (SPEC §4.8) at the smallest gamma the bounded real lemma
     reaches with its largest gain entry no larger than that of the CHADC gains the same
     ``gains`` setting gives (the paper's 154, or the synthesised CHADC's): both inner loops
-    fly with the same gain budget.
+    fly with the same gain budget. ``inner.baseline_max_gain`` sets another budget.
     """
-    if inner.gains == "paper" or (inner.gains == "synthesize" and inner.controller == "chadc"):
+    if inner.gains in ("paper", "synthesize"):
         chadc = (
             paper_gains(params)
             if inner.gains == "paper"
@@ -75,18 +75,11 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
         )
         if inner.controller == "chadc":
             return chadc
+        budget = inner.baseline_max_gain
         return synthesize_integral_hinf(
             params,
             integral_weight=inner.integral_weight,
-            max_gain=float(np.max(np.abs(chadc.K))),
-            radius=12.0,
-        )
-    if inner.gains == "synthesize":
-        chadc = synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
-        return synthesize_integral_hinf(
-            params,
-            integral_weight=inner.integral_weight,
-            max_gain=float(np.max(np.abs(chadc.K))),
+            max_gain=float(np.max(np.abs(chadc.K))) if budget is None else budget,
             radius=12.0,
         )
     gains = load_gains(inner.gains)

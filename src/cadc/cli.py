@@ -32,7 +32,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 err = Console(stderr=True)
-out = Console()
+# wide enough for the result tables when the output goes to a file or a pipe
+out = Console(width=None if sys.stdout.isatty() else 160)
 
 
 class Controller(StrEnum):

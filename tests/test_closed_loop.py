@@ -101,3 +101,41 @@ def test_model_mismatch_is_lumped_into_d():
     assert r.d_true[-1, 2] == pytest.approx(g * (0.55 / 0.5 - 1), rel=1e-3)
     assert r.d_hat[-1, 2] == pytest.approx(r.d_true[-1, 2], rel=5e-3)
     assert abs(r.x[-1, 2]) < 1e-3  # and the observer cancels it: no altitude error
+
+
+def test_several_scenarios_and_controllers_in_one_process():
+    """Caches keyed on equal-valued parameters (a regression: numpy arrays in ==)."""
+    for name in ("paper-square", "smooth-step20"):
+        sc = load_scenario(name)
+        short = Scenario.model_validate({**sc.model_dump(), "duration": 1.0})
+        for controller in ("chadc", "hinf-integral"):
+            assert simulate(short, controller=controller).ok
+
+
+def test_metrics_json_is_strict_even_for_a_diverged_run(tmp_path):
+    import json
+
+    sc = load_scenario("paper-square")
+    raw = sc.model_dump()
+    raw["duration"] = 8.0
+    raw["plant"]["max_rotor_speed"] = 300.0
+    r = simulate(Scenario.model_validate(raw))
+    assert r.status is SimStatus.DIVERGED
+    path = tmp_path / "metrics.json"
+    r.write_metrics(path)
+
+    def reject(token):
+        raise AssertionError(f"non-standard JSON constant {token}")
+
+    m = json.loads(path.read_text(), parse_constant=reject)
+    assert m["realtime_factor"] == pytest.approx(m["simulated_s"] / m["wall_time_s"], rel=1e-6)
+    assert m["simulated_s"] < 8.0
+
+
+def test_a_vehicle_too_heavy_for_the_constraints_is_rejected():
+    from cadc import ConfigError
+
+    raw = load_scenario("smooth-step20").model_dump()
+    raw["vehicle"]["mass"] = 2.0
+    with pytest.raises(ConfigError, match="cannot hold hover"):
+        Scenario(**raw)

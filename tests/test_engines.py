@@ -24,8 +24,16 @@ def _short(name, seconds, **changes):
         (_short("paper-step20", 2.0), "chadc"),
         (_short("paper-square", 2.0, plant__model="nominal", plant__mass=0.55), "chadc"),
         (_short("paper-square", 2.0, inner__observer_enabled=False), "chadc"),
+        (_short("paper-step20", 1.5, plant__max_rotor_speed=1000.0), "hinf-integral"),
     ],
-    ids=["square-chadc", "square-hinf", "step20", "nominal-plant-mismatch", "no-observer"],
+    ids=[
+        "square-chadc",
+        "square-hinf",
+        "step20",
+        "nominal-plant-mismatch",
+        "no-observer",
+        "weaker-plant-rotors",
+    ],
 )
 def test_engines_agree(scenario, controller):
     a = simulate(scenario, controller=controller, engine="python")

@@ -205,3 +205,21 @@ def test_reference_tables_match_evaluate_many():
         ref = load_scenario(name).reference
         ts = np.linspace(-1.0, 50.0, 997)
         assert np.allclose(interpolate_table(*ref.table(), ts), ref.evaluate_many(ts))
+
+
+def test_non_finite_initial_condition_is_a_status_and_keeps_the_plan():
+    sc = load_scenario("paper-step20")
+    mpc = FlatnessMPC(sc.mpc, P, sc.reference)
+    good = mpc.step(0.0, np.zeros(12), P.hover_thrust)
+    bad_state = np.zeros(12)
+    bad_state[0] = np.nan
+    mpc_m = FlatnessMPC(
+        sc.mpc.model_copy(update={"initial_condition": "measured"}), P, sc.reference
+    )
+    mpc_m.plan = good.plan
+    res = mpc_m.step(1.0, bad_state, P.hover_thrust)
+    assert res.status is MpcStatus.INVALID_INPUT and res.plan is good.plan
+    sigma0 = np.full((4, 3), np.inf)
+    fresh = FlatnessMPC(sc.mpc, P, sc.reference).solve(0.0, sigma0)
+    assert fresh.status is MpcStatus.INVALID_INPUT
+    assert np.all(np.isfinite(fresh.plan.coeffs))  # the hold plan is finite

@@ -40,3 +40,10 @@ def test_frozen():
     p = QuadrotorParams()
     with pytest.raises(Exception):  # noqa: B017 - pydantic raises its own ValidationError
         p.mass = 2.0  # type: ignore[misc]
+
+
+def test_equal_parameters_compare_and_hash_by_value():
+    a, b = QuadrotorParams(), QuadrotorParams()
+    _ = a.J, a.mixing, b.J  # cached derived arrays must not take part in ==
+    assert a == b and hash(a) == hash(b)
+    assert a != QuadrotorParams(mass=0.6)

@@ -32,6 +32,20 @@ class FrozenModel(BaseModel):
     # validate nested tables directly, so their errors keep full key paths (mpc.horizon).
     __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]
 
+    # Equality and hashing by the validated field values only: cached derived arrays
+    # (QuadrotorParams.J, .mixing) live in __dict__ and must not take part (numpy arrays
+    # have no truth value), and the synthesis caches key on these objects.
+    def _value_key(self) -> tuple[type, str]:
+        return (type(self), self.model_dump_json())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, FrozenModel):
+            return NotImplemented
+        return self._value_key() == other._value_key()
+
+    def __hash__(self) -> int:
+        return hash(self._value_key())
+
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str = "") -> FrozenModel:
         """Build from a raw mapping (a TOML table); errors name keys as ``where.key``."""

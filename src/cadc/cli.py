@@ -6,7 +6,7 @@ that went wrong at run time (diverged, non-finite state) exits 1 after writing w
 
 from __future__ import annotations
 
-import json
+import os
 import shutil
 import sys
 import tempfile
@@ -103,15 +103,17 @@ def _staging(target: Path) -> Iterator[Path]:
     """Write into a fresh folder beside ``target`` and move it into place only when done."""
     target = target.resolve()
     target.parent.mkdir(parents=True, exist_ok=True)
+    if target.exists() and not target.is_dir():
+        raise CadcError(f"--out {target}: exists and is not a folder")
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=target.parent))
     try:
         yield tmp
+        clash = [p.name for p in tmp.iterdir() if (target / p.name).is_dir()]
+        if clash:  # checked before anything moves, so the folder is never left half-written
+            raise CadcError(f"--out {target}: {', '.join(clash)} is a folder there; remove it")
         target.mkdir(exist_ok=True)
         for item in tmp.iterdir():
-            dest = target / item.name
-            if dest.exists():
-                dest.unlink()
-            shutil.move(str(item), dest)
+            os.replace(item, target / item.name)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -223,7 +225,9 @@ def reproduce(
             plots.save(plots.plot_attitude(res["smooth-step25"], "pitch"), stage / "fig13.png")
             doc = summary(res)
             doc["wall_time_s"] = time.perf_counter() - start
-            (stage / "summary.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+            from cadc.sim.result import to_json
+
+            (stage / "summary.json").write_text(to_json(doc) + "\n", encoding="utf-8")
     _print_summary(res)
     out.print(f"wrote fig03..fig13 and summary.json to {out_dir} in {doc['wall_time_s']:.1f} s")
     bad = [k for k, r in res.items() if not r.ok]
@@ -293,6 +297,7 @@ def bench(
 ) -> None:
     """Benchmarks: MPC re-plan per QP backend, the NMPC peer, inner step, closed loop, scaling."""
     from cadc.bench.suite import run_all
+    from cadc.sim.result import to_json
 
     with _errors():
         res = run_all(quick=quick, progress=lambda msg: err.print(f"[dim]bench:[/] {msg}"))
@@ -300,7 +305,7 @@ def bench(
     if json_file is not None:
         with _errors():
             json_file.parent.mkdir(parents=True, exist_ok=True)
-            json_file.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+            json_file.write_text(to_json(res) + "\n", encoding="utf-8")
         out.print(f"wrote {json_file}")
 
 

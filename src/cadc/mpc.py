@@ -27,11 +27,12 @@ import numpy as np
 
 from cadc._typing import FloatArray
 from cadc.bspline import BSplineBasis
+from cadc.errors import ConfigError
 from cadc.flatness import measured_flat_state
 from cadc.params import QuadrotorParams
 from cadc.plan import Plan
 from cadc.qp import INFINITY, QpBackend, QpStatus, make_backend
-from cadc.settings import MpcSettings
+from cadc.settings import MpcSettings, hover_feasibility_problem
 
 #: [m/s^2] the QP's bounds are tightened by this much so that a solver tolerance never
 #: turns into a constraint violation of the plan.
@@ -50,6 +51,7 @@ class ReferenceLike(Protocol):
 class MpcStatus(enum.Enum):
     OPTIMAL = "optimal"
     INFEASIBLE_START = "infeasible_start"  # the initial condition alone violates a constraint
+    INVALID_INPUT = "invalid_input"  # a non-finite initial condition (a bad measurement)
     INFEASIBLE = "infeasible"
     SOLVER_ERROR = "solver_error"
 
@@ -244,6 +246,11 @@ class FlatnessMPC:
         solver: str | None = None,
         compiled: bool = True,
     ) -> None:
+        problem = hover_feasibility_problem(
+            settings, params.mass, params.gravity, params.max_thrust
+        )
+        if problem is not None:
+            raise ConfigError(problem)
         self.compiled = compiled
         self.settings = settings
         self.params = params
@@ -404,6 +411,10 @@ class FlatnessMPC:
         """
         start = time.perf_counter()
         sigma0 = np.ascontiguousarray(sigma0, dtype=float)
+        if not np.isfinite(sigma0).all():
+            return self._fail(
+                t, sigma0, MpcStatus.INVALID_INPUT, start, 0, "non-finite initial condition"
+            )
         if self.compiled:  # the lean path: vectors straight into preallocated buffers
             ref = self._ref_buffer
             if self._table[0].size == 0:
@@ -465,10 +476,13 @@ class FlatnessMPC:
     def _fail(
         self, t: float, sigma0: FloatArray, status: MpcStatus, start: float, iters: int, detail: str
     ) -> MpcResult:
+        # the previous plan, or (before the first) a hold plan at the finite part of sigma0
         plan = (
             self.plan
             if self.plan is not None
-            else Plan.hold(t, self.horizon, sigma0[0:3, 0], float(sigma0[3, 0]))
+            else Plan.hold(
+                t, self.horizon, np.nan_to_num(sigma0[0:3, 0]), float(np.nan_to_num(sigma0[3, 0]))
+            )
         )
         return MpcResult(plan, status, True, time.perf_counter() - start, iters, detail)
 

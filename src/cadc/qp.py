@@ -77,12 +77,16 @@ class DaqpBackend:
             if not self._ready:
                 return QpSolution(None, QpStatus.SOLVER_ERROR, 0, f"daqp setup flag {flag}")
         x, _, flag, info = model.solve()
-        if flag == 1 or flag == 2:  # optimal, soft optimal
+        if (flag == 1 or flag == 2) and np.isfinite(x).all():  # optimal, soft optimal
             return QpSolution(x, QpStatus.OPTIMAL, info["iterations"])
         # a failed solve leaves a stale active set: start the next one from scratch
         self._ready = False
         self._model = type(model)()
-        status = self._FLAGS.get(flag, QpStatus.SOLVER_ERROR)
+        status = (
+            QpStatus.SOLVER_ERROR
+            if flag in (1, 2)
+            else self._FLAGS.get(flag, QpStatus.SOLVER_ERROR)
+        )
         return QpSolution(None, status, int(info["iterations"]), f"daqp exitflag {flag}")
 
 

@@ -41,7 +41,7 @@ from cadc.references import (
     _Model,
     expect_three,
 )
-from cadc.settings import InnerSettings, MpcSettings
+from cadc.settings import InnerSettings, MpcSettings, hover_feasibility_problem
 
 __all__ = [
     "MAX_STEPS",
@@ -321,6 +321,11 @@ class Scenario(_Model):
                 f"dt ({dt} s) must not exceed mpc.replan_interval ({delta} s): "
                 "the MPC re-plans on the inner-loop grid"
             )
+        problem = hover_feasibility_problem(
+            self.mpc, self.vehicle.mass, self.vehicle.gravity, self.vehicle.max_thrust
+        )
+        if problem is not None:
+            raise ValueError(problem)
         k = round(delta / dt)
         if abs(delta - k * dt) > _REL_TOL * delta:
             raise ValueError(

@@ -98,6 +98,30 @@ class MpcSettings(FrozenModel):
         return math.tan(math.radians(self.max_tilt_deg))
 
 
+def hover_feasibility_problem(settings: MpcSettings, mass: float, gravity: float,
+                              max_thrust: float) -> str | None:  # fmt: skip
+    """Why set (20) with the thrust bounds of SPEC §4.4 excludes hover, or None when it does not.
+
+    The thrust ceiling ``z'' >= g - u_max / (m sqrt(1 + 2 tan^2 alpha))`` admits ``z'' = 0`` only
+    when ``u_max >= sqrt(1 + 2 tan^2 alpha) m g``; the floor ``z'' <= g - eps`` needs ``eps < g``.
+    """
+    factor = math.sqrt(1.0 + 2.0 * settings.tan_tilt**2)
+    need = factor * mass * gravity
+    if max_thrust < need:
+        return (
+            f"the vehicle cannot hold hover inside the MPC's constraints: with max_tilt_deg = "
+            f"{settings.max_tilt_deg:g} the thrust bound of set (20) needs "
+            f"4 rho w_max^2 >= {factor:.3f} m g = {need:.2f} N, got {max_thrust:.2f} N; lower "
+            "mpc.max_tilt_deg or vehicle.mass, or raise vehicle.max_rotor_speed"
+        )
+    if settings.vertical_accel_margin >= gravity:
+        return (
+            f"mpc.vertical_accel_margin ({settings.vertical_accel_margin:g} m/s^2) must be below "
+            f"g = {gravity:g} m/s^2: z'' <= g - margin would forbid hover"
+        )
+    return None
+
+
 class InnerSettings(FrozenModel):
     """The inner loop of section 5 (or the integral H-infinity baseline)."""
 

@@ -314,10 +314,11 @@ def hinf_norm(
             mids = 0.5 * (imag[:-1] + imag[1:])
         new_lb = max(_sigma_max(A, B, C, D, float(wm)) for wm in mids)
         if new_lb <= lb * (1.0 + tol):
-            # Eigenvalues judged imaginary only numerically (tangent crossing): converged.
-            return float(max(lb, new_lb))
+            # Eigenvalues judged imaginary only numerically (tangent crossing): converged; the
+            # bound returned stays an upper bound within 2 tol, as documented.
+            return float((1.0 + 2.0 * tol) * max(lb, new_lb))
         lb = new_lb
-    return float(lb)
+    return float((1.0 + 2.0 * tol) * lb)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -289,7 +289,6 @@ def run_segment(
                 xr[i] = 0.0
             xr[0], xr[1], xr[2], xr[8] = sig[0, 0], sig[1, 0], sig[2, 0], sig[3, 0]
             ur[0], ur[1], ur[2], ur[3] = m * g, 0.0, 0.0, 0.0
-            sig[0, 2] = sig[1, 2] = sig[2, 2] = 0.0
             flags |= FLAG_SINGULAR
         finite = True
         for i in range(12):
@@ -349,8 +348,13 @@ def run_segment(
         if not cmd_ok:
             ucmd[0], ucmd[1], ucmd[2], ucmd[3] = m * g, 0.0, 0.0, 0.0
             flags |= FLAG_CMD
-        # -- actuator chain (controller's model)
-        pseudo_to_wrench(x, ucmd, cp, wc, tmp)
+        # -- actuator chain (controller's model; a rejected measurement acts as level hover)
+        if not finite:
+            for i in range(12):
+                xu[i] = 0.0
+            pseudo_to_wrench(xu, ucmd, cp, wc, tmp)
+        else:
+            pseudo_to_wrench(x, ucmd, cp, wc, tmp)
         _mat4(cp, 22, wc, rc)
         sat = False
         for i in range(4):
@@ -365,7 +369,10 @@ def run_segment(
         if sat:
             flags |= FLAG_SAT
             _mat4(cp, 6, ra, wa)
-            wrench_to_pseudo(x, wa, cp, uapp, tmp)
+            if finite:
+                wrench_to_pseudo(x, wa, cp, uapp, tmp)
+            else:
+                wrench_to_pseudo(xu, wa, cp, uapp, tmp)
         else:
             for i in range(4):
                 uapp[i] = ucmd[i]
@@ -395,6 +402,7 @@ def run_segment(
             v = ra[i]
             if v > wmax2_plant:
                 v = wmax2_plant
+                flags |= FLAG_SAT
             upl[i] = v
         _mat4(pp, 6, upl, wpl)
         Fk = force[k]
@@ -525,6 +533,8 @@ def run_compiled(
             inner.reset(x_meas, _reference_at(plan, t, params)[0])
             if isinstance(inner, CompositeController):
                 xi = inner.observer.xi
+            else:
+                integ = inner.integral
         k_end = min(k + per_replan, n_steps)
         status, k, thrust = run_segment(
             k, k_end, dt, rigid, s, kind, cp, pp,

@@ -29,7 +29,7 @@ def _stats_us(times_s: FloatArray) -> dict[str, float]:
 
 def disturbance_events(
     t: FloatArray, tracking_err: FloatArray, event_times: list[float]
-) -> list[dict[str, float]]:
+) -> list[dict[str, float | None]]:
     """Per change of the disturbance: peak tracking error until the next change, and the time
     after the change until the error is back below :data:`RECOVERY_THRESHOLD_M` for good."""
     out = []
@@ -46,7 +46,7 @@ def disturbance_events(
             {
                 "time_s": float(start),
                 "peak_tracking_error_m": float(err.max()),
-                "recovery_time_s": recovery if recovered else float("nan"),
+                "recovery_time_s": recovery if recovered else None,  # not recovered
             }
         )
     return out
@@ -83,12 +83,13 @@ def compute_metrics(
     violation = constraint_violation(ref_accel, mpc_settings, params)
     sat = (flags & 4) != 0
     n = max(t.size, 1)
+    simulated = float(t[-1] + (t[1] - t[0])) if t.size > 1 else 0.0
     return {
         "scenario": scenario,
         "controller": controller,
         "status": status,
         "duration_s": float(duration_s),
-        "simulated_s": float(t[-1] + (t[1] - t[0])) if t.size > 1 else 0.0,
+        "simulated_s": simulated,
         "position_rmse_m": float(np.sqrt(np.mean(pos_err**2))),
         "position_error_max_m": float(pos_err.max()),
         "final_position_error_m": float(pos_err[-1]),
@@ -118,5 +119,5 @@ def compute_metrics(
         },
         "disturbance_events": disturbance_events(t, trk_err, event_times),
         "wall_time_s": float(wall_time_s),
-        "realtime_factor": float(duration_s / wall_time_s) if wall_time_s > 0 else float("inf"),
+        "realtime_factor": float(simulated / wall_time_s) if wall_time_s > 0 else None,
     }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -119,4 +120,20 @@ class SimulationResult:
         )
 
     def write_metrics(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.metrics, indent=2) + "\n", encoding="utf-8")
+        """Write ``metrics.json`` (strict JSON: a non-finite value is written as null)."""
+        Path(path).write_text(to_json(self.metrics) + "\n", encoding="utf-8")
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def to_json(obj: Any) -> str:
+    """Strict JSON (RFC 8259) of metrics: NaN and infinities become null."""
+    return json.dumps(_finite(obj), indent=2, allow_nan=False)

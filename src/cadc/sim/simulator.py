@@ -180,7 +180,7 @@ def _reference_at(
         return (
             x_ref,
             np.array([params.hover_thrust, 0, 0, 0]),
-            np.zeros(3),
+            sigma[0:3, 2],  # the plan's own acceleration, so the violation metric sees it
             int(StepFlag.REFERENCE_SINGULAR),
         )
 
@@ -319,16 +319,14 @@ def _run_python(
         log.d_hat[k] = out.d_hat
         log.ref_accel[k] = acc
         log.flags[k] = out.flags | mpc_flag | ref_flag
+        rotor_plant = np.minimum(out.rotor_sq_applied, plant_params.max_rotor_speed**2)
+        if np.any(rotor_plant != out.rotor_sq_applied):
+            log.flags[k] |= StepFlag.SATURATED  # the plant's rotors are weaker than the model's
         log.d_true[k] = true_lumped_disturbance(
-            x, out.rotor_sq_applied, out.u_applied, force[k], torque[k], plant_params, params, rigid
+            x, rotor_plant, out.u_applied, force[k], torque[k], plant_params, params, rigid
         )
         thrust = float(out.u_applied[0])
-        x = plant.step(
-            np.clip(out.rotor_sq_applied, 0.0, plant_params.max_rotor_speed**2),
-            force[k],
-            torque[k],
-            dt,
-        )
+        x = plant.step(rotor_plant, force[k], torque[k], dt)
         if not np.all(np.isfinite(x)):
             return SimStatus.NON_FINITE, f"state became non-finite at t = {t + dt:.3f} s", k + 1
         err = float(np.linalg.norm(x[0:3] - x_ref[0:3]))

@@ -80,7 +80,35 @@ def _check_gain(name: str, M: FloatArray, shape: tuple[int, int]) -> FloatArray:
 
 
 class _ActuatedController:
-    """Shared part: actuator chain, rejection of bad measurements and commands."""
+    """Shared part: the step itself, the actuator chain, rejection of bad data.
+
+    A subclass supplies the feedback law (``_feedback``), what it learns from the applied input
+    (``_update``) and the disturbance estimate it reports when a measurement is rejected.
+    """
+
+    def step(self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> InnerOutput:
+        """One inner-loop step from the measured state (12,) and the reference pair."""
+        if not np.all(np.isfinite(x)):
+            u_cmd, u_app, r_cmd, r_app, flags = self._actuate(
+                x, u_ref.copy(), int(StepFlag.MEASUREMENT_REJECTED)
+            )
+            return InnerOutput(u_cmd, u_app, r_cmd, r_app, self._held_estimate(), flags)
+        x_e = error_state(x, x_ref)
+        u_fb, d_hat = self._feedback(x_e)
+        u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_ref + u_fb, 0)
+        self._update(x_e, u_app - u_ref)
+        return InnerOutput(u_cmd, u_app, r_cmd, r_app, d_hat, flags)
+
+    def _feedback(self, x_e: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(u_fb (4,), d_hat (6,)) from the error state."""
+        raise NotImplementedError
+
+    def _update(self, x_e: FloatArray, u_fb_applied: FloatArray) -> None:
+        """Advance the controller's own state with the input the rotors applied."""
+        raise NotImplementedError
+
+    def _held_estimate(self) -> FloatArray:
+        raise NotImplementedError
 
     def __init__(self, params: QuadrotorParams) -> None:
         self.params = params
@@ -147,19 +175,16 @@ class CompositeController(_ActuatedController):
         u[1:4] -= d_hat[3:6]
         return u
 
-    def step(self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> InnerOutput:
-        flags = 0
-        if not np.all(np.isfinite(x)):
-            flags |= StepFlag.MEASUREMENT_REJECTED
-            u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_ref.copy(), flags)
-            return InnerOutput(u_cmd, u_app, r_cmd, r_app, self._d_hat.copy(), flags)
-        x_e = error_state(x, x_ref)
+    def _feedback(self, x_e: FloatArray) -> tuple[FloatArray, FloatArray]:
         d_hat = self.observer.estimate(x_e) if self.use_observer else np.zeros(6)
-        u_cmd = u_ref + self.feedback(x_e, d_hat)
-        u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_cmd, flags)
-        self.observer.step(x_e, u_app - u_ref)
         self._d_hat = d_hat
-        return InnerOutput(u_cmd, u_app, r_cmd, r_app, d_hat, flags)
+        return self.feedback(x_e, d_hat), d_hat
+
+    def _update(self, x_e: FloatArray, u_fb_applied: FloatArray) -> None:
+        self.observer.step(x_e, u_fb_applied)
+
+    def _held_estimate(self) -> FloatArray:
+        return self._d_hat.copy()
 
 
 class IntegralHinfController(_ActuatedController):
@@ -174,7 +199,7 @@ class IntegralHinfController(_ActuatedController):
     dt : float — [s] inner-loop step
     """
 
-    _OUT = (X, Y, Z, PSI)
+    _OUT = np.array([X, Y, Z, PSI])
 
     def __init__(self, K: FloatArray, params: QuadrotorParams, dt: float) -> None:
         super().__init__(params)
@@ -187,16 +212,13 @@ class IntegralHinfController(_ActuatedController):
     def reset(self, x: FloatArray, x_ref: FloatArray) -> None:
         self.integral = np.zeros(4)
 
-    def step(self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> InnerOutput:
-        flags = 0
-        if not np.all(np.isfinite(x)):
-            flags |= StepFlag.MEASUREMENT_REJECTED
-            u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_ref.copy(), flags)
-            return InnerOutput(u_cmd, u_app, r_cmd, r_app, self._nan6.copy(), flags)
-        x_e = error_state(x, x_ref)
+    def _feedback(self, x_e: FloatArray) -> tuple[FloatArray, FloatArray]:
         self._xa[:12] = x_e
         self._xa[12:] = self.integral
-        u_cmd = u_ref + self.K @ self._xa
-        u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_cmd, flags)
-        self.integral += self.dt * x_e[list(self._OUT)]
-        return InnerOutput(u_cmd, u_app, r_cmd, r_app, self._nan6.copy(), flags)
+        return self.K @ self._xa, self._nan6.copy()
+
+    def _update(self, x_e: FloatArray, u_fb_applied: FloatArray) -> None:
+        self.integral += self.dt * x_e[self._OUT]
+
+    def _held_estimate(self) -> FloatArray:
+        return self._nan6.copy()

@@ -16,9 +16,10 @@ from typing import Annotated, Literal, TypeAlias
 import numpy as np
 from pydantic import Field, PositiveFloat, model_validator
 
+from cadc._config import FrozenModel
 from cadc._typing import FloatArray
 from cadc.errors import ShapeError
-from cadc.references import Vec3, _Model
+from cadc.references import Vec3
 
 __all__ = [
     "DISTURBANCE_KINDS",
@@ -39,7 +40,7 @@ def _as_times(ts: FloatArray) -> FloatArray:
     return t
 
 
-class _DisturbanceBase(_Model):
+class _DisturbanceBase(FrozenModel):
     def sample(self, ts: FloatArray) -> tuple[FloatArray, FloatArray]:  # pragma: no cover
         raise NotImplementedError
 

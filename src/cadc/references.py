@@ -56,21 +56,6 @@ Vec3: TypeAlias = Annotated[tuple[float, float, float], BeforeValidator(expect_t
 """A 3-vector ``[x, y, z]`` of finite floats (a TOML array of 3 numbers)."""
 
 
-class _Model(FrozenModel):
-    """:class:`FrozenModel` whose validation errors keep their key path when it is nested.
-
-    pydantic calls a model's own ``__init__`` while validating it as a field of another model
-    unless that ``__init__`` is marked as a base init; then a nested error reads
-    ``reference.position`` instead of ``reference: invalid StepReference: position``. Direct
-    construction still goes through :meth:`FrozenModel.__init__` and raises ``ConfigError``.
-    """
-
-    def __init__(self, **data: Any) -> None:
-        super().__init__(**data)
-
-    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]
-
-
 def _as_times(ts: FloatArray | float) -> FloatArray:
     t = np.asarray(ts, dtype=float)
     if t.ndim != 1:
@@ -78,7 +63,7 @@ def _as_times(ts: FloatArray | float) -> FloatArray:
     return t
 
 
-class _ReferenceBase(_Model):
+class _ReferenceBase(FrozenModel):
     def evaluate_many(self, ts: FloatArray) -> FloatArray:  # pragma: no cover - abstract
         raise NotImplementedError
 

@@ -28,6 +28,7 @@ from pydantic import (
     model_validator,
 )
 
+from cadc._config import FrozenModel
 from cadc._typing import FloatArray
 from cadc.disturbances import DISTURBANCE_KINDS, Disturbance
 from cadc.errors import ConfigError, format_validation_error
@@ -38,7 +39,6 @@ from cadc.references import (
     Reference,
     StepReference,
     Vec3,
-    _Model,
     expect_three,
 )
 from cadc.settings import InnerSettings, MpcSettings, hover_feasibility_problem
@@ -67,7 +67,7 @@ BodyRates: TypeAlias = Annotated[
 ]
 
 
-class PlantSettings(_Model):
+class PlantSettings(FrozenModel):
     """The simulated vehicle (``[plant]``): a model choice and optional parameter overrides.
 
     Every field of :class:`~cadc.params.QuadrotorParams` may be given to model a mismatch between
@@ -121,7 +121,7 @@ class PlantSettings(_Model):
             raise ConfigError(f"plant: {exc}") from None
 
 
-class InitialSettings(_Model):
+class InitialSettings(FrozenModel):
     """The initial state (``[initial]``), in user units; :meth:`state` gives eq. (6) coordinates."""
 
     position: Vec3 = Field(_ZERO3, description="[m] NED")
@@ -188,27 +188,6 @@ class _Errors:
         return self._errors
 
 
-def _nested_config_error(path: str, exc: ConfigError) -> list[str]:
-    """Re-root the one-line message of a ``ConfigError`` raised inside a nested model.
-
-    ``QuadrotorParams``, ``MpcSettings`` and ``InnerSettings`` (``FrozenModel`` subclasses with
-    a custom ``__init__``) report a nested problem as ``invalid MpcSettings: horizn: ...``; this
-    turns it into ``mpc.horizn: ...``. (Not needed once ``FrozenModel.__init__`` is marked as a
-    pydantic base init, as :class:`cadc.references._Model` does.)
-    """
-    text = str(exc)
-    head, sep, rest = text.partition(": ")
-    if not (sep and head.startswith("invalid ")):
-        return [f"{path}: {text}"]
-    lines = []
-    for part in rest.split("; "):
-        if part.startswith("<root>: "):
-            lines.append(f"{path}: {part.removeprefix('<root>: ')}")
-        else:
-            lines.append(f"{path}.{part}")
-    return lines
-
-
 _MISSING_HINTS = {
     "name": ': add name = "my-mission"',
     "duration": ": add duration = 30.0 (simulated time, s)",
@@ -224,9 +203,7 @@ def _format_errors(exc: ValidationError) -> str:
         path = ".".join(loc)
         ctx = err.get("ctx") or {}
         kind = err.get("type")
-        if isinstance(ctx.get("error"), ConfigError):
-            lines.extend(_nested_config_error(path, ctx["error"]))
-        elif kind == "union_tag_not_found":
+        if kind == "union_tag_not_found":
             tags = REFERENCE_KINDS if loc[:1] == ("reference",) else DISTURBANCE_KINDS
             lines.append(f"{path}.kind: missing: give kind = one of {', '.join(map(repr, tags))}")
         elif kind == "union_tag_invalid":
@@ -243,7 +220,7 @@ def _format_errors(exc: ValidationError) -> str:
     return "; ".join(lines)
 
 
-class Scenario(_Model):
+class Scenario(FrozenModel):
     """A whole closed-loop run (SPEC §6): vehicle, plant, initial state, reference, controllers.
 
     Build it with :func:`load_scenario` from a TOML file, or directly from keyword arguments /
@@ -269,7 +246,7 @@ class Scenario(_Model):
         except ValidationError as exc:
             raise ConfigError(f"invalid Scenario: {_format_errors(exc)}") from None
 
-    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]  # see _Model
+    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]  # see FrozenModel
 
     @field_validator("name")
     @classmethod
@@ -355,10 +332,8 @@ class Scenario(_Model):
 
     def with_controller(self, name: str) -> Scenario:
         """A copy with ``inner.controller`` replaced (validated: "chadc" | "hinf-integral")."""
-        try:
-            inner = InnerSettings(**{**self.inner.model_dump(), "controller": name})
-        except ConfigError as exc:
-            raise ConfigError("; ".join(_nested_config_error("inner", exc))) from None
+        raw = {**self.inner.model_dump(), "controller": name}
+        inner = InnerSettings.from_dict(raw, "inner")  # errors name inner.controller
         return self.model_copy(update={"inner": inner})
 
 

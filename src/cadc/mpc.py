@@ -465,14 +465,6 @@ class FlatnessMPC:
             coeffs=coeffs.reshape(self._coef_shape),
         )  # fmt: skip
 
-    def control_points(self, sigma0: FloatArray, free_xyz: FloatArray) -> FloatArray:
-        """(n, 4) B-spline control points of the x, y, z plan (yaw column zero) — for checks."""
-        nv = self.n_free
-        P = np.zeros((self.basis.n, 4))
-        P[: self.n_fixed] = self._E_inv @ np.asarray(sigma0, dtype=float).T
-        P[self.n_fixed :, :3] = np.asarray(free_xyz).reshape(3, nv).T
-        return P
-
     def _fail(
         self, t: float, sigma0: FloatArray, status: MpcStatus, start: float, iters: int, detail: str
     ) -> MpcResult:

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.errors import ShapeError
+from cadc.errors import finite_matrix
 from cadc.indices import PHI, PSI, THETA, X, Y, Z
 from cadc.models.actuators import actuate
 from cadc.models.linearisation import hover_linearisation
@@ -71,12 +71,7 @@ def error_state(x: FloatArray, x_ref: FloatArray) -> FloatArray:
 
 
 def _check_gain(name: str, M: FloatArray, shape: tuple[int, int]) -> FloatArray:
-    M = np.asarray(M, dtype=float)
-    if M.shape != shape:
-        raise ShapeError(f"{name}: expected {shape}, got {M.shape}")
-    if not np.all(np.isfinite(M)):
-        raise ShapeError(f"{name}: gains must be finite")
-    return M
+    return finite_matrix(name, M, shape)
 
 
 class _ActuatedController:

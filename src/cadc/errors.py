@@ -6,6 +6,10 @@ raises for a failed solve or a bad measurement: it returns a status and applies 
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
+
 
 class CadcError(Exception):
     """Base class of every error cadc raises on purpose."""
@@ -53,3 +57,15 @@ def format_validation_error(exc: object, prefix: str = "") -> str:
         else:
             lines.append(f"{key}: {msg} (got {given!r})")
     return "; ".join(lines)
+
+
+def finite_matrix(
+    name: str, M: object, shape: tuple[int, int], error: type[CadcError] = ShapeError
+) -> Any:
+    """``M`` as a float array of ``shape`` with finite entries, else ``error`` naming ``name``."""
+    arr = np.asarray(M, dtype=float)
+    if arr.shape != shape:
+        raise error(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"{name}: entries must be finite")
+    return arr

@@ -29,7 +29,7 @@ import numpy as np
 import tomli_w
 
 from cadc._typing import FloatArray
-from cadc.errors import ConfigError, SynthesisError
+from cadc.errors import ConfigError, SynthesisError, finite_matrix
 from cadc.indices import DPHI, DTHETA, DX, DY
 from cadc.models import hover_linearisation, output_matrix
 from cadc.params import QuadrotorParams
@@ -1248,12 +1248,7 @@ def _positive(name: str, value: float) -> float:
 
 
 def _check_shape(name: str, M: object, shape: tuple[int, int]) -> FloatArray:
-    arr = np.asarray(M, dtype=float)
-    if arr.shape != shape:
-        raise ConfigError(f"{name}: expected shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{name} must be finite")
-    return arr
+    return finite_matrix(name, M, shape, ConfigError)
 
 
 def _sorted_poles(M: FloatArray) -> np.ndarray:

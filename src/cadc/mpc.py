@@ -25,13 +25,14 @@ from typing import Any, NamedTuple, Protocol
 import numba
 import numpy as np
 
+from cadc import _daqp
 from cadc._typing import FloatArray
 from cadc.bspline import BSplineBasis
 from cadc.errors import ConfigError
 from cadc.flatness import measured_flat_state
 from cadc.params import QuadrotorParams
 from cadc.plan import Plan
-from cadc.qp import INFINITY, QpBackend, QpStatus, make_backend
+from cadc.qp import INFINITY, DaqpBackend, QpBackend, QpStatus, make_backend
 from cadc.settings import MpcSettings, hover_feasibility_problem
 
 #: [m/s^2] the QP's bounds are tightened by this much so that a solver tolerance never
@@ -225,6 +226,45 @@ def _assemble_coeffs(
             out[r, j] = a
 
 
+#: outcomes of the fused re-plan kernel
+_DONE, _BAD_INPUT, _BAD_REFERENCE, _BAD_START, _QP_FAILED, _BAD_SOLUTION = range(6)
+_BAD_REFERENCE_DETAIL = "non-finite reference (the QP's cost is not finite)"
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _replan_fused(
+    sigma0, ref, t, vector_args, daqp_addresses, daqp_result, x, assemble_args, out, breaks
+):  # pragma: no cover
+    """The whole re-plan in one compiled call: input checks, QP vectors, DAQP's warm re-solve
+    (its C library), solution check, plan coefficients. Returns (outcome, DAQP exit flag or
+    0, iterations, start violation)."""
+    for j in range(sigma0.shape[0]):
+        for k in range(sigma0.shape[1]):
+            if not np.isfinite(sigma0[j, k]):
+                return _BAD_INPUT, 0, 0, 0.0
+    (F_sigma, F_ref, Ca_fixed, C, row_point, row_type, b_rows, n_qp, acc, f, upper, tab_t, tab_v,
+     offsets) = vector_args  # fmt: skip
+    violation = _replan_vectors(
+        sigma0, ref, t, F_sigma, F_ref, Ca_fixed, C, row_point, row_type, b_rows, n_qp, acc, f,
+        upper, tab_t, tab_v, offsets,
+    )  # fmt: skip
+    for i in range(f.size):
+        if not np.isfinite(f[i]):
+            return _BAD_REFERENCE, 0, 0, violation
+    if violation > START_TOLERANCE:
+        return _BAD_START, 0, 0, violation
+    flag, iterations = _daqp.solve_warm(daqp_addresses, daqp_result)
+    if flag != _daqp.EXIT_OPTIMAL and flag != _daqp.EXIT_SOFT_OPTIMAL:
+        return _QP_FAILED, flag, iterations, violation
+    for i in range(x.size):
+        if not np.isfinite(x[i]):
+            return _BAD_SOLUTION, flag, iterations, violation
+    nv3 = x.size
+    H_inv, T_sigma, T_free, span_ends, yaw = assemble_args
+    _assemble_coeffs(sigma0, x, f[nv3:], H_inv, T_sigma, T_free, span_ends, yaw, t, out, breaks)
+    return _DONE, flag, iterations, violation
+
+
 class FlatnessMPC:
     """The outer loop: re-plans every ``replan_interval`` from the current initial condition.
 
@@ -373,6 +413,15 @@ class FlatnessMPC:
         self._free = np.empty(4 * nv)
         self._start_violation = 0.0
 
+        # DAQP through its C library: the whole re-plan is one compiled call
+        self._workspace: Any = None  # cadc._daqp.DaqpWorkspace on that path
+        self._fused_args: tuple[Any, ...] = ()
+        if compiled and isinstance(self.backend, DaqpBackend) and self.backend.interface == "c":
+            self._workspace = ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
+            self._fused_args = (
+                self._vector_args, ws.addresses, ws.result_ints, ws.x, self._assemble_args
+            )  # fmt: skip
+
         self.plan: Plan | None = None
         self.stats = MpcStats()
 
@@ -393,7 +442,8 @@ class FlatnessMPC:
             args = (*self._vector_args[:-3], *empty)
             self._start_violation = _replan_vectors(sigma0, ref, t, *args)
             return self._f[:nv3].copy(), self._upper.copy(), self._f[nv3:].copy()
-        turns = round((sigma0[3, 0] - ref[0, 3]) / (2.0 * math.pi))
+        gap = (sigma0[3, 0] - ref[0, 3]) / (2.0 * math.pi)
+        turns = round(gap) if math.isfinite(gap) else 0
         if turns:  # unwrap the reference yaw next to the current one
             ref = ref.copy()
             ref[:, 3] += 2.0 * math.pi * turns
@@ -411,6 +461,8 @@ class FlatnessMPC:
         """
         start = time.perf_counter()
         sigma0 = np.ascontiguousarray(sigma0, dtype=float)
+        if self._workspace is not None and self._workspace.ready:
+            return self._solve_fused(t, sigma0, start)
         if not np.isfinite(sigma0).all():
             return self._fail(
                 t, sigma0, MpcStatus.INVALID_INPUT, start, 0, "non-finite initial condition"
@@ -425,6 +477,8 @@ class FlatnessMPC:
             f_yaw: FloatArray = self._f_yaw
         else:
             f, upper, f_yaw = self.qp_vectors(t, sigma0)
+        if not (np.isfinite(f).all() and np.isfinite(f_yaw).all()):
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_REFERENCE_DETAIL)
         if self._start_violation > START_TOLERANCE:
             return self._fail(
                 t,
@@ -445,6 +499,34 @@ class FlatnessMPC:
         plan = self._assemble(t, sigma0, sol.x, f_yaw)
         elapsed = time.perf_counter() - start
         return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, sol.iterations)
+
+    def _solve_fused(self, t: float, sigma0: FloatArray, start: float) -> MpcResult:
+        """:meth:`solve` as one compiled call (vectors, DAQP, plan)."""
+        ref = self._ref_buffer
+        if self._table[0].size == 0:
+            ref = self.reference.evaluate_many(t + self._node_times)
+        coeffs = np.empty((self._T_sigma.shape[0], 4))
+        breaks = np.empty(self._span_ends.size)
+        outcome, flag, iterations, violation = _replan_fused(  # type: ignore[call-arg]
+            sigma0, ref, t, *self._fused_args, coeffs, breaks
+        )
+        self._start_violation = violation
+        if outcome == _DONE:
+            plan = Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
+            elapsed = time.perf_counter() - start
+            return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, iterations)
+        if outcome == _BAD_INPUT:
+            detail = "non-finite initial condition"
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, detail)
+        if outcome == _BAD_REFERENCE:
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_REFERENCE_DETAIL)
+        if outcome == _BAD_START:
+            detail = f"initial condition violates the constraints by {violation:.3g} m/s^2"
+            return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
+        self._workspace.reset()  # a failed solve leaves a stale active set
+        infeasible = outcome == _QP_FAILED and DaqpBackend.qp_status(flag) is QpStatus.INFEASIBLE
+        status = MpcStatus.INFEASIBLE if infeasible else MpcStatus.SOLVER_ERROR
+        return self._fail(t, sigma0, status, start, iterations, f"daqp exitflag {flag}")
 
     def _assemble(
         self, t: float, sigma0: FloatArray, free_xyz: FloatArray, f_yaw: FloatArray

@@ -47,7 +47,12 @@ class QpBackend(Protocol):
 
 
 class DaqpBackend:
-    """DAQP with a persistent workspace: setup once, then update ``f`` and bounds, warm start."""
+    """DAQP with a persistent workspace: setup once, then update ``f`` and bounds, warm start.
+
+    ``interface``: ``"c"`` calls DAQP's C library directly (:mod:`cadc._daqp`, what the
+    compiled re-plan uses), ``"python"`` its Python layer; ``"auto"`` takes the C interface
+    when the installed DAQP supports it. Both give the same answers.
+    """
 
     name = "daqp"
     _FLAGS: ClassVar[dict[int, QpStatus]] = {
@@ -57,37 +62,79 @@ class DaqpBackend:
         -6: QpStatus.INFEASIBLE,  # initial active set infeasible
     }
 
-    def __init__(self, H: FloatArray, A: FloatArray, primal_tol: float = 1e-9) -> None:
-        import daqp
+    def __init__(
+        self, H: FloatArray, A: FloatArray, primal_tol: float = 1e-9, interface: str = "auto"
+    ) -> None:
+        from cadc import _daqp
 
+        if interface not in ("auto", "c", "python"):
+            raise ConfigError(f"daqp interface must be auto, c or python, not {interface!r}")
+        if interface == "c" and not _daqp.c_interface_available():
+            raise SolverUnavailableError(
+                "DAQP's C interface needs daqp "
+                + " or ".join(v + "x" for v in _daqp.SUPPORTED_VERSIONS)
+            )
+        self.interface = (
+            "c" if interface == "c" or (interface == "auto" and _daqp.c_interface_available())
+            else "python"
+        )  # fmt: skip
         self._H = np.ascontiguousarray(H, dtype=float)
         self._A = np.ascontiguousarray(A, dtype=float)
-        self._model = daqp.Model()
-        self._ready = False
         self._primal_tol = primal_tol
+        self.workspace: Any = None  # cadc._daqp.DaqpWorkspace once set up (C interface)
+        self._model: Any = None  # daqp.Model once set up (Python interface)
+
+    def prepare(
+        self, lower: FloatArray, f: FloatArray | None = None, upper: FloatArray | None = None
+    ) -> Any:
+        """The C workspace, set up with the fixed lower bounds (check its ``ready``); ``f`` and
+        ``upper`` are buffers for DAQP to read, which a compiled caller fills."""
+        from cadc._daqp import DaqpWorkspace
+
+        if self.workspace is None:
+            self.workspace = DaqpWorkspace(self._H, self._A, lower, self._primal_tol, f, upper)
+        return self.workspace
 
     def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
-        model = self._model
-        if self._ready:
-            model.update(f=f, bupper=upper)  # H, A and the lower bounds never change
+        if self.interface == "c":
+            workspace = self.prepare(lower)
+            flag, iterations = workspace.solve(f, upper)
+            x = workspace.x.copy()
         else:
-            flag, _ = model.setup(self._H, f, self._A, upper, lower)
-            model.settings = {"primal_tol": self._primal_tol}
-            self._ready = flag >= 0
-            if not self._ready:
-                return QpSolution(None, QpStatus.SOLVER_ERROR, 0, f"daqp setup flag {flag}")
-        x, _, flag, info = model.solve()
+            flag, iterations, x = self._solve_python(f, upper, lower)
         if (flag == 1 or flag == 2) and np.isfinite(x).all():  # optimal, soft optimal
-            return QpSolution(x, QpStatus.OPTIMAL, info["iterations"])
-        # a failed solve leaves a stale active set: start the next one from scratch
-        self._ready = False
-        self._model = type(model)()
-        status = (
-            QpStatus.SOLVER_ERROR
-            if flag in (1, 2)
-            else self._FLAGS.get(flag, QpStatus.SOLVER_ERROR)
-        )
-        return QpSolution(None, status, int(info["iterations"]), f"daqp exitflag {flag}")
+            return QpSolution(x, QpStatus.OPTIMAL, iterations)
+        self.reset()  # a failed solve leaves a stale active set: start the next one afresh
+        status = QpStatus.SOLVER_ERROR if flag in (1, 2) else self.qp_status(flag)
+        return QpSolution(None, status, iterations, f"daqp exitflag {flag}")
+
+    @classmethod
+    def qp_status(cls, flag: int) -> QpStatus:
+        """The status of DAQP's exit flag."""
+        return cls._FLAGS.get(flag, QpStatus.SOLVER_ERROR)
+
+    def reset(self) -> None:
+        """Forget the active set: the next solve starts from scratch."""
+        if self.workspace is not None:
+            self.workspace.reset()
+        self._model = None
+
+    def _solve_python(
+        self, f: FloatArray, upper: FloatArray, lower: FloatArray
+    ) -> tuple[int, int, FloatArray]:
+        import daqp
+
+        if self._model is None:
+            model = daqp.Model()
+            flag, _ = model.setup(self._H, f, self._A, upper, lower)
+            if flag < 0:
+                return int(flag), 0, np.full(self._H.shape[0], np.nan)
+            model.settings = {"primal_tol": self._primal_tol}
+            self._model = model
+        else:
+            self._model.update(f=f, bupper=upper)  # H, A and the lower bounds never change
+        x, _, flag, info = self._model.solve()
+        return int(flag), int(info["iterations"]), x
 
 
 class QpsolversBackend:

@@ -1,0 +1,233 @@
+"""DAQP's C interface, for compiled callers: set up once, then update and re-solve in place.
+
+The ``daqp`` Python package is a thin Cython layer over DAQP's C library and exports the C
+symbols. Calling them from numba code (the re-plan kernel of :mod:`cadc.mpc`) skips the
+Python layer's argument handling, result copies and info dictionary, which cost more than the
+warm-started solve itself on the MPC's QP. The problem struct and the result struct below mirror
+DAQP 0.11's ``types.h`` and ``api.h``; the workspace is treated as opaque memory (DAQP fills
+it), so only those two small structs have to match. Other DAQP versions use the Python layer
+(:func:`c_interface_available` is False), which gives the same answers.
+
+A :class:`DaqpWorkspace` owns every array DAQP points to: write the new cost ``f`` and upper
+bounds ``upper`` into its arrays and call :func:`solve_warm`; ``x`` holds the solution.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.metadata
+import weakref
+from typing import Any
+
+import numba
+import numpy as np
+from numba import types
+
+from cadc._typing import FloatArray
+
+#: DAQP releases whose C structs match the ones below (checked against their headers)
+SUPPORTED_VERSIONS = ("0.11.",)
+#: bytes kept for DAQP's workspace struct (328 in 0.11): opaque, zeroed, filled by DAQP
+WORKSPACE_BYTES = 4096
+#: update masks of ``daqp_update_ldp`` (constants.h): linear cost, bounds
+UPDATE_V, UPDATE_D = 4, 8
+#: DAQP's exit flags: optimal, soft optimal (anything below 1 is a failure)
+EXIT_OPTIMAL, EXIT_SOFT_OPTIMAL = 1, 2
+#: the flag cadc reports for a solve on a workspace whose setup failed
+SETUP_FAILED = -1000
+
+_double_p = ctypes.POINTER(ctypes.c_double)
+_int_p = ctypes.POINTER(ctypes.c_int)
+
+
+class _Problem(ctypes.Structure):
+    """``DAQPProblem``: min 1/2 x'Hx + f'x s.t. blower <= A x <= bupper (ms simple bounds)."""
+
+    _fields_ = (
+        ("n", ctypes.c_int),
+        ("m", ctypes.c_int),
+        ("ms", ctypes.c_int),
+        ("H", _double_p),
+        ("f", _double_p),
+        ("A", _double_p),
+        ("bupper", _double_p),
+        ("blower", _double_p),
+        ("sense", _int_p),
+        ("break_points", _int_p),
+        ("nh", ctypes.c_int),
+        ("problem_type", ctypes.c_int),
+    )
+
+
+class _Result(ctypes.Structure):
+    """``DAQPResult``: the solver writes x and lam into the caller's arrays."""
+
+    _fields_ = (
+        ("x", _double_p),
+        ("lam", _double_p),
+        ("fval", ctypes.c_double),
+        ("soft_slack", ctypes.c_double),
+        ("exitflag", ctypes.c_int),
+        ("iter", ctypes.c_int),
+        ("nodes", ctypes.c_int),
+        ("solve_time", ctypes.c_double),
+        ("setup_time", ctypes.c_double),
+    )
+
+
+#: positions of exitflag and iter in the result struct read as int32
+_EXITFLAG = _Result.exitflag.offset // 4
+_ITER = _Result.iter.offset // 4
+
+_update_ldp = types.ExternalFunction(
+    "daqp_update_ldp", types.intc(types.intc, types.intp, types.intp)
+)
+_solve = types.ExternalFunction("daqp_solve", types.void(types.intp, types.intp))
+
+
+def _load() -> ctypes.CDLL | None:
+    """DAQP's shared library, its symbols made visible to numba; None if unsupported."""
+    try:
+        import daqp
+
+        version = importlib.metadata.version("daqp")
+        if not version.startswith(SUPPORTED_VERSIONS):
+            return None
+        lib = ctypes.CDLL(daqp.__file__)
+        for name in ("setup_daqp", "daqp_update_ldp", "daqp_solve", "allocate_daqp_settings"):
+            getattr(lib, name)
+    except (ImportError, OSError, AttributeError, importlib.metadata.PackageNotFoundError):
+        return None
+    from llvmlite import binding
+
+    binding.load_library_permanently(daqp.__file__)
+    lib.setup_daqp.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
+    lib.setup_daqp.restype = ctypes.c_int
+    for name in ("allocate_daqp_settings", "free_daqp_workspace", "free_daqp_ldp"):
+        getattr(lib, name).argtypes = (ctypes.c_void_p,)
+        getattr(lib, name).restype = None
+    lib.daqp_default_settings.argtypes = (ctypes.c_void_p,)
+    lib.daqp_default_settings.restype = None
+    return lib
+
+
+_LIB = _load()
+
+
+def c_interface_available() -> bool:
+    """True when the installed DAQP's C structs are the ones this module mirrors."""
+    return _LIB is not None
+
+
+@numba.njit(cache=True, nogil=True)
+def solve_warm(addresses, result_ints):  # pragma: no cover
+    """Refresh DAQP's LDP after new ``f`` and upper bounds and re-solve from the last active
+    set. ``addresses`` = (workspace, problem, result). Returns (exit flag, iterations)."""
+    flag = _update_ldp(UPDATE_V | UPDATE_D, addresses[0], addresses[1])
+    if flag < 0:
+        return flag, 0
+    _solve(addresses[2], addresses[0])
+    return result_ints[_EXITFLAG], result_ints[_ITER]
+
+
+class DaqpWorkspace:
+    """One DAQP problem with fixed ``H``, ``A`` and lower bounds, solved in place.
+
+    ``f`` (n,) and ``upper`` (m,) are the arrays DAQP reads (the caller's, if given: float64,
+    contiguous, kept alive here); ``x`` (n,) the one it writes.
+    ``addresses`` and ``result_ints`` are what :func:`solve_warm` needs; call it only while
+    ``ready`` (the last setup succeeded).
+    """
+
+    def __init__(
+        self,
+        H: FloatArray,
+        A: FloatArray,
+        lower: FloatArray,
+        primal_tol: float = 1e-9,
+        f: FloatArray | None = None,
+        upper: FloatArray | None = None,
+    ) -> None:
+        if _LIB is None:
+            raise RuntimeError("DAQP's C interface is not available (see c_interface_available)")
+        self._lib = _LIB
+        self._primal_tol = primal_tol
+        self.H = np.ascontiguousarray(H, dtype=np.float64)
+        self.A = np.ascontiguousarray(A, dtype=np.float64)
+        m, n = self.A.shape
+        self.lower = np.ascontiguousarray(lower, dtype=np.float64).copy()
+        # the caller may hand in its own buffers (a compiled kernel writes them directly)
+        self.f = _buffer(f, n, 0.0)
+        self.upper = _buffer(upper, m, 1e30)
+        self.x = np.zeros(n)
+        self.lam = np.zeros(m)
+        self._sense = np.zeros(m, dtype=np.intc)
+        self._work = np.zeros(WORKSPACE_BYTES, dtype=np.uint8)
+
+        def ptr(a: np.ndarray[Any, Any], kind: Any = _double_p) -> Any:
+            return a.ctypes.data_as(kind)
+
+        self._problem = _Problem(
+            n, m, 0, ptr(self.H), ptr(self.f), ptr(self.A), ptr(self.upper),
+            ptr(self.lower), ptr(self._sense, _int_p), None, 0, 0,
+        )  # fmt: skip
+        self._result = _Result(ptr(self.x), ptr(self.lam))
+        #: the result struct read as int32 (exit flag, iterations), for compiled code
+        self.result_ints = np.frombuffer(memoryview(self._result), dtype=np.int32)
+        problem = ctypes.addressof(self._problem)
+        self.addresses = np.array(
+            [self._work.ctypes.data, problem, ctypes.addressof(self._result)], dtype=np.intp
+        )
+        self._finalizer = weakref.finalize(self, _free, self._lib, self._work)
+        self.ready = False
+        self.reset()
+
+    def reset(self) -> int:
+        """(Re)build the workspace from scratch (no active set); returns DAQP's setup flag."""
+        _free(self._lib, self._work)  # a no-op on a zeroed workspace
+        self._work[:] = 0
+        work = self._work.ctypes.data
+        self._lib.allocate_daqp_settings(work)
+        defaults = ctypes.create_string_buffer(1024)  # larger than DAQPSettings (136 bytes)
+        self._lib.daqp_default_settings(defaults)
+        primal_tol = ctypes.c_double.from_address(_settings_address(self._work))
+        if primal_tol.value != ctypes.c_double.from_buffer(defaults).value:  # the first field
+            raise RuntimeError("DAQP's workspace does not hold its settings where expected")
+        primal_tol.value = self._primal_tol
+        setup_time = ctypes.c_double()
+        problem = ctypes.byref(self._problem)
+        flag = int(self._lib.setup_daqp(problem, work, ctypes.byref(setup_time)))
+        self.ready = flag >= 0  # a failed setup leaves nothing to solve with
+        return flag
+
+    def solve(self, f: FloatArray, upper: FloatArray) -> tuple[int, int]:
+        """Copy ``f`` and ``upper`` in, re-solve warm; (exit flag, iterations)."""
+        if not self.ready:
+            return SETUP_FAILED, 0
+        self.f[:] = f
+        self.upper[:] = upper
+        flag, iterations = solve_warm(self.addresses, self.result_ints)
+        return int(flag), int(iterations)
+
+
+def _buffer(given: FloatArray | None, size: int, fill: float) -> FloatArray:
+    if given is None:
+        return np.full(size, fill)
+    if given.shape != (size,) or given.dtype != np.float64 or not given.flags.c_contiguous:
+        raise ValueError(f"a DAQP buffer must be a contiguous float64 array of {size} values")
+    given[:] = fill
+    return given
+
+
+def _settings_address(work: np.ndarray[Any, Any]) -> int:
+    """The settings pointer in a zeroed workspace where only the settings were allocated: the
+    one non-zero word (so nothing depends on the workspace struct's layout)."""
+    words = np.nonzero(work.view(np.uint64))[0]
+    if words.size != 1:
+        raise RuntimeError("DAQP's workspace does not hold its settings where expected")
+    return int(work.view(np.uint64)[words[0]])
+
+
+def _free(lib: ctypes.CDLL, work: np.ndarray[Any, Any]) -> None:
+    lib.free_daqp_workspace(work.ctypes.data)
+    lib.free_daqp_ldp(work.ctypes.data)

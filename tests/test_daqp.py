@@ -1,0 +1,133 @@
+"""DAQP's C interface (cadc._daqp) against its Python layer, and the fused re-plan kernel."""
+
+import gc
+
+import numpy as np
+import pytest
+
+from cadc import _daqp
+from cadc.bench.suite import replan_sequence
+from cadc.errors import SolverUnavailableError
+from cadc.mpc import FlatnessMPC, MpcStatus
+from cadc.qp import INFINITY, DaqpBackend, QpStatus
+from cadc.scenario import load_scenario
+
+pytestmark = pytest.mark.skipif(
+    not _daqp.c_interface_available(), reason="the installed DAQP has no supported C interface"
+)
+
+
+def _random_qp(rng, n=6, m=14):
+    R = rng.normal(size=(n, n))
+    H = R @ R.T + n * np.eye(n)
+    A = rng.normal(size=(m, n))
+    return H, A
+
+
+def test_c_interface_matches_the_python_layer_over_warm_started_solves():
+    rng = np.random.default_rng(7)
+    H, A = _random_qp(rng)
+    lower = np.full(A.shape[0], -INFINITY)
+    c, py = DaqpBackend(H, A, interface="c"), DaqpBackend(H, A, interface="python")
+    assert c.interface == "c" and py.interface == "python"
+    for _ in range(40):  # consecutive solves: the active set is carried over
+        f = rng.normal(size=H.shape[0]) * 5.0
+        upper = rng.uniform(0.0, 1.0, size=A.shape[0])
+        a, b = c.solve(f, upper, lower), py.solve(f, upper, lower)
+        assert a.status is QpStatus.OPTIMAL and b.status is QpStatus.OPTIMAL
+        assert np.allclose(a.x, b.x, atol=1e-10) and a.iterations == b.iterations
+        # independent check of optimality: primal feasible, and the KKT residual of the
+        # active rows vanishes (multipliers from least squares are non-negative)
+        assert (A @ a.x - upper).max() <= 1e-8
+        active = np.abs(A @ a.x - upper) <= 1e-8
+        lam = np.linalg.lstsq(A[active].T, -(H @ a.x + f), rcond=None)[0]
+        assert lam.min(initial=0.0) >= -1e-8
+        assert np.abs(H @ a.x + f + A[active].T @ lam).max() <= 1e-7
+
+
+def test_infeasible_problem_reports_and_the_next_solve_starts_afresh():
+    H = np.eye(1)
+    A = np.array([[1.0], [-1.0]])
+    lower = np.full(2, -INFINITY)
+    backend = DaqpBackend(H, A, interface="c")
+    bad = backend.solve(np.zeros(1), np.array([-1.0, -1.0]), lower)  # x <= -1 and x >= 1
+    assert bad.status is QpStatus.INFEASIBLE and bad.x is None
+    good = backend.solve(np.array([-3.0]), np.array([1.0, 1.0]), lower)
+    assert good.status is QpStatus.OPTIMAL and good.x[0] == pytest.approx(1.0)
+
+
+def test_workspace_rejects_a_wrong_buffer_and_frees_its_memory():
+    H, A = _random_qp(np.random.default_rng(1))
+    lower = np.full(A.shape[0], -INFINITY)
+    with pytest.raises(ValueError, match="contiguous float64"):
+        _daqp.DaqpWorkspace(H, A, lower, f=np.zeros(H.shape[0] + 1))
+    with pytest.raises(ValueError, match="contiguous float64"):
+        _daqp.DaqpWorkspace(H, A, lower, upper=np.zeros(2 * A.shape[0])[::2])
+    for _ in range(200):  # set up and dropped: the finalizer frees DAQP's allocations
+        ws = _daqp.DaqpWorkspace(H, A, lower)
+        assert ws.ready and ws.solve(np.ones(H.shape[0]), np.ones(A.shape[0]))[0] == 1
+        del ws
+    gc.collect()
+
+
+def test_without_a_supported_c_interface_the_python_layer_is_used(monkeypatch):
+    monkeypatch.setattr(_daqp, "_LIB", None)
+    H, A = _random_qp(np.random.default_rng(2))
+    assert DaqpBackend(H, A).interface == "python"
+    with pytest.raises(SolverUnavailableError, match="C interface"):
+        DaqpBackend(H, A, interface="c")
+    sc = load_scenario("paper-step20")
+    assert FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)._workspace is None
+
+
+@pytest.mark.parametrize("name", ["paper-step20", "smooth-step20", "paper-square"])
+def test_fused_replan_equals_the_python_daqp_path_over_a_receding_horizon(name, monkeypatch):
+    sc = load_scenario(name)
+    seq = replan_sequence(sc.mpc, sc)
+    fused = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    assert fused._workspace is not None
+    split = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    split.backend = DaqpBackend(split.H, split.A, interface="python")
+    split._workspace = None
+    reference = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, compiled=False)
+    for t, sigma0 in seq:
+        a, b, c = (m.solve(t, sigma0) for m in (fused, split, reference))
+        assert a.status is b.status is c.status is MpcStatus.OPTIMAL
+        assert a.iterations == b.iterations
+        assert np.allclose(a.plan.coeffs, b.plan.coeffs, rtol=0.0, atol=1e-10)
+        assert np.allclose(a.plan.coeffs, c.plan.coeffs, rtol=0.0, atol=1e-9)
+        assert np.array_equal(a.plan.breaks, c.plan.breaks)
+
+
+def test_fused_replan_recovers_after_a_failed_solve():
+    sc = load_scenario("paper-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    x0, thrust = sc.initial_state(), sc.vehicle.hover_thrust
+    first = mpc.step(0.0, x0, thrust)
+    sigma0 = first.plan.evaluate(1.0)[:, :3]
+    expected = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference).solve(1.0, sigma0)
+    # contradictory bounds on the QP rows only (the start check still passes): infeasible
+    n_qp, saved = mpc._n_qp_rows, mpc._b_rows.copy()
+    mpc._b_rows[:n_qp] = -1e3
+    failed = mpc.step(1.0, x0, thrust)
+    assert failed.status is MpcStatus.INFEASIBLE and failed.fallback
+    assert failed.plan is first.plan and "exitflag" in failed.detail
+    assert mpc.stats.failures == 1 and mpc.stats.events[0][1] == "infeasible"
+    mpc._b_rows[:] = saved
+    again = mpc.solve(1.0, sigma0)
+    assert again.status is MpcStatus.OPTIMAL
+    assert np.allclose(again.plan.coeffs, expected.plan.coeffs, atol=1e-10)
+
+
+def test_non_finite_reference_is_a_status_on_every_path():
+    sc = load_scenario("smooth-step20")
+
+    class Broken:
+        def evaluate_many(self, ts):
+            return np.full((np.size(ts), 4), np.nan)
+
+    for compiled in (True, False):
+        mpc = FlatnessMPC(sc.mpc, sc.vehicle, Broken(), compiled=compiled)
+        res = mpc.step(0.0, np.zeros(12), sc.vehicle.hover_thrust)
+        assert res.status is MpcStatus.INVALID_INPUT and "reference" in res.detail
+        assert np.all(np.isfinite(res.plan.coeffs))  # the hold plan

@@ -24,6 +24,8 @@ from typing import Any, NamedTuple, Protocol
 
 import numba
 import numpy as np
+from numba.core import types
+from numba.experimental import structref
 
 from cadc import _daqp
 from cadc._typing import FloatArray
@@ -231,37 +233,72 @@ _DONE, _BAD_INPUT, _BAD_REFERENCE, _BAD_START, _QP_FAILED, _BAD_SOLUTION = range
 _BAD_REFERENCE_DETAIL = "non-finite reference (the QP's cost is not finite)"
 
 
-@numba.njit(cache=True, nogil=True, fastmath=False)
-def _replan_fused(
-    sigma0, ref, t, vector_args, daqp_addresses, daqp_result, x, assemble_args, out, breaks
-):  # pragma: no cover
+@structref.register
+class _ReplanDataType(types.StructRef):
+    def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class _ReplanData(structref.StructRefProxy):
+    """What the fused re-plan reads and writes besides its inputs, as one argument (numba
+    unboxes one struct reference in a third of the time of two dozen arrays)."""
+
+
+_F2, _F1, _I1 = types.float64[:, ::1], types.float64[::1], types.int64[::1]
+_REPLAN_TYPE = _ReplanDataType(
+    [
+        # QP vectors (_replan_vectors)
+        ("F_sigma", _F2), ("F_ref", _F2), ("Ca_fixed", _F2), ("C", _F2), ("row_point", _I1),
+        ("row_type", _I1), ("b_rows", _F1), ("n_qp", types.int64), ("acc", _F2), ("f", _F1),
+        ("upper", _F1), ("tab_t", _F1), ("tab_v", _F2), ("offsets", _F1),
+        # DAQP's workspace (cadc._daqp.DaqpWorkspace) and its solution
+        ("daqp_addresses", types.intp[::1]), ("daqp_result", types.int32[::1]), ("x", _F1),
+        # plan extraction (_assemble_coeffs)
+        ("H_inv", _F2), ("T_sigma", _F2), ("T_free", _F2), ("span_ends", _F1), ("yaw", _F1),
+    ]
+)  # fmt: skip
+structref.define_boxing(_ReplanDataType, _ReplanData)
+
+
+@numba.njit(cache=True)
+def _new_replan_data(vector_args, daqp_args, assemble_args):  # pragma: no cover
+    """A :class:`_ReplanData` from the argument tuples of the three kernels it joins."""
+    d = structref.new(_REPLAN_TYPE)
+    (d.F_sigma, d.F_ref, d.Ca_fixed, d.C, d.row_point, d.row_type, d.b_rows, d.n_qp, d.acc, d.f,
+     d.upper, d.tab_t, d.tab_v, d.offsets) = vector_args  # fmt: skip
+    d.daqp_addresses, d.daqp_result, d.x = daqp_args
+    d.H_inv, d.T_sigma, d.T_free, d.span_ends, d.yaw = assemble_args
+    return d
+
+
+@numba.njit(cache=True, nogil=True)
+def _replan_fused(sigma0, ref, t, d, out, breaks):  # pragma: no cover
     """The whole re-plan in one compiled call: input checks, QP vectors, DAQP's warm re-solve
-    (its C library), solution check, plan coefficients. Returns (outcome, DAQP exit flag or
-    0, iterations, start violation)."""
+    (its C library), solution check, plan coefficients (``d``: a :class:`_ReplanData`).
+    Returns (outcome, DAQP exit flag or 0, iterations, start violation)."""
     for j in range(sigma0.shape[0]):
         for k in range(sigma0.shape[1]):
             if not np.isfinite(sigma0[j, k]):
                 return _BAD_INPUT, 0, 0, 0.0
-    (F_sigma, F_ref, Ca_fixed, C, row_point, row_type, b_rows, n_qp, acc, f, upper, tab_t, tab_v,
-     offsets) = vector_args  # fmt: skip
+    f, x = d.f, d.x
     violation = _replan_vectors(
-        sigma0, ref, t, F_sigma, F_ref, Ca_fixed, C, row_point, row_type, b_rows, n_qp, acc, f,
-        upper, tab_t, tab_v, offsets,
+        sigma0, ref, t, d.F_sigma, d.F_ref, d.Ca_fixed, d.C, d.row_point, d.row_type, d.b_rows,
+        d.n_qp, d.acc, f, d.upper, d.tab_t, d.tab_v, d.offsets,
     )  # fmt: skip
     for i in range(f.size):
         if not np.isfinite(f[i]):
             return _BAD_REFERENCE, 0, 0, violation
     if violation > START_TOLERANCE:
         return _BAD_START, 0, 0, violation
-    flag, iterations = _daqp.solve_warm(daqp_addresses, daqp_result)
+    flag, iterations = _daqp.solve_warm(d.daqp_addresses, d.daqp_result)
     if flag != _daqp.EXIT_OPTIMAL and flag != _daqp.EXIT_SOFT_OPTIMAL:
         return _QP_FAILED, flag, iterations, violation
     for i in range(x.size):
         if not np.isfinite(x[i]):
             return _BAD_SOLUTION, flag, iterations, violation
-    nv3 = x.size
-    H_inv, T_sigma, T_free, span_ends, yaw = assemble_args
-    _assemble_coeffs(sigma0, x, f[nv3:], H_inv, T_sigma, T_free, span_ends, yaw, t, out, breaks)
+    _assemble_coeffs(
+        sigma0, x, f[x.size :], d.H_inv, d.T_sigma, d.T_free, d.span_ends, d.yaw, t, out, breaks
+    )
     return _DONE, flag, iterations, violation
 
 
@@ -415,12 +452,12 @@ class FlatnessMPC:
 
         # DAQP through its C library: the whole re-plan is one compiled call
         self._workspace: Any = None  # cadc._daqp.DaqpWorkspace on that path
-        self._fused_args: tuple[Any, ...] = ()
+        self._fused_data: Any = None
         if compiled and isinstance(self.backend, DaqpBackend) and self.backend.interface == "c":
             self._workspace = ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
-            self._fused_args = (
-                self._vector_args, ws.addresses, ws.result_ints, ws.x, self._assemble_args
-            )  # fmt: skip
+            self._fused_data = _new_replan_data(
+                self._vector_args, (ws.addresses, ws.result_ints, ws.x), self._assemble_args
+            )
 
         self.plan: Plan | None = None
         self.stats = MpcStats()
@@ -507,8 +544,8 @@ class FlatnessMPC:
             ref = self.reference.evaluate_many(t + self._node_times)
         coeffs = np.empty((self._T_sigma.shape[0], 4))
         breaks = np.empty(self._span_ends.size)
-        outcome, flag, iterations, violation = _replan_fused(  # type: ignore[call-arg]
-            sigma0, ref, t, *self._fused_args, coeffs, breaks
+        outcome, flag, iterations, violation = _replan_fused(
+            sigma0, ref, t, self._fused_data, coeffs, breaks
         )
         self._start_violation = violation
         if outcome == _DONE:

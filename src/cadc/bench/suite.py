@@ -66,34 +66,48 @@ def replan_sequence(settings: MpcSettings, scenario: Scenario) -> list[tuple[flo
     return out
 
 
+class _ReplanRunner:
+    """One backend's MPC replaying a recorded re-plan sequence, timed a pass at a time.
+
+    One re-plan = previous plan at t (initial condition) + vector update + solve + plan.
+    """
+
+    def __init__(
+        self, scenario: Scenario, solver: str, settings: MpcSettings, seq: list[Any]
+    ) -> None:
+        self.mpc = FlatnessMPC(settings, scenario.vehicle, scenario.reference, solver=solver)
+        self.x0, self.thrust = scenario.initial_state(), scenario.vehicle.hover_thrust
+        self.mpc.step(0.0, self.x0, self.thrust)  # setup, warm
+        self.seq = seq
+        self.times: list[float] = []
+        self.plans: list[Any] = []
+
+    def run_pass(self) -> None:
+        mpc, x0, thrust = self.mpc, self.x0, self.thrust
+        record = not self.plans
+        clock = time.perf_counter
+        for t, sigma0 in self.seq:
+            start = clock()
+            mpc.initial_condition(t, x0, thrust)  # from the previous plan (timed, then replaced
+            res = mpc.solve(t, sigma0)  # by the recorded one so every backend sees one sequence)
+            mpc.plan = res.plan
+            self.times.append(clock() - start)
+            if record:
+                self.plans.append(res.plan if res.status is MpcStatus.OPTIMAL else None)
+
+
 def bench_replan(
     scenario: Scenario,
     solver: str = "daqp",
     repeats: int = 200,
     settings: MpcSettings | None = None,
 ) -> tuple[dict[str, float], list[Any]]:
-    """One re-plan = previous plan at t (initial condition) + vector update + solve + plan.
-
-    Returns the timing statistics [us] and the plans of the first pass (to compare backends).
-    """
+    """One backend's re-plan timing statistics [us] and the plans of the first pass."""
     settings = settings or scenario.mpc
-    seq = replan_sequence(settings, scenario)
-    mpc = FlatnessMPC(settings, scenario.vehicle, scenario.reference, solver=solver)
-    mpc.step(0.0, scenario.initial_state(), scenario.vehicle.hover_thrust)  # setup, warm
-    x0, thrust = scenario.initial_state(), scenario.vehicle.hover_thrust
-    times: list[float] = []
-    plans: list[Any] = []
-    clock = time.perf_counter
-    for rep in range(repeats):
-        for t, sigma0 in seq:
-            start = clock()
-            mpc.initial_condition(t, x0, thrust)  # from the previous plan (timed, then replaced
-            res = mpc.solve(t, sigma0)  # by the recorded one so every backend sees one sequence)
-            mpc.plan = res.plan
-            times.append(clock() - start)
-            if rep == 0:
-                plans.append(res.plan if res.status is MpcStatus.OPTIMAL else None)
-    return _stats(times), plans
+    runner = _ReplanRunner(scenario, solver, settings, replan_sequence(settings, scenario))
+    for _ in range(repeats):
+        runner.run_pass()
+    return _stats(runner.times), runner.plans
 
 
 def _plan_difference(a: list[Any], b: list[Any], horizon: float) -> float:
@@ -109,22 +123,33 @@ def _plan_difference(a: list[Any], b: list[Any], horizon: float) -> float:
 def bench_backends(
     scenario: Scenario, repeats: int, settings: MpcSettings | None = None
 ) -> tuple[dict[str, dict[str, float]], dict[str, str]]:
-    """Every available backend on the same QP sequence; plans checked against DAQP's."""
-    out: dict[str, dict[str, float]] = {}
+    """Every available backend on the same QP sequence; plans checked against DAQP's.
+
+    The backends take turns, one pass over the sequence each, so that a slow spell of the
+    machine falls on all of them alike (the ratios are side by side). The slowest solvers do a
+    tenth of the passes.
+    """
+    settings = settings or scenario.mpc
+    seq = replan_sequence(settings, scenario)
     notes: dict[str, str] = {}
-    ref_stats, ref_plans = bench_replan(scenario, "daqp", repeats, settings)
-    out["daqp"] = {**ref_stats, "max_plan_difference_m": 0.0}
+    runners: dict[str, tuple[_ReplanRunner, int]] = {}
     for name in available_backends():
-        if name == "daqp":
-            continue
         try:
-            reps = repeats if name in ("qpoases", "proxqp", "quadprog") else max(repeats // 10, 3)
-            stats, plans = bench_replan(scenario, name, reps, settings)
+            runner = _ReplanRunner(scenario, name, settings, seq)
         except SolverUnavailableError as exc:
             notes[name] = str(exc)
             continue
-        diff = _plan_difference(ref_plans, plans, scenario.mpc.horizon)
-        out[name] = {**stats, "max_plan_difference_m": diff}
+        fast = name in ("daqp", "qpoases", "proxqp", "quadprog")
+        runners[name] = (runner, repeats if fast else max(repeats // 10, 1))
+    for rep in range(repeats):
+        for runner, passes in runners.values():
+            if rep < passes:
+                runner.run_pass()
+    ref_plans = runners["daqp"][0].plans
+    out: dict[str, dict[str, float]] = {}
+    for name, (runner, _) in runners.items():
+        diff = _plan_difference(ref_plans, runner.plans, settings.horizon)
+        out[name] = {**_stats(runner.times), "max_plan_difference_m": diff}
     for missing in ("qpoases", "osqp", "proxqp"):
         if missing not in out and missing not in notes:
             notes[missing] = "not installed: pip install 'cadc[bench]'"

@@ -125,9 +125,9 @@ def bench_backends(
 ) -> tuple[dict[str, dict[str, float]], dict[str, str]]:
     """Every available backend on the same QP sequence; plans checked against DAQP's.
 
-    The backends take turns, one pass over the sequence each, so that a slow spell of the
-    machine falls on all of them alike (the ratios are side by side). The slowest solvers do a
-    tenth of the passes.
+    The backends take turns of ten passes over the sequence (the slowest solvers one pass, a
+    tenth of the work), so that a slow spell of the machine falls on all of them alike and the
+    ratios are side by side; within a turn the caches are warm, as in a control loop.
     """
     settings = settings or scenario.mpc
     seq = replan_sequence(settings, scenario)
@@ -140,10 +140,10 @@ def bench_backends(
             notes[name] = str(exc)
             continue
         fast = name in ("daqp", "qpoases", "proxqp", "quadprog")
-        runners[name] = (runner, repeats if fast else max(repeats // 10, 1))
-    for rep in range(repeats):
+        runners[name] = (runner, 10 if fast else 1)
+    for _ in range(max(repeats // 10, 1)):
         for runner, passes in runners.values():
-            if rep < passes:
+            for _ in range(passes):
                 runner.run_pass()
     ref_plans = runners["daqp"][0].plans
     out: dict[str, dict[str, float]] = {}

@@ -326,6 +326,16 @@ def test_keyword_construction_errors_name_the_nested_key():
                  mpc={"horizn": 1.0})  # fmt: skip
 
 
+def test_model_validate_raises_config_error_too():
+    with pytest.raises(ConfigError, match=r"mpc\.horizon: .*greater than 0"):
+        Scenario.model_validate(
+            {"name": "t", "duration": 1.0, "reference": {"kind": "step", "position": [0, 0, 0]},
+             "mpc": {"horizon": -1.0}}
+        )  # fmt: skip
+    with pytest.raises(ConfigError, match="mass"):
+        QuadrotorParams.model_validate({"mass": float("nan")})
+
+
 def test_step_start_is_filled_from_initial():
     s = Scenario(
         name="t",

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Self
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
@@ -47,10 +47,24 @@ class FrozenModel(BaseModel):
         return hash(self._value_key())
 
     @classmethod
+    def model_validate(cls, obj: Any, **kwargs: Any) -> Self:
+        """pydantic's ``model_validate``, raising ``ConfigError`` like the constructor."""
+        try:
+            return super().model_validate(obj, **kwargs)
+        except ValidationError as exc:
+            raise ConfigError(f"invalid {cls.__name__}: {format_validation_error(exc)}") from None
+
+    @classmethod
+    def validate_raw(cls, data: Any) -> Self:
+        """pydantic's own ``model_validate``: raises its ``ValidationError`` (for callers that
+        word the error themselves, like a scenario file's name in front)."""
+        return super().model_validate(data)
+
+    @classmethod
     def from_dict(cls, data: dict[str, Any], where: str = "") -> FrozenModel:
         """Build from a raw mapping (a TOML table); errors name keys as ``where.key``."""
         try:
-            return cls.model_validate(data)
+            return cls.validate_raw(data)
         except ValidationError as exc:
             prefix = f"{where}." if where else ""
             raise ConfigError(format_validation_error(exc, prefix)) from None

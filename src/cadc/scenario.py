@@ -413,6 +413,6 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{label}: invalid TOML: {exc}") from None
     try:
-        return Scenario.model_validate(raw)
+        return Scenario.validate_raw(raw)
     except ValidationError as exc:
         raise ConfigError(f"{label}: {_format_errors(exc)}") from None

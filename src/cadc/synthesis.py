@@ -597,17 +597,22 @@ def _synthesize_chadc_cached(
     return gains
 
 
+def _other_solver(used: str) -> str:
+    """The hint after a solver's answer failed its check: the other of Clarabel and SCS."""
+    return "try solver='CLARABEL'" if "SCS" in used.upper() else "try solver='SCS'"
+
+
 def _check_chadc(gains: ChadcGains, gamma: float, solver: str, status: str) -> None:
     if np.max(gains.controller_poles.real) >= 0.0:
         raise SynthesisError(
             f"solver {solver} ({status}) returned K with A + BK not Hurwitz "
-            f"(max Re = {np.max(gains.controller_poles.real):.3g}); try solver='SCS' or a "
-            "larger gamma"
+            f"(max Re = {np.max(gains.controller_poles.real):.3g}); {_other_solver(solver)} or "
+            "a larger gamma"
         )
     if np.max(gains.observer_poles.real) >= 0.0:
         raise SynthesisError(
-            f"solver {solver} ({status}) returned L with -L Bd not Hurwitz; try solver='SCS' or "
-            "a larger gamma"
+            f"solver {solver} ({status}) returned L with -L Bd not Hurwitz; "
+            f"{_other_solver(solver)} or a larger gamma"
         )
     if not gains.hinf_norm <= gamma * (1.0 + 1e-6):
         raise SynthesisError(
@@ -838,7 +843,7 @@ def _synthesize_integral_cached(
     if np.max(gains.poles.real) >= 0.0:
         raise SynthesisError(
             f"solver {used} ({status}) returned a baseline gain that does not stabilise the "
-            "augmented model; try solver='SCS'"
+            f"augmented model; {_other_solver(used)}"
         )
     if not gains.hinf_norm <= gains.gamma * (1.0 + 1e-6):
         raise SynthesisError(

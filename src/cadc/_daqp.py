@@ -25,8 +25,9 @@ from numba import types
 
 from cadc._typing import FloatArray
 
-#: DAQP releases whose C structs match the ones below (checked against their headers)
-SUPPORTED_VERSIONS = ("0.11.",)
+#: DAQP releases whose C structs match the ones below (checked against their headers); any
+#: other release, even a patch release, uses the Python layer until it is checked
+SUPPORTED_VERSIONS = ("0.11.0",)
 #: bytes kept for DAQP's workspace struct (328 in 0.11): opaque, zeroed, filled by DAQP
 WORKSPACE_BYTES = 4096
 #: update masks of ``daqp_update_ldp`` (constants.h): linear cost, bounds
@@ -91,7 +92,7 @@ def _load() -> ctypes.CDLL | None:
         import daqp
 
         version = importlib.metadata.version("daqp")
-        if not version.startswith(SUPPORTED_VERSIONS):
+        if version not in SUPPORTED_VERSIONS:
             return None
         lib = ctypes.CDLL(daqp.__file__)
         for name in ("setup_daqp", "daqp_update_ldp", "daqp_solve", "allocate_daqp_settings"):

@@ -71,8 +71,7 @@ class DaqpBackend:
             raise ConfigError(f"daqp interface must be auto, c or python, not {interface!r}")
         if interface == "c" and not _daqp.c_interface_available():
             raise SolverUnavailableError(
-                "DAQP's C interface needs daqp "
-                + " or ".join(v + "x" for v in _daqp.SUPPORTED_VERSIONS)
+                "DAQP's C interface needs daqp " + " or ".join(_daqp.SUPPORTED_VERSIONS)
             )
         self.interface = (
             "c" if interface == "c" or (interface == "auto" and _daqp.c_interface_available())

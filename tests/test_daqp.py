@@ -81,14 +81,13 @@ def test_without_a_supported_c_interface_the_python_layer_is_used(monkeypatch):
 
 
 @pytest.mark.parametrize("name", ["paper-step20", "smooth-step20", "paper-square"])
-def test_fused_replan_equals_the_python_daqp_path_over_a_receding_horizon(name, monkeypatch):
+def test_fused_replan_equals_the_python_daqp_path_over_a_receding_horizon(name):
     sc = load_scenario(name)
     seq = replan_sequence(sc.mpc, sc)
     fused = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
     assert fused._workspace is not None
-    split = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
-    split.backend = DaqpBackend(split.H, split.A, interface="python")
-    split._workspace = None
+    split = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, daqp_interface="python")
+    assert split._workspace is None and split.backend.interface == "python"
     reference = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, compiled=False)
     for t, sigma0 in seq:
         a, b, c = (m.solve(t, sigma0) for m in (fused, split, reference))
@@ -126,8 +125,8 @@ def test_non_finite_reference_is_a_status_on_every_path():
         def evaluate_many(self, ts):
             return np.full((np.size(ts), 4), np.nan)
 
-    for compiled in (True, False):
-        mpc = FlatnessMPC(sc.mpc, sc.vehicle, Broken(), compiled=compiled)
+    for compiled, interface in ((True, "c"), (True, "python"), (False, "c")):
+        mpc = FlatnessMPC(sc.mpc, sc.vehicle, Broken(), compiled=compiled, daqp_interface=interface)
         res = mpc.step(0.0, np.zeros(12), sc.vehicle.hover_thrust)
         assert res.status is MpcStatus.INVALID_INPUT and "reference" in res.detail
         assert np.all(np.isfinite(res.plan.coeffs))  # the hold plan

@@ -139,7 +139,11 @@ def _sample_table(tab_t, tab_v, t, offsets, ref):  # pragma: no cover
                 ref[q, j] = (1.0 - w) * tab_v[k, j] + w * tab_v[k + 1, j]
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+#: fast-math flags that keep NaN and inf meaningful (the kernels check for them)
+_FAST = {"nsz", "arcp", "contract", "reassoc"}
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def _replan_vectors(
     sigma0,
     ref,
@@ -164,7 +168,7 @@ def _replan_vectors(
     ``f[j nv + i] = F_sigma[i] . sigma0[j] + F_ref[i] . ref[:, j]``; the slack of row q (point
     i, type r) is ``b_q - C[r] . acc[i]`` with ``acc = Ca_fixed sigma0^T`` the accelerations
     the initial condition fixes. Returns the largest violation of the rows no QP variable
-    reaches.
+    reaches, or NaN when the cost is not finite (a non-finite reference).
     """
     if tab_t.size > 0:  # the reference is a table: sample it here
         _sample_table(tab_t, tab_v, t, offsets, ref)
@@ -196,10 +200,13 @@ def _replan_vectors(
             upper[q] = v
         elif -v > violation:
             violation = -v
+    for i in range(f.size):
+        if not np.isfinite(f[i]):
+            return np.nan
     return violation
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def _assemble_coeffs(
     sigma0, free_xyz, f_yaw, H_inv, T_sigma, T_free, span_ends, yaw, t, out, breaks
 ):  # pragma: no cover
@@ -285,9 +292,8 @@ def _replan_fused(sigma0, ref, t, d, out, breaks):  # pragma: no cover
         sigma0, ref, t, d.F_sigma, d.F_ref, d.Ca_fixed, d.C, d.row_point, d.row_type, d.b_rows,
         d.n_qp, d.acc, f, d.upper, d.tab_t, d.tab_v, d.offsets,
     )  # fmt: skip
-    for i in range(f.size):
-        if not np.isfinite(f[i]):
-            return _BAD_REFERENCE, 0, 0, violation
+    if np.isnan(violation):
+        return _BAD_REFERENCE, 0, 0, violation
     if violation > START_TOLERANCE:
         return _BAD_START, 0, 0, violation
     flag, iterations = _daqp.solve_warm(d.daqp_addresses, d.daqp_result)
@@ -313,6 +319,9 @@ class FlatnessMPC:
     solver : str, optional — QP backend name, overriding ``settings.solver``
     compiled : bool — form the QP vectors and the plan with the compiled (numba) helpers;
         False uses numpy (the reference; both give the same numbers)
+    daqp_interface : ``"auto"``, ``"c"`` or ``"python"`` — how DAQP is called
+        (:class:`cadc.qp.DaqpBackend`). With the C interface and ``compiled``, the whole
+        re-plan is one compiled call; ``"python"`` keeps DAQP's Python layer (the reference).
     """
 
     def __init__(
@@ -322,6 +331,7 @@ class FlatnessMPC:
         reference: ReferenceLike,
         solver: str | None = None,
         compiled: bool = True,
+        daqp_interface: str = "auto",
     ) -> None:
         problem = hover_feasibility_problem(
             settings, params.mass, params.gravity, params.max_thrust
@@ -416,7 +426,9 @@ class FlatnessMPC:
         self._lower = np.full(n_qp, -INFINITY)
         self.H = np.kron(np.eye(3), H_free)
         self.A = np.ascontiguousarray(A_full[order][:n_qp])
-        self.backend: QpBackend = make_backend(solver or settings.solver, self.H, self.A)
+        self.backend: QpBackend = make_backend(
+            solver or settings.solver, self.H, self.A, daqp_interface=daqp_interface
+        )
         taylor = basis.taylor_matrix(T).reshape(-1, n)  # (s (p+1), n)
         # plan coefficients (s, p+1, 4).ravel() = C_sigma @ sigma0.ravel() + C_free @ free
         self._C_sigma = np.einsum("rk,jl->rjlk", taylor[:, fixed] @ self._E_inv, eye4).reshape(
@@ -488,6 +500,8 @@ class FlatnessMPC:
         f = self._Mf_sigma @ s0 + self._Mf_ref @ ref.ravel()
         rows = self._b_rows - self._R_sigma @ s0  # slack of every row
         self._start_violation = float(max(-rows[n_qp:].min(initial=0.0), 0.0))
+        if not np.isfinite(f).all():  # a non-finite reference (as the compiled kernel reports)
+            self._start_violation = math.nan
         return f[:nv3], rows[:n_qp], f[nv3:]
 
     def solve(self, t: float, sigma0: FloatArray) -> MpcResult:
@@ -514,7 +528,7 @@ class FlatnessMPC:
             f_yaw: FloatArray = self._f_yaw
         else:
             f, upper, f_yaw = self.qp_vectors(t, sigma0)
-        if not (np.isfinite(f).all() and np.isfinite(f_yaw).all()):
+        if math.isnan(self._start_violation):
             return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_REFERENCE_DETAIL)
         if self._start_violation > START_TOLERANCE:
             return self._fail(

@@ -121,9 +121,9 @@ class DaqpBackend:
     def _solve_python(
         self, f: FloatArray, upper: FloatArray, lower: FloatArray
     ) -> tuple[int, int, FloatArray]:
-        import daqp
-
         if self._model is None:
+            import daqp
+
             model = daqp.Model()
             flag, _ = model.setup(self._H, f, self._A, upper, lower)
             if flag < 0:
@@ -256,11 +256,14 @@ class QpoasesBackend:
         return QpSolution(np.asarray(out["x"]).ravel(), QpStatus.OPTIMAL)
 
 
-def make_backend(name: str, H: FloatArray, A: FloatArray) -> QpBackend:
-    """Build a backend by name: ``daqp``, ``qpoases`` or any ``qpsolvers`` solver name."""
+def make_backend(
+    name: str, H: FloatArray, A: FloatArray, daqp_interface: str = "auto"
+) -> QpBackend:
+    """Build a backend by name: ``daqp``, ``qpoases`` or any ``qpsolvers`` solver name
+    (``daqp_interface``: see :class:`DaqpBackend`)."""
     name = name.lower()
     if name == "daqp":
-        return DaqpBackend(H, A)
+        return DaqpBackend(H, A, interface=daqp_interface)
     if name == "qpoases":
         return QpoasesBackend(H, A)
     if not name.isidentifier():

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from cadc._daqp import c_interface_available
 from cadc._typing import FloatArray
 from cadc.errors import SolverUnavailableError
 from cadc.mpc import FlatnessMPC, MpcStatus
@@ -73,9 +74,17 @@ class _ReplanRunner:
     """
 
     def __init__(
-        self, scenario: Scenario, solver: str, settings: MpcSettings, seq: list[Any]
+        self,
+        scenario: Scenario,
+        solver: str,
+        settings: MpcSettings,
+        seq: list[Any],
+        daqp_interface: str = "auto",
     ) -> None:
-        self.mpc = FlatnessMPC(settings, scenario.vehicle, scenario.reference, solver=solver)
+        self.mpc = FlatnessMPC(
+            settings, scenario.vehicle, scenario.reference, solver=solver,
+            daqp_interface=daqp_interface,
+        )  # fmt: skip
         self.x0, self.thrust = scenario.initial_state(), scenario.vehicle.hover_thrust
         self.mpc.step(0.0, self.x0, self.thrust)  # setup, warm
         self.seq = seq
@@ -125,6 +134,8 @@ def bench_backends(
 ) -> tuple[dict[str, dict[str, float]], dict[str, str]]:
     """Every available backend on the same QP sequence; plans checked against DAQP's.
 
+    ``daqp_python`` is DAQP through its Python layer (the re-plan in several calls), measured
+    when the C interface makes the default a single compiled call.
     The backends take turns of ten passes over the sequence (the slowest solvers one pass, a
     tenth of the work), so that a slow spell of the machine falls on all of them alike and the
     ratios are side by side; within a turn the caches are warm, as in a control loop.
@@ -133,13 +144,17 @@ def bench_backends(
     seq = replan_sequence(settings, scenario)
     notes: dict[str, str] = {}
     runners: dict[str, tuple[_ReplanRunner, int]] = {}
-    for name in available_backends():
+    names = available_backends()
+    if c_interface_available():  # DAQP through its Python layer: the re-plan without fusing
+        names.insert(1, "daqp_python")
+    for name in names:
         try:
-            runner = _ReplanRunner(scenario, name, settings, seq)
+            solver, interface = ("daqp", "python") if name == "daqp_python" else (name, "auto")
+            runner = _ReplanRunner(scenario, solver, settings, seq, interface)
         except SolverUnavailableError as exc:
             notes[name] = str(exc)
             continue
-        fast = name in ("daqp", "qpoases", "proxqp", "quadprog")
+        fast = name in ("daqp", "daqp_python", "qpoases", "proxqp", "quadprog")
         runners[name] = (runner, 10 if fast else 1)
     for _ in range(max(repeats // 10, 1)):
         for runner, passes in runners.values():
@@ -299,7 +314,7 @@ def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) 
     say("inner-loop step")
     result["inner_step_us"] = bench_inner_step(blocks=30 if quick else 300)
     say("closed loop, paper-square")
-    cl = bench_closed_loop(repeats=1 if quick else 3)
+    cl = bench_closed_loop(repeats=1 if quick else 9)
     result["closed_loop_realtime_factor"] = cl["realtime_factor"]
     result["closed_loop"] = cl
     say("scaling")

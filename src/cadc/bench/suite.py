@@ -91,16 +91,17 @@ class _ReplanRunner:
         self.times: list[float] = []
         self.plans: list[Any] = []
 
-    def run_pass(self) -> None:
+    def run_pass(self, timed: bool = True) -> None:
         mpc, x0, thrust = self.mpc, self.x0, self.thrust
-        record = not self.plans
+        record = timed and not self.plans
         clock = time.perf_counter
         for t, sigma0 in self.seq:
             start = clock()
             mpc.initial_condition(t, x0, thrust)  # from the previous plan (timed, then replaced
             res = mpc.solve(t, sigma0)  # by the recorded one so every backend sees one sequence)
             mpc.plan = res.plan
-            self.times.append(clock() - start)
+            if timed:
+                self.times.append(clock() - start)
             if record:
                 self.plans.append(res.plan if res.status is MpcStatus.OPTIMAL else None)
 
@@ -138,7 +139,8 @@ def bench_backends(
     when the C interface makes the default a single compiled call.
     The backends take turns of ten passes over the sequence (the slowest solvers one pass, a
     tenth of the work), so that a slow spell of the machine falls on all of them alike and the
-    ratios are side by side; within a turn the caches are warm, as in a control loop.
+    ratios are side by side. Each turn starts with an untimed pass that warms the caches the
+    previous backend used, so the figures are those of a control loop's steady state.
     """
     settings = settings or scenario.mpc
     seq = replan_sequence(settings, scenario)
@@ -158,6 +160,7 @@ def bench_backends(
         runners[name] = (runner, 10 if fast else 1)
     for _ in range(max(repeats // 10, 1)):
         for runner, passes in runners.values():
+            runner.run_pass(timed=False)  # warm the caches the previous backend used
             for _ in range(passes):
                 runner.run_pass()
     ref_plans = runners["daqp"][0].plans

@@ -80,6 +80,18 @@ def test_without_a_supported_c_interface_the_python_layer_is_used(monkeypatch):
     assert FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)._workspace is None
 
 
+def test_an_unexpected_workspace_layout_falls_back_to_the_python_layer(monkeypatch):
+    def unexpected(work):
+        raise RuntimeError("DAQP's workspace does not hold its settings where expected")
+
+    monkeypatch.setattr(_daqp, "_settings_address", unexpected)
+    sc = load_scenario("paper-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    assert mpc._workspace is None and mpc.backend.interface == "python"
+    res = mpc.step(0.0, sc.initial_state(), sc.vehicle.hover_thrust)
+    assert res.status is MpcStatus.OPTIMAL
+
+
 @pytest.mark.parametrize("name", ["paper-step20", "smooth-step20", "paper-square"])
 def test_fused_replan_equals_the_python_daqp_path_over_a_receding_horizon(name):
     sc = load_scenario(name)

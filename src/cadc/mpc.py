@@ -466,10 +466,12 @@ class FlatnessMPC:
         self._workspace: Any = None  # cadc._daqp.DaqpWorkspace on that path
         self._fused_data: Any = None
         if compiled and isinstance(self.backend, DaqpBackend) and self.backend.interface == "c":
-            self._workspace = ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
-            self._fused_data = _new_replan_data(
-                self._vector_args, (ws.addresses, ws.result_ints, ws.x), self._assemble_args
-            )
+            ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
+            if ws is not None:
+                self._workspace = ws
+                self._fused_data = _new_replan_data(
+                    self._vector_args, (ws.addresses, ws.result_ints, ws.x), self._assemble_args
+                )
 
         self.plan: Plan | None = None
         self.stats = MpcStats()

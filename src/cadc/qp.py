@@ -60,7 +60,8 @@ class DaqpBackend:
         2: QpStatus.OPTIMAL,  # soft optimal
         -1: QpStatus.INFEASIBLE,
         -6: QpStatus.INFEASIBLE,  # initial active set infeasible
-    }
+    }  # anything else is a solver error, "optimal, inexact" (4: a row violated by more than
+    # the tolerance) too: the MPC keeps its previous plan rather than fly a violating one
 
     def __init__(
         self, H: FloatArray, A: FloatArray, primal_tol: float = 1e-9, interface: str = "auto"
@@ -87,16 +88,21 @@ class DaqpBackend:
         self, lower: FloatArray, f: FloatArray | None = None, upper: FloatArray | None = None
     ) -> Any:
         """The C workspace, set up with the fixed lower bounds (check its ``ready``); ``f`` and
-        ``upper`` are buffers for DAQP to read, which a compiled caller fills."""
+        ``upper`` are buffers for DAQP to read, which a compiled caller fills. None (and the
+        Python layer from then on) if DAQP's workspace does not look as expected."""
         from cadc._daqp import DaqpWorkspace
 
         if self.workspace is None:
-            self.workspace = DaqpWorkspace(self._H, self._A, lower, self._primal_tol, f, upper)
+            try:
+                self.workspace = DaqpWorkspace(self._H, self._A, lower, self._primal_tol, f, upper)
+            except RuntimeError:  # DAQP's workspace is not laid out as expected: its Python layer
+                self.interface = "python"
+                return None
         return self.workspace
 
     def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
-        if self.interface == "c":
-            workspace = self.prepare(lower)
+        workspace = self.prepare(lower) if self.interface == "c" else None
+        if workspace is not None:
             flag, iterations = workspace.solve(f, upper)
             x = workspace.x.copy()
         else:

@@ -45,6 +45,24 @@ def test_c_interface_matches_the_python_layer_over_warm_started_solves():
         assert np.abs(H @ a.x + f + A[active].T @ lam).max() <= 1e-7
 
 
+@pytest.mark.parametrize("interface", ["c", "python"])
+def test_after_an_infeasible_solve_the_next_starts_cold(interface):
+    rng = np.random.default_rng(11)
+    H, A = _random_qp(rng, n=6, m=14)
+    A[1] = -A[0]  # rows 0 and 1 bound a0 x from both sides
+    lower = np.full(A.shape[0], -INFINITY)
+    backend = DaqpBackend(H, A, interface=interface)
+    for _ in range(5):  # build up an active set
+        backend.solve(rng.normal(size=6) * 5.0, rng.uniform(0.0, 1.0, size=14), lower)
+    infeasible = np.concatenate([[-1.0, -1.0], np.ones(12)])  # a0 x <= -1 and a0 x >= 1
+    assert backend.solve(np.ones(6), infeasible, lower).status is QpStatus.INFEASIBLE
+    f, upper = rng.normal(size=6) * 5.0, rng.uniform(0.0, 1.0, size=14)
+    again = backend.solve(f, upper, lower)
+    fresh = DaqpBackend(H, A, interface=interface).solve(f, upper, lower)
+    assert again.status is QpStatus.OPTIMAL and np.allclose(again.x, fresh.x, atol=1e-10)
+    assert again.iterations == fresh.iterations  # cold, like a fresh backend
+
+
 def test_infeasible_problem_reports_and_the_next_solve_starts_afresh():
     H = np.eye(1)
     A = np.array([[1.0], [-1.0]])
@@ -56,18 +74,60 @@ def test_infeasible_problem_reports_and_the_next_solve_starts_afresh():
     assert good.status is QpStatus.OPTIMAL and good.x[0] == pytest.approx(1.0)
 
 
-def test_workspace_rejects_a_wrong_buffer_and_frees_its_memory():
+@pytest.mark.parametrize("interface", ["c", "python"])
+def test_a_failed_update_is_reported_and_the_next_problem_solved_afresh(interface):
+    # upper < lower on one row: DAQP rejects the update itself
+    H, A = np.eye(2), np.eye(2)
+    lower = np.full(2, -1.0)
+    backend = DaqpBackend(H, A, interface=interface)
+    f = np.array([-1.0, 0.4])
+    ok = backend.solve(f, np.array([0.5, 1.0]), lower)
+    assert ok.status is QpStatus.OPTIMAL and np.allclose(ok.x, [0.5, -0.4])
+    bad = backend.solve(f, np.array([-2.0, 1.0]), lower)
+    assert bad.status is not QpStatus.OPTIMAL and bad.x is None
+    for upper in (np.array([0.3, 1.0]), np.array([0.3, 0.1])):
+        again = backend.solve(f, upper, lower)
+        fresh = DaqpBackend(H, A, interface=interface).solve(f, upper, lower)
+        assert again.status is QpStatus.OPTIMAL, again.detail
+        assert np.allclose(again.x, fresh.x, atol=1e-12)
+    assert np.allclose(again.x, [0.3, -0.4])
+
+
+def test_only_optimal_and_soft_optimal_are_usable():
+    assert _daqp.ACCEPTED_FLAGS == (1, 2)
+    for flag in (1, 2):
+        assert DaqpBackend.qp_status(flag) is QpStatus.OPTIMAL
+    assert DaqpBackend.qp_status(-1) is QpStatus.INFEASIBLE
+    for flag in (3, 4, 5, -2, -4, _daqp.SETUP_FAILED):  # 4: optimal but a row violated
+        assert DaqpBackend.qp_status(flag) is QpStatus.SOLVER_ERROR
+
+
+def test_the_load_time_self_test_guards_the_c_path(monkeypatch):
+    assert _daqp._self_test(_daqp._LIB)
+    monkeypatch.setattr(_daqp, "_self_test", lambda lib: False)
+    assert _daqp._load() is None
+
+
+def test_workspace_rejects_a_wrong_buffer_and_frees_its_memory(monkeypatch):
     H, A = _random_qp(np.random.default_rng(1))
     lower = np.full(A.shape[0], -INFINITY)
     with pytest.raises(ValueError, match="contiguous float64"):
         _daqp.DaqpWorkspace(H, A, lower, f=np.zeros(H.shape[0] + 1))
     with pytest.raises(ValueError, match="contiguous float64"):
         _daqp.DaqpWorkspace(H, A, lower, upper=np.zeros(2 * A.shape[0])[::2])
+    freed = []
+    real_free = _daqp._free
+    monkeypatch.setattr(_daqp, "_free", lambda lib, work: freed.append(real_free(lib, work)))
     for _ in range(200):  # set up and dropped: the finalizer frees DAQP's allocations
         ws = _daqp.DaqpWorkspace(H, A, lower)
         assert ws.ready and ws.solve(np.ones(H.shape[0]), np.ones(A.shape[0]))[0] == 1
         del ws
     gc.collect()
+    assert len(freed) == 2 * 200  # once in the setup (a no-op on zeros), once when dropped
+    backend = DaqpBackend(H, A)
+    backend.prepare(lower)
+    with pytest.raises(ValueError, match="other buffers"):
+        backend.prepare(lower, f=np.zeros(H.shape[0]))
 
 
 def test_without_a_supported_c_interface_the_python_layer_is_used(monkeypatch):
@@ -84,7 +144,7 @@ def test_an_unexpected_workspace_layout_falls_back_to_the_python_layer(monkeypat
     def unexpected(work):
         raise RuntimeError("DAQP's workspace does not hold its settings where expected")
 
-    monkeypatch.setattr(_daqp, "_settings_address", unexpected)
+    monkeypatch.setattr(_daqp, "_settings_word", unexpected)
     sc = load_scenario("paper-step20")
     mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
     assert mpc._workspace is None and mpc.backend.interface == "python"
@@ -128,6 +188,41 @@ def test_fused_replan_recovers_after_a_failed_solve():
     again = mpc.solve(1.0, sigma0)
     assert again.status is MpcStatus.OPTIMAL
     assert np.allclose(again.plan.coeffs, expected.plan.coeffs, atol=1e-10)
+    # started afresh (no stale active set): the same iterations as a fresh MPC's first solve
+    assert again.iterations == expected.iterations
+
+
+def test_fused_replan_resets_the_workspace_once_per_failure(monkeypatch):
+    sc = load_scenario("paper-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    resets = []
+    real_reset = mpc._workspace.reset
+    monkeypatch.setattr(mpc._workspace, "reset", lambda: resets.append(real_reset()))
+    first = mpc.step(0.0, sc.initial_state(), sc.vehicle.hover_thrust)
+    sigma0 = first.plan.evaluate(1.0)[:, :3]
+    assert resets == []
+    saved = mpc._b_rows.copy()
+    mpc._b_rows[: mpc._n_qp_rows] = -1e3
+    assert mpc.solve(1.0, sigma0).status is MpcStatus.INFEASIBLE
+    assert resets == [1]  # one setup, and it succeeded
+    mpc._b_rows[:] = saved
+    assert mpc.solve(1.0, sigma0).status is MpcStatus.OPTIMAL and resets == [1]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_malformed_inputs_are_a_status(compiled):
+    sc = load_scenario("paper-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, compiled=compiled)
+    good = mpc.step(0.0, sc.initial_state(), sc.vehicle.hover_thrust)
+    for t, sigma0, words in (
+        (1.0, np.zeros((4, 2)), "shape (4, 2), expected (4, 3)"),
+        (1.0, np.zeros((2, 3)), "shape (2, 3)"),
+        (float("inf"), np.zeros((4, 3)), "non-finite re-plan time"),
+        (1.0, np.full((4, 3), 1.7e308), "non-finite QP vectors"),  # finite, but it overflows
+    ):
+        res = mpc.solve(t, sigma0)
+        assert res.status is MpcStatus.INVALID_INPUT and words in res.detail
+        assert res.plan is good.plan and res.fallback
 
 
 def test_non_finite_reference_is_a_status_on_every_path():

@@ -32,10 +32,12 @@ SUPPORTED_VERSIONS = ("0.11.0",)
 WORKSPACE_BYTES = 4096
 #: update masks of ``daqp_update_ldp`` (constants.h): linear cost, bounds
 UPDATE_V, UPDATE_D = 4, 8
-#: DAQP's exit flags: optimal, soft optimal (anything below 1 is a failure)
-EXIT_OPTIMAL, EXIT_SOFT_OPTIMAL = 1, 2
+#: DAQP's exit flags that mean a usable solution: optimal, soft optimal
+ACCEPTED_FLAGS = (1, 2)
 #: the flag cadc reports for a solve on a workspace whose setup failed
 SETUP_FAILED = -1000
+#: DAQP's bound for an absent constraint
+INFINITY = 1e30
 
 _double_p = ctypes.POINTER(ctypes.c_double)
 _int_p = ctypes.POINTER(ctypes.c_int)
@@ -76,18 +78,22 @@ class _Result(ctypes.Structure):
     )
 
 
-#: positions of exitflag and iter in the result struct read as int32
-_EXITFLAG = _Result.exitflag.offset // 4
-_ITER = _Result.iter.offset // 4
+#: positions of exitflag and iter in the result struct read as int32 (passed to compiled code as
+#: data, so that a kernel cached in another module never holds a stale layout)
+RESULT_FLAG_AT = _Result.exitflag.offset // 4
+RESULT_ITER_AT = _Result.iter.offset // 4
 
+# numba calls the C functions under private names bound to the addresses in DAQP's library
+# (another DAQP in the process, such as CasADi's plugin, cannot be picked up by name)
 _update_ldp = types.ExternalFunction(
-    "daqp_update_ldp", types.intc(types.intc, types.intp, types.intp)
+    "cadc_daqp_update_ldp", types.intc(types.intc, types.intp, types.intp)
 )
-_solve = types.ExternalFunction("daqp_solve", types.void(types.intp, types.intp))
+_solve = types.ExternalFunction("cadc_daqp_solve", types.void(types.intp, types.intp))
 
 
 def _load() -> ctypes.CDLL | None:
-    """DAQP's shared library, its symbols made visible to numba; None if unsupported."""
+    """DAQP's shared library with its functions bound for numba; None if unsupported or if
+    a solve through it disagrees with DAQP's Python layer."""
     try:
         import daqp
 
@@ -99,45 +105,92 @@ def _load() -> ctypes.CDLL | None:
             getattr(lib, name)
     except (ImportError, OSError, AttributeError, importlib.metadata.PackageNotFoundError):
         return None
-    from llvmlite import binding
-
-    binding.load_library_permanently(daqp.__file__)
     lib.setup_daqp.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
     lib.setup_daqp.restype = ctypes.c_int
+    lib.daqp_update_ldp.argtypes = (ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
+    lib.daqp_update_ldp.restype = ctypes.c_int
+    lib.daqp_solve.argtypes = (ctypes.c_void_p, ctypes.c_void_p)
+    lib.daqp_solve.restype = None
     for name in ("allocate_daqp_settings", "free_daqp_workspace", "free_daqp_ldp"):
         getattr(lib, name).argtypes = (ctypes.c_void_p,)
         getattr(lib, name).restype = None
     lib.daqp_default_settings.argtypes = (ctypes.c_void_p,)
     lib.daqp_default_settings.restype = None
+    if not _self_test(lib):
+        return None
+    from llvmlite import binding
+
+    for name in ("daqp_update_ldp", "daqp_solve"):
+        address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+        binding.add_symbol("cadc_" + name, address)
     return lib
 
 
-_LIB = _load()
+def _self_test(lib: ctypes.CDLL) -> bool:
+    """Solve a small QP twice (cold, then warm after new vectors) through the C structs, with
+    ctypes calls only, and compare x, exit flag and iterations with DAQP's Python layer."""
+    import daqp
 
-
-def c_interface_available() -> bool:
-    """True when the installed DAQP's C structs are the ones this module mirrors."""
-    return _LIB is not None
+    rng = np.random.default_rng(20261212)
+    n, m = 4, 9
+    R = rng.normal(size=(n, n))
+    H = R @ R.T + n * np.eye(n)
+    A = rng.normal(size=(m, n))
+    lower = np.full(m, -INFINITY)
+    try:
+        workspace = DaqpWorkspace(H, A, lower, lib=lib)
+        model = daqp.Model()
+        for k in range(2):
+            f = rng.normal(size=n) * 4.0
+            upper = rng.uniform(0.0, 1.0, size=m)
+            workspace.f[:] = f
+            workspace.upper[:] = upper
+            lib.daqp_update_ldp(UPDATE_V | UPDATE_D, *workspace.addresses[:2].tolist())
+            lib.daqp_solve(int(workspace.addresses[2]), int(workspace.addresses[0]))
+            flag = workspace.result_ints[RESULT_FLAG_AT]
+            iterations = workspace.result_ints[RESULT_ITER_AT]
+            if k == 0:
+                model.setup(H, f, A, upper, lower)
+                model.settings = {"primal_tol": 1e-9}
+            else:
+                model.update(f=f, bupper=upper)
+            x_ref, _, flag_ref, info = model.solve()
+            if (
+                flag != flag_ref
+                or iterations != info["iterations"]
+                or not np.allclose(workspace.x, x_ref, rtol=0.0, atol=1e-10)
+            ):
+                return False
+    except (RuntimeError, ValueError):
+        return False
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
-def solve_warm(addresses, result_ints):  # pragma: no cover
+def solve_warm(addresses, result_ints, flag_at, iter_at):  # pragma: no cover
     """Refresh DAQP's LDP after new ``f`` and upper bounds and re-solve from the last active
-    set. ``addresses`` = (workspace, problem, result). Returns (exit flag, iterations)."""
+    set. ``addresses`` = (workspace, problem, result); ``flag_at``, ``iter_at``: positions of
+    the exit flag and the iteration count in ``result_ints``. Returns (exit flag, iterations).
+    """
     flag = _update_ldp(UPDATE_V | UPDATE_D, addresses[0], addresses[1])
     if flag < 0:
         return flag, 0
     _solve(addresses[2], addresses[0])
-    return result_ints[_EXITFLAG], result_ints[_ITER]
+    return result_ints[flag_at], result_ints[iter_at]
 
 
 class DaqpWorkspace:
     """One DAQP problem with fixed ``H``, ``A`` and lower bounds, solved in place.
 
     ``f`` (n,) and ``upper`` (m,) are the arrays DAQP reads (the caller's, if given: float64,
-    contiguous, kept alive here); ``x`` (n,) the one it writes.
-    ``addresses`` and ``result_ints`` are what :func:`solve_warm` needs; call it only while
-    ``ready`` (the last setup succeeded).
+    contiguous, kept alive here, and filled with 0 and +inf at the start); ``x`` (n,) the one
+    it writes. ``addresses`` and ``result_ints`` are what :func:`solve_warm` needs; call it only
+    while ``ready`` (the last setup succeeded). The workspace is always set up from a neutral
+    problem (zero cost, no active row), so a setup can fail only for an ``H`` DAQP cannot
+    factorise, and the data of a failed solve cannot make the next setup fail.
+
+    Raises ``RuntimeError`` when DAQP's workspace does not look as expected (callers then use
+    DAQP's Python layer).
     """
 
     def __init__(
@@ -148,10 +201,12 @@ class DaqpWorkspace:
         primal_tol: float = 1e-9,
         f: FloatArray | None = None,
         upper: FloatArray | None = None,
+        lib: ctypes.CDLL | None = None,
     ) -> None:
-        if _LIB is None:
+        lib = lib if lib is not None else _LIB
+        if lib is None:
             raise RuntimeError("DAQP's C interface is not available (see c_interface_available)")
-        self._lib = _LIB
+        self._lib = lib
         self._primal_tol = primal_tol
         self.H = np.ascontiguousarray(H, dtype=np.float64)
         self.A = np.ascontiguousarray(A, dtype=np.float64)
@@ -159,7 +214,7 @@ class DaqpWorkspace:
         self.lower = np.ascontiguousarray(lower, dtype=np.float64).copy()
         # the caller may hand in its own buffers (a compiled kernel writes them directly)
         self.f = _buffer(f, n, 0.0)
-        self.upper = _buffer(upper, m, 1e30)
+        self.upper = _buffer(upper, m, INFINITY)
         self.x = np.zeros(n)
         self.lam = np.zeros(m)
         self._sense = np.zeros(m, dtype=np.intc)
@@ -172,6 +227,14 @@ class DaqpWorkspace:
             n, m, 0, ptr(self.H), ptr(self.f), ptr(self.A), ptr(self.upper),
             ptr(self.lower), ptr(self._sense, _int_p), None, 0, 0,
         )  # fmt: skip
+        # the neutral problem every setup starts from; the first update switches DAQP to the
+        # real one (daqp_update_ldp takes the problem it is given)
+        self._neutral_f, self._neutral_bounds = np.zeros(n), np.full(m, INFINITY)
+        self._neutral_lower = -self._neutral_bounds
+        self._neutral = _Problem(
+            n, m, 0, ptr(self.H), ptr(self._neutral_f), ptr(self.A), ptr(self._neutral_bounds),
+            ptr(self._neutral_lower), ptr(self._sense, _int_p), None, 0, 0,
+        )  # fmt: skip
         self._result = _Result(ptr(self.x), ptr(self.lam))
         #: the result struct read as int32 (exit flag, iterations), for compiled code
         self.result_ints = np.frombuffer(memoryview(self._result), dtype=np.int32)
@@ -179,35 +242,45 @@ class DaqpWorkspace:
         self.addresses = np.array(
             [self._work.ctypes.data, problem, ctypes.addressof(self._result)], dtype=np.intp
         )
-        self._finalizer = weakref.finalize(self, _free, self._lib, self._work)
+        self._finalizer = weakref.finalize(self, _free, lib, self._work)
+        # where DAQP keeps its settings pointer: the one word allocate_daqp_settings sets
+        lib.allocate_daqp_settings(self._work.ctypes.data)
+        self._settings_word = _settings_word(self._work)
+        defaults = ctypes.create_string_buffer(1024)  # larger than DAQPSettings (136 bytes)
+        lib.daqp_default_settings(defaults)
+        self._default_primal_tol = ctypes.c_double.from_buffer(defaults).value  # first field
         self.ready = False
         self.reset()
 
     def reset(self) -> int:
-        """(Re)build the workspace from scratch (no active set); returns DAQP's setup flag."""
-        _free(self._lib, self._work)  # a no-op on a zeroed workspace
+        """(Re)build the workspace from the neutral problem (no active set); DAQP's setup flag.
+        Never raises: a workspace that does not look as expected is not ``ready``."""
+        lib, work = self._lib, self._work.ctypes.data
+        _free(lib, self._work)  # a no-op on a zeroed workspace
         self._work[:] = 0
-        work = self._work.ctypes.data
-        self._lib.allocate_daqp_settings(work)
-        defaults = ctypes.create_string_buffer(1024)  # larger than DAQPSettings (136 bytes)
-        self._lib.daqp_default_settings(defaults)
-        primal_tol = ctypes.c_double.from_address(_settings_address(self._work))
-        if primal_tol.value != ctypes.c_double.from_buffer(defaults).value:  # the first field
-            raise RuntimeError("DAQP's workspace does not hold its settings where expected")
+        self.ready = False
+        lib.allocate_daqp_settings(work)
+        settings = int(self._work.view(np.uint64)[self._settings_word])
+        if settings == 0:
+            return SETUP_FAILED
+        primal_tol = ctypes.c_double.from_address(settings)
+        if primal_tol.value != self._default_primal_tol:
+            return SETUP_FAILED
         primal_tol.value = self._primal_tol
         setup_time = ctypes.c_double()
-        problem = ctypes.byref(self._problem)
-        flag = int(self._lib.setup_daqp(problem, work, ctypes.byref(setup_time)))
-        self.ready = flag >= 0  # a failed setup leaves nothing to solve with
+        flag = int(lib.setup_daqp(ctypes.byref(self._neutral), work, ctypes.byref(setup_time)))
+        self.ready = flag >= 0
         return flag
 
     def solve(self, f: FloatArray, upper: FloatArray) -> tuple[int, int]:
         """Copy ``f`` and ``upper`` in, re-solve warm; (exit flag, iterations)."""
-        if not self.ready:
-            return SETUP_FAILED, 0
         self.f[:] = f
         self.upper[:] = upper
-        flag, iterations = solve_warm(self.addresses, self.result_ints)
+        if not self.ready:
+            return SETUP_FAILED, 0
+        flag, iterations = solve_warm(
+            self.addresses, self.result_ints, RESULT_FLAG_AT, RESULT_ITER_AT
+        )
         return int(flag), int(iterations)
 
 
@@ -220,15 +293,24 @@ def _buffer(given: FloatArray | None, size: int, fill: float) -> FloatArray:
     return given
 
 
-def _settings_address(work: np.ndarray[Any, Any]) -> int:
-    """The settings pointer in a zeroed workspace where only the settings were allocated: the
-    one non-zero word (so nothing depends on the workspace struct's layout)."""
+def _settings_word(work: np.ndarray[Any, Any]) -> int:
+    """Index of the settings pointer in a zeroed workspace where only the settings were
+    allocated: the one non-zero word (so nothing depends on the workspace struct's layout)."""
     words = np.nonzero(work.view(np.uint64))[0]
     if words.size != 1:
         raise RuntimeError("DAQP's workspace does not hold its settings where expected")
-    return int(work.view(np.uint64)[words[0]])
+    return int(words[0])
 
 
 def _free(lib: ctypes.CDLL, work: np.ndarray[Any, Any]) -> None:
     lib.free_daqp_workspace(work.ctypes.data)
     lib.free_daqp_ldp(work.ctypes.data)
+
+
+_LIB = _load()
+
+
+def c_interface_available() -> bool:
+    """True when the installed DAQP's C structs are the ones this module mirrors (its version
+    is a checked one, and a solve through them agrees with DAQP's Python layer)."""
+    return _LIB is not None

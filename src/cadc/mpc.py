@@ -168,7 +168,7 @@ def _replan_vectors(
     ``f[j nv + i] = F_sigma[i] . sigma0[j] + F_ref[i] . ref[:, j]``; the slack of row q (point
     i, type r) is ``b_q - C[r] . acc[i]`` with ``acc = Ca_fixed sigma0^T`` the accelerations
     the initial condition fixes. Returns the largest violation of the rows no QP variable
-    reaches, or NaN when the cost is not finite (a non-finite reference).
+    reaches, or NaN when a cost or a row is not finite.
     """
     if tab_t.size > 0:  # the reference is a table: sample it here
         _sample_table(tab_t, tab_v, t, offsets, ref)
@@ -196,6 +196,8 @@ def _replan_vectors(
         i = row_point[q]
         r = row_type[q]
         v = b_rows[q] - (C[r, 0] * acc[i, 0] + C[r, 1] * acc[i, 1] + C[r, 2] * acc[i, 2])
+        if not np.isfinite(v):
+            return np.nan
         if q < n_qp:
             upper[q] = v
         elif -v > violation:
@@ -236,8 +238,10 @@ def _assemble_coeffs(
 
 
 #: outcomes of the fused re-plan kernel
-_DONE, _BAD_INPUT, _BAD_REFERENCE, _BAD_START, _QP_FAILED, _BAD_SOLUTION = range(6)
-_BAD_REFERENCE_DETAIL = "non-finite reference (the QP's cost is not finite)"
+_SOLVED, _BAD_INPUT, _BAD_VECTORS, _BAD_START, _BAD_SOLUTION = range(5)
+_BAD_VECTORS_DETAIL = (
+    "non-finite QP vectors: a non-finite reference, or an initial condition too large"
+)
 
 
 @structref.register
@@ -259,7 +263,8 @@ _REPLAN_TYPE = _ReplanDataType(
         ("row_type", _I1), ("b_rows", _F1), ("n_qp", types.int64), ("acc", _F2), ("f", _F1),
         ("upper", _F1), ("tab_t", _F1), ("tab_v", _F2), ("offsets", _F1),
         # DAQP's workspace (cadc._daqp.DaqpWorkspace) and its solution
-        ("daqp_addresses", types.intp[::1]), ("daqp_result", types.int32[::1]), ("x", _F1),
+        ("daqp_addresses", types.intp[::1]), ("daqp_result", types.int32[::1]),
+        ("daqp_flag_at", types.int64), ("daqp_iter_at", types.int64), ("x", _F1),
         # plan extraction (_assemble_coeffs)
         ("H_inv", _F2), ("T_sigma", _F2), ("T_free", _F2), ("span_ends", _F1), ("yaw", _F1),
     ]
@@ -273,7 +278,7 @@ def _new_replan_data(vector_args, daqp_args, assemble_args):  # pragma: no cover
     d = structref.new(_REPLAN_TYPE)
     (d.F_sigma, d.F_ref, d.Ca_fixed, d.C, d.row_point, d.row_type, d.b_rows, d.n_qp, d.acc, d.f,
      d.upper, d.tab_t, d.tab_v, d.offsets) = vector_args  # fmt: skip
-    d.daqp_addresses, d.daqp_result, d.x = daqp_args
+    d.daqp_addresses, d.daqp_result, d.daqp_flag_at, d.daqp_iter_at, d.x = daqp_args
     d.H_inv, d.T_sigma, d.T_free, d.span_ends, d.yaw = assemble_args
     return d
 
@@ -282,7 +287,8 @@ def _new_replan_data(vector_args, daqp_args, assemble_args):  # pragma: no cover
 def _replan_fused(sigma0, ref, t, d, out, breaks):  # pragma: no cover
     """The whole re-plan in one compiled call: input checks, QP vectors, DAQP's warm re-solve
     (its C library), solution check, plan coefficients (``d``: a :class:`_ReplanData`).
-    Returns (outcome, DAQP exit flag or 0, iterations, start violation)."""
+    Returns (outcome, DAQP exit flag or 0, iterations, start violation); whether the exit flag
+    is a usable solution is the caller's decision (no DAQP constant is compiled in here)."""
     for j in range(sigma0.shape[0]):
         for k in range(sigma0.shape[1]):
             if not np.isfinite(sigma0[j, k]):
@@ -293,19 +299,19 @@ def _replan_fused(sigma0, ref, t, d, out, breaks):  # pragma: no cover
         d.n_qp, d.acc, f, d.upper, d.tab_t, d.tab_v, d.offsets,
     )  # fmt: skip
     if np.isnan(violation):
-        return _BAD_REFERENCE, 0, 0, violation
+        return _BAD_VECTORS, 0, 0, violation
     if violation > START_TOLERANCE:
         return _BAD_START, 0, 0, violation
-    flag, iterations = _daqp.solve_warm(d.daqp_addresses, d.daqp_result)
-    if flag != _daqp.EXIT_OPTIMAL and flag != _daqp.EXIT_SOFT_OPTIMAL:
-        return _QP_FAILED, flag, iterations, violation
+    flag, iterations = _daqp.solve_warm(
+        d.daqp_addresses, d.daqp_result, d.daqp_flag_at, d.daqp_iter_at
+    )
     for i in range(x.size):
         if not np.isfinite(x[i]):
             return _BAD_SOLUTION, flag, iterations, violation
     _assemble_coeffs(
         sigma0, x, f[x.size :], d.H_inv, d.T_sigma, d.T_free, d.span_ends, d.yaw, t, out, breaks
     )
-    return _DONE, flag, iterations, violation
+    return _SOLVED, flag, iterations, violation
 
 
 class FlatnessMPC:
@@ -469,8 +475,11 @@ class FlatnessMPC:
             ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
             if ws is not None:
                 self._workspace = ws
+                daqp_args = (
+                    ws.addresses, ws.result_ints, _daqp.RESULT_FLAG_AT, _daqp.RESULT_ITER_AT, ws.x
+                )  # fmt: skip
                 self._fused_data = _new_replan_data(
-                    self._vector_args, (ws.addresses, ws.result_ints, ws.x), self._assemble_args
+                    self._vector_args, daqp_args, self._assemble_args
                 )
 
         self.plan: Plan | None = None
@@ -499,10 +508,11 @@ class FlatnessMPC:
             ref = ref.copy()
             ref[:, 3] += 2.0 * math.pi * turns
         s0 = sigma0.ravel()
-        f = self._Mf_sigma @ s0 + self._Mf_ref @ ref.ravel()
-        rows = self._b_rows - self._R_sigma @ s0  # slack of every row
+        with np.errstate(over="ignore", invalid="ignore"):  # reported below, as NaN
+            f = self._Mf_sigma @ s0 + self._Mf_ref @ ref.ravel()
+            rows = self._b_rows - self._R_sigma @ s0  # slack of every row
         self._start_violation = float(max(-rows[n_qp:].min(initial=0.0), 0.0))
-        if not np.isfinite(f).all():  # a non-finite reference (as the compiled kernel reports)
+        if not (np.isfinite(f).all() and np.isfinite(rows).all()):  # as the compiled kernel
             self._start_violation = math.nan
         return f[:nv3], rows[:n_qp], f[nv3:]
 
@@ -514,6 +524,16 @@ class FlatnessMPC:
         """
         start = time.perf_counter()
         sigma0 = np.ascontiguousarray(sigma0, dtype=float)
+        if sigma0.shape != (4, self.n_fixed) or not math.isfinite(t):
+            detail = (
+                f"non-finite re-plan time {t!r}"
+                if sigma0.shape == (4, self.n_fixed)
+                else f"initial condition of shape {sigma0.shape}, expected (4, {self.n_fixed})"
+            )
+            t_hold = t if math.isfinite(t) else 0.0  # a hold plan at the origin if no plan yet
+            return self._fail(
+                t_hold, np.zeros((4, self.n_fixed)), MpcStatus.INVALID_INPUT, start, 0, detail
+            )
         if self._workspace is not None and self._workspace.ready:
             return self._solve_fused(t, sigma0, start)
         if not np.isfinite(sigma0).all():
@@ -531,7 +551,7 @@ class FlatnessMPC:
         else:
             f, upper, f_yaw = self.qp_vectors(t, sigma0)
         if math.isnan(self._start_violation):
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_REFERENCE_DETAIL)
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
         if self._start_violation > START_TOLERANCE:
             return self._fail(
                 t,
@@ -564,22 +584,27 @@ class FlatnessMPC:
             sigma0, ref, t, self._fused_data, coeffs, breaks
         )
         self._start_violation = violation
-        if outcome == _DONE:
+        if outcome == _SOLVED and (flag == 1 or flag == 2):  # _daqp.ACCEPTED_FLAGS
             plan = Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
             elapsed = time.perf_counter() - start
             return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, iterations)
         if outcome == _BAD_INPUT:
             detail = "non-finite initial condition"
             return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, detail)
-        if outcome == _BAD_REFERENCE:
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_REFERENCE_DETAIL)
+        if outcome == _BAD_VECTORS:
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
         if outcome == _BAD_START:
             detail = f"initial condition violates the constraints by {violation:.3g} m/s^2"
             return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
-        self._workspace.reset()  # a failed solve leaves a stale active set
-        infeasible = outcome == _QP_FAILED and DaqpBackend.qp_status(flag) is QpStatus.INFEASIBLE
+        # DAQP failed, or gave a non-finite solution: its active set is stale, start afresh
+        self._workspace.reset()
+        if outcome == _BAD_SOLUTION and flag in _daqp.ACCEPTED_FLAGS:
+            detail = f"daqp exitflag {flag} with a non-finite solution"
+        else:
+            detail = f"daqp exitflag {flag}"
+        infeasible = DaqpBackend.qp_status(flag) is QpStatus.INFEASIBLE
         status = MpcStatus.INFEASIBLE if infeasible else MpcStatus.SOLVER_ERROR
-        return self._fail(t, sigma0, status, start, iterations, f"daqp exitflag {flag}")
+        return self._fail(t, sigma0, status, start, iterations, detail)
 
     def _assemble(
         self, t: float, sigma0: FloatArray, free_xyz: FloatArray, f_yaw: FloatArray

@@ -92,6 +92,11 @@ class DaqpBackend:
         Python layer from then on) if DAQP's workspace does not look as expected."""
         from cadc._daqp import DaqpWorkspace
 
+        if self.workspace is not None and any(
+            given is not None and given is not mine
+            for given, mine in ((f, self.workspace.f), (upper, self.workspace.upper))
+        ):
+            raise ValueError("the DAQP workspace is already set up with other buffers")
         if self.workspace is None:
             try:
                 self.workspace = DaqpWorkspace(self._H, self._A, lower, self._primal_tol, f, upper)
@@ -137,7 +142,9 @@ class DaqpBackend:
             model.settings = {"primal_tol": self._primal_tol}
             self._model = model
         else:
-            self._model.update(f=f, bupper=upper)  # H, A and the lower bounds never change
+            flag = self._model.update(f=f, bupper=upper)  # H, A, lower bounds never change
+            if flag < 0:  # DAQP keeps the previous solution: report the failed update instead
+                return int(flag), 0, np.full(self._H.shape[0], np.nan)
         x, _, flag, info = self._model.solve()
         return int(flag), int(info["iterations"]), x
 

@@ -93,6 +93,15 @@ def test_a_failed_update_is_reported_and_the_next_problem_solved_afresh(interfac
     assert np.allclose(again.x, [0.3, -0.4])
 
 
+@pytest.mark.parametrize("interface", ["c", "python"])
+def test_a_hessian_daqp_cannot_factorise_is_a_solver_error(interface):
+    H, A, lower = -np.eye(3), np.eye(3), np.full(3, -INFINITY)
+    backend = DaqpBackend(H, A, interface=interface)
+    for _ in range(3):  # every attempt sets up again, fails again, and says so
+        res = backend.solve(np.ones(3), np.ones(3), lower)
+        assert res.status is QpStatus.SOLVER_ERROR and res.x is None
+
+
 def test_only_optimal_and_soft_optimal_are_usable():
     assert _daqp.ACCEPTED_FLAGS == (1, 2)
     for flag in (1, 2):

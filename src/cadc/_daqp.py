@@ -166,6 +166,10 @@ def _self_test(lib: ctypes.CDLL) -> bool:
     return True
 
 
+# The fused re-plan kernel of cadc.mpc (cached) compiles solve_warm and the two external
+# functions into itself, and numba's cache does not notice edits to this file there: after
+# changing them, clear the numba caches (src/cadc/__pycache__/*.nbi, *.nbc). The result layout
+# and the accepted exit flags are passed as data, so they cannot go stale that way.
 @numba.njit(cache=True, nogil=True)
 def solve_warm(addresses, result_ints, flag_at, iter_at):  # pragma: no cover
     """Refresh DAQP's LDP after new ``f`` and upper bounds and re-solve from the last active
@@ -270,6 +274,9 @@ class DaqpWorkspace:
         setup_time = ctypes.c_double()
         flag = int(lib.setup_daqp(ctypes.byref(self._neutral), work, ctypes.byref(setup_time)))
         self.ready = flag >= 0
+        if not self.ready and _libc_free is not None:
+            # a failed setup drops, without freeing, settings it did not allocate itself
+            _libc_free(settings)
         return flag
 
     def solve(self, f: FloatArray, upper: FloatArray) -> tuple[int, int]:
@@ -300,6 +307,18 @@ def _settings_word(work: np.ndarray[Any, Any]) -> int:
     if words.size != 1:
         raise RuntimeError("DAQP's workspace does not hold its settings where expected")
     return int(words[0])
+
+
+def _c_free() -> Any:
+    try:
+        free = ctypes.CDLL(None).free  # the C library's, which DAQP's malloc pairs with
+    except (OSError, AttributeError):
+        return None
+    free.argtypes, free.restype = (ctypes.c_void_p,), None
+    return free
+
+
+_libc_free = _c_free()
 
 
 def _free(lib: ctypes.CDLL, work: np.ndarray[Any, Any]) -> None:

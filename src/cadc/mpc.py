@@ -481,6 +481,12 @@ class FlatnessMPC:
                 self._fused_data = _new_replan_data(
                     self._vector_args, daqp_args, self._assemble_args
                 )
+                # load the compiled kernel now (a NaN input returns at once, touching nothing),
+                # so that the first re-plan's time is that of a re-plan
+                _replan_fused(
+                    np.full((4, c), np.nan), self._ref_buffer, 0.0, self._fused_data,
+                    np.empty((self._T_sigma.shape[0], 4)), np.empty(self._span_ends.size),
+                )  # fmt: skip
 
         self.plan: Plan | None = None
         self.stats = MpcStats()

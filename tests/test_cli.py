@@ -95,6 +95,18 @@ def test_missing_file_and_bad_option(tmp_path):
     assert res.returncode == 2 and "Traceback" not in res.stderr
 
 
+def test_error_text_is_printed_as_is(tmp_path):
+    # square brackets in a message are text, not console markup: the hint must survive
+    path = tmp_path / "s.toml"
+    path.write_text(
+        'name = "s"\nduration = 1.0\n[reference]\nkind = "step"\nposition = [1.0, 0.0, 0.0]\n'
+        '[mpc]\nsolver = "nosuchsolver"\n'
+    )
+    res = _cadc("run", str(path), "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and "pip install 'cadc[solvers]'" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_run_time_failure_exits_1_after_writing(tmp_path):
     path = tmp_path / "weak.toml"
     path.write_text(

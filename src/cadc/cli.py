@@ -19,6 +19,7 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 import cadc
@@ -33,7 +34,7 @@ app = typer.Typer(
 )
 err = Console(stderr=True)
 # wide enough for the result tables when the output goes to a file or a pipe
-out = Console(width=None if sys.stdout.isatty() else 160)
+out = Console(width=None if sys.stdout.isatty() else 160, markup=False)  # text as it is
 
 
 class Controller(StrEnum):
@@ -47,7 +48,7 @@ class Engine(StrEnum):
 
 
 def _fail(message: str, code: int = 2) -> typer.Exit:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     return typer.Exit(code)
 
 
@@ -300,7 +301,7 @@ def bench(
     from cadc.sim.result import to_json
 
     with _errors():
-        res = run_all(quick=quick, progress=lambda msg: err.print(f"[dim]bench:[/] {msg}"))
+        res = run_all(quick=quick, progress=lambda msg: err.print(f"[dim]bench:[/] {escape(msg)}"))
     _print_bench(res)
     if json_file is not None:
         with _errors():

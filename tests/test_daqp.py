@@ -117,6 +117,11 @@ def test_the_load_time_self_test_guards_the_c_path(monkeypatch):
     assert _daqp._load() is None
 
 
+def test_a_workspace_that_cannot_be_set_up_fails_the_self_test(monkeypatch):
+    monkeypatch.setattr(_daqp.DaqpWorkspace, "reset", lambda self: _daqp.SETUP_FAILED)
+    assert _daqp._self_test(_daqp._LIB) is False  # and no call into an unset workspace
+
+
 def test_workspace_rejects_a_wrong_buffer_and_frees_its_memory(monkeypatch):
     H, A = _random_qp(np.random.default_rng(1))
     lower = np.full(A.shape[0], -INFINITY)
@@ -246,3 +251,45 @@ def test_non_finite_reference_is_a_status_on_every_path():
         res = mpc.step(0.0, np.zeros(12), sc.vehicle.hover_thrust)
         assert res.status is MpcStatus.INVALID_INPUT and "reference" in res.detail
         assert np.all(np.isfinite(res.plan.coeffs))  # the hold plan
+
+
+class _Reference:
+    def __init__(self, inner, make):
+        self.inner, self.make = inner, make
+
+    def evaluate_many(self, ts):
+        return self.make(self.inner.evaluate_many(ts))
+
+
+def _raises(values):
+    raise RuntimeError("no data link")
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_reference_that_fails_or_has_the_wrong_shape_is_a_status(compiled):
+    sc = load_scenario("smooth-step20")
+    x0, thrust = sc.initial_state(), sc.vehicle.hover_thrust
+    for make, words in (
+        (lambda v: v[:, :3], "shape"),
+        (lambda v: v[:-1], "shape"),
+        (_raises, "RuntimeError: no data link"),
+        (lambda v: "not numbers", "the reference failed"),
+    ):
+        mpc = FlatnessMPC(sc.mpc, sc.vehicle, _Reference(sc.reference, make), compiled=compiled)
+        res = mpc.step(0.0, x0, thrust)
+        assert res.status is MpcStatus.INVALID_INPUT and words in res.detail, res.detail
+        assert res.fallback and np.all(np.isfinite(res.plan.coeffs))
+
+
+def test_any_real_number_is_a_re_plan_time():
+    sc = load_scenario("paper-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    first = mpc.step(0.0, sc.initial_state(), sc.vehicle.hover_thrust)
+    sigma0 = first.plan.evaluate(1.0)[:, :3]
+    expected = mpc.solve(1.0, sigma0)
+    for t in (1, np.float32(1.0), np.array(1.0), np.int64(1)):
+        res = mpc.solve(t, sigma0)
+        assert res.status is MpcStatus.OPTIMAL
+        assert np.allclose(res.plan.coeffs, expected.plan.coeffs, atol=1e-10)
+    for t in ([1.0, 2.0], "soon", None):
+        assert mpc.solve(t, sigma0).status is MpcStatus.INVALID_INPUT

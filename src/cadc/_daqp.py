@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.metadata
+import os
 import weakref
 from typing import Any
 
@@ -93,36 +94,34 @@ _solve = types.ExternalFunction("cadc_daqp_solve", types.void(types.intp, types.
 
 def _load() -> ctypes.CDLL | None:
     """DAQP's shared library with its functions bound for numba; None if unsupported or if
-    a solve through it disagrees with DAQP's Python layer."""
+    a solve through it disagrees with DAQP's Python layer (never raises)."""
     try:
         import daqp
 
-        version = importlib.metadata.version("daqp")
-        if version not in SUPPORTED_VERSIONS:
+        if importlib.metadata.version("daqp") not in SUPPORTED_VERSIONS:
             return None
         lib = ctypes.CDLL(daqp.__file__)
-        for name in ("setup_daqp", "daqp_update_ldp", "daqp_solve", "allocate_daqp_settings"):
-            getattr(lib, name)
-    except (ImportError, OSError, AttributeError, importlib.metadata.PackageNotFoundError):
-        return None
-    lib.setup_daqp.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
-    lib.setup_daqp.restype = ctypes.c_int
-    lib.daqp_update_ldp.argtypes = (ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
-    lib.daqp_update_ldp.restype = ctypes.c_int
-    lib.daqp_solve.argtypes = (ctypes.c_void_p, ctypes.c_void_p)
-    lib.daqp_solve.restype = None
-    for name in ("allocate_daqp_settings", "free_daqp_workspace", "free_daqp_ldp"):
-        getattr(lib, name).argtypes = (ctypes.c_void_p,)
-        getattr(lib, name).restype = None
-    lib.daqp_default_settings.argtypes = (ctypes.c_void_p,)
-    lib.daqp_default_settings.restype = None
-    if not _self_test(lib):
-        return None
-    from llvmlite import binding
+        voidp, c_int = ctypes.c_void_p, ctypes.c_int
+        signatures = {
+            "setup_daqp": ((voidp, voidp, voidp), c_int),
+            "daqp_update_ldp": ((c_int, voidp, voidp), c_int),
+            "daqp_solve": ((voidp, voidp), None),
+            "allocate_daqp_settings": ((voidp,), None),
+            "free_daqp_workspace": ((voidp,), None),
+            "free_daqp_ldp": ((voidp,), None),
+            "daqp_default_settings": ((voidp,), None),
+        }
+        for name, (argtypes, restype) in signatures.items():
+            function = getattr(lib, name)
+            function.argtypes, function.restype = argtypes, restype
+        if not _self_test(lib):
+            return None
+        from llvmlite import binding
 
-    for name in ("daqp_update_ldp", "daqp_solve"):
-        address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-        binding.add_symbol("cadc_" + name, address)
+        for name in ("daqp_update_ldp", "daqp_solve"):
+            binding.add_symbol("cadc_" + name, ctypes.cast(getattr(lib, name), voidp).value)
+    except Exception:  # any surprise here means: use DAQP's Python layer
+        return None
     return lib
 
 
@@ -139,6 +138,8 @@ def _self_test(lib: ctypes.CDLL) -> bool:
     lower = np.full(m, -INFINITY)
     try:
         workspace = DaqpWorkspace(H, A, lower, lib=lib)
+        if not workspace.ready:
+            return False
         model = daqp.Model()
         for k in range(2):
             f = rng.normal(size=n) * 4.0
@@ -161,7 +162,7 @@ def _self_test(lib: ctypes.CDLL) -> bool:
                 or not np.allclose(workspace.x, x_ref, rtol=0.0, atol=1e-10)
             ):
                 return False
-    except (RuntimeError, ValueError):
+    except Exception:  # a surprise is a failed test
         return False
     return True
 
@@ -214,8 +215,12 @@ class DaqpWorkspace:
         self._primal_tol = primal_tol
         self.H = np.ascontiguousarray(H, dtype=np.float64)
         self.A = np.ascontiguousarray(A, dtype=np.float64)
-        m, n = self.A.shape
         self.lower = np.ascontiguousarray(lower, dtype=np.float64).copy()
+        if self.A.ndim != 2 or self.H.shape != (self.A.shape[1],) * 2:
+            raise ValueError(f"H {self.H.shape} and A {self.A.shape} do not fit (n, n), (m, n)")
+        m, n = self.A.shape
+        if self.lower.shape != (m,):
+            raise ValueError(f"lower has shape {self.lower.shape}, expected ({m},)")
         # the caller may hand in its own buffers (a compiled kernel writes them directly)
         self.f = _buffer(f, n, 0.0)
         self.upper = _buffer(upper, m, INFINITY)
@@ -283,7 +288,7 @@ class DaqpWorkspace:
         """Copy ``f`` and ``upper`` in, re-solve warm; (exit flag, iterations)."""
         self.f[:] = f
         self.upper[:] = upper
-        if not self.ready:
+        if not self.ready or _LIB is None:  # compiled code calls DAQP only once it is bound
             return SETUP_FAILED, 0
         flag, iterations = solve_warm(
             self.addresses, self.result_ints, RESULT_FLAG_AT, RESULT_ITER_AT
@@ -310,9 +315,11 @@ def _settings_word(work: np.ndarray[Any, Any]) -> int:
 
 
 def _c_free() -> Any:
+    if os.name != "posix":
+        return None
     try:
         free = ctypes.CDLL(None).free  # the C library's, which DAQP's malloc pairs with
-    except (OSError, AttributeError):
+    except (OSError, AttributeError, TypeError):
         return None
     free.argtypes, free.restype = (ctypes.c_void_p,), None
     return free

@@ -501,7 +501,14 @@ class FlatnessMPC:
         upper : (rows,) ndarray — upper bounds of the QP rows
         f_yaw : (nv,) ndarray — linear cost of the yaw free control points
         """
-        ref = self.reference.evaluate_many(t + self._node_times)
+        ref = self._evaluate_reference(t)
+        if isinstance(ref, str):
+            raise ValueError(ref)
+        return self._vectors(t, np.ascontiguousarray(sigma0, dtype=float), ref)
+
+    def _vectors(
+        self, t: float, sigma0: FloatArray, ref: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         n_qp, nv3 = self._n_qp_rows, 3 * self.n_free
         if self.compiled:
             empty = (np.zeros(0), np.zeros((0, 4)), self._node_times)
@@ -525,37 +532,30 @@ class FlatnessMPC:
     def solve(self, t: float, sigma0: FloatArray) -> MpcResult:
         """Solve the QP for a plan starting at ``t`` with initial condition ``sigma0`` (4, c).
 
-        Never raises for an infeasible or failed solve: the status says what happened and
-        ``plan`` is the previous plan (or a hold plan when there is none).
+        Never raises for an infeasible or failed solve or a malformed input (a bad time, a
+        wrong shape, a reference that fails or returns the wrong shape): the status says what
+        happened and ``plan`` is the previous plan (or a hold plan when there is none).
         """
         start = time.perf_counter()
-        sigma0 = np.ascontiguousarray(sigma0, dtype=float)
-        if sigma0.shape != (4, self.n_fixed) or not math.isfinite(t):
-            detail = (
-                f"non-finite re-plan time {t!r}"
-                if sigma0.shape == (4, self.n_fixed)
-                else f"initial condition of shape {sigma0.shape}, expected (4, {self.n_fixed})"
-            )
-            t_hold = t if math.isfinite(t) else 0.0  # a hold plan at the origin if no plan yet
-            return self._fail(
-                t_hold, np.zeros((4, self.n_fixed)), MpcStatus.INVALID_INPUT, start, 0, detail
-            )
+        checked = self._checked_inputs(t, sigma0)
+        if isinstance(checked, str):
+            t_hold = float(t) if isinstance(t, int | float) and math.isfinite(t) else 0.0
+            hold = np.zeros((4, self.n_fixed))  # a hold plan at the origin if no plan yet
+            return self._fail(t_hold, hold, MpcStatus.INVALID_INPUT, start, 0, checked)
+        t, sigma0, ref = checked
         if self._workspace is not None and self._workspace.ready:
-            return self._solve_fused(t, sigma0, start)
+            return self._solve_fused(t, sigma0, ref, start)
         if not np.isfinite(sigma0).all():
             return self._fail(
                 t, sigma0, MpcStatus.INVALID_INPUT, start, 0, "non-finite initial condition"
             )
         if self.compiled:  # the lean path: vectors straight into preallocated buffers
-            ref = self._ref_buffer
-            if self._table[0].size == 0:
-                ref = self.reference.evaluate_many(t + self._node_times)
             self._start_violation = _replan_vectors(sigma0, ref, t, *self._vector_args)
             f: FloatArray = self._f_xyz
             upper: FloatArray = self._upper
             f_yaw: FloatArray = self._f_yaw
         else:
-            f, upper, f_yaw = self.qp_vectors(t, sigma0)
+            f, upper, f_yaw = self._vectors(t, sigma0, ref)
         if math.isnan(self._start_violation):
             return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
         if self._start_violation > START_TOLERANCE:
@@ -579,11 +579,37 @@ class FlatnessMPC:
         elapsed = time.perf_counter() - start
         return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, sol.iterations)
 
-    def _solve_fused(self, t: float, sigma0: FloatArray, start: float) -> MpcResult:
-        """:meth:`solve` as one compiled call (vectors, DAQP, plan)."""
-        ref = self._ref_buffer
-        if self._table[0].size == 0:
+    def _checked_inputs(self, t: Any, sigma0: Any) -> tuple[float, FloatArray, FloatArray] | str:
+        """(t, sigma0, reference at the nodes) as the kernels need them, or what is wrong."""
+        try:
+            t = float(t)
+            sigma0 = np.ascontiguousarray(sigma0, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            return f"re-plan time and initial condition must be numbers: {exc}"
+        if not math.isfinite(t):
+            return f"non-finite re-plan time {t!r}"
+        if sigma0.shape != (4, self.n_fixed):
+            return f"initial condition of shape {sigma0.shape}, expected (4, {self.n_fixed})"
+        if self.compiled and self._table[0].size > 0:
+            return t, sigma0, self._ref_buffer  # the kernel samples the table itself
+        ref = self._evaluate_reference(t)
+        return ref if isinstance(ref, str) else (t, sigma0, ref)
+
+    def _evaluate_reference(self, t: float) -> FloatArray | str:
+        """The user's reference at the quadrature nodes, (nodes, 4) float64, or what is wrong."""
+        try:
             ref = self.reference.evaluate_many(t + self._node_times)
+            ref = np.ascontiguousarray(ref, dtype=np.float64)
+        except Exception as exc:  # the user's code: report it, never crash the loop
+            return f"the reference failed at t = {t:g}: {type(exc).__name__}: {exc}"
+        if ref.shape != self._ref_buffer.shape:
+            return f"the reference returned shape {ref.shape}, expected {self._ref_buffer.shape}"
+        return ref
+
+    def _solve_fused(
+        self, t: float, sigma0: FloatArray, ref: FloatArray, start: float
+    ) -> MpcResult:
+        """:meth:`solve` as one compiled call (vectors, DAQP, plan)."""
         coeffs = np.empty((self._T_sigma.shape[0], 4))
         breaks = np.empty(self._span_ends.size)
         outcome, flag, iterations, violation = _replan_fused(

@@ -1,6 +1,9 @@
 """DAQP's C interface (cadc._daqp) against its Python layer, and the fused re-plan kernel."""
 
 import gc
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -293,3 +296,23 @@ def test_any_real_number_is_a_re_plan_time():
         assert np.allclose(res.plan.coeffs, expected.plan.coeffs, atol=1e-10)
     for t in ([1.0, 2.0], "soon", None):
         assert mpc.solve(t, sigma0).status is MpcStatus.INVALID_INPUT
+
+
+def test_with_numba_disabled_the_python_layer_is_used():
+    # NUMBA_DISABLE_JIT runs the kernels as Python (for debugging): no C calls from them then
+    code = (
+        "import numpy as np\n"
+        "from cadc import _daqp\n"
+        "from cadc.mpc import FlatnessMPC\n"
+        "from cadc.scenario import load_scenario\n"
+        "sc = load_scenario('paper-step20')\n"
+        "m = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)\n"
+        "r = m.step(0.0, np.zeros(12), sc.vehicle.hover_thrust)\n"
+        "print(_daqp.c_interface_available(), m.backend.interface, r.status.value)\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "python", "optimal"]

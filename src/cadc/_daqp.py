@@ -95,6 +95,8 @@ _solve = types.ExternalFunction("cadc_daqp_solve", types.void(types.intp, types.
 def _load() -> ctypes.CDLL | None:
     """DAQP's shared library with its functions bound for numba; None if unsupported or if
     a solve through it disagrees with DAQP's Python layer (never raises)."""
+    if numba.config.DISABLE_JIT:  # type: ignore[attr-defined]  # no compiled code to call C
+        return None
     try:
         import daqp
 

@@ -18,7 +18,7 @@ from pydantic import Field, PositiveFloat, model_validator
 
 from cadc._config import FrozenModel
 from cadc._typing import FloatArray
-from cadc.errors import ShapeError
+from cadc.errors import as_times
 from cadc.references import Vec3
 
 __all__ = [
@@ -31,13 +31,6 @@ __all__ = [
 ]
 
 _ZERO3 = (0.0, 0.0, 0.0)
-
-
-def _as_times(ts: FloatArray) -> FloatArray:
-    t = np.asarray(ts, dtype=float)
-    if t.ndim != 1:
-        raise ShapeError(f"ts: expected (n,) array of times [s], got shape {t.shape}")
-    return t
 
 
 class _DisturbanceBase(FrozenModel):
@@ -107,7 +100,7 @@ class StepDisturbance(_Windowed):
         M : (n, 3) ndarray
             Body-frame torque [N m].
         """
-        w = self._active(_as_times(ts))[:, None]
+        w = self._active(as_times(ts))[:, None]
         return w * np.asarray(self.force), w * np.asarray(self.torque)
 
 
@@ -135,7 +128,7 @@ class SineDisturbance(_Windowed):
         M : (n, 3) ndarray
             Body-frame torque [N m].
         """
-        t = _as_times(ts)
+        t = as_times(ts)
         arg = 2.0 * math.pi * self.frequency_hz * (t - self.start) + math.radians(self.phase_deg)
         w = (self._active(t) * np.sin(arg))[:, None]
         return w * np.asarray(self.amplitude_force), w * np.asarray(self.amplitude_torque)
@@ -169,7 +162,7 @@ class GustDisturbance(_DisturbanceBase):
         M : (n, 3) ndarray
             Body-frame torque [N m].
         """
-        s = (_as_times(ts) - self.start) / self.duration
+        s = (as_times(ts) - self.start) / self.duration
         on = (s >= 0.0) & (s < 1.0)
         w = np.where(on, 0.5 * (1.0 - np.cos(2.0 * math.pi * s)), 0.0)[:, None]
         return w * np.asarray(self.force), w * np.asarray(self.torque)
@@ -203,7 +196,7 @@ def sample_disturbances(
     M : (n, 3) ndarray
         Total body-frame torque [N m].
     """
-    t = _as_times(ts)
+    t = as_times(ts)
     F = np.zeros((t.size, 3))
     M = np.zeros((t.size, 3))
     for d in disturbances:

@@ -69,3 +69,11 @@ def finite_matrix(
     if not np.all(np.isfinite(arr)):
         raise error(f"{name}: entries must be finite")
     return arr
+
+
+def as_times(ts: object) -> Any:
+    """``ts`` as a (n,) float array of times [s], else ``ShapeError``."""
+    t = np.asarray(ts, dtype=float)
+    if t.ndim != 1:
+        raise ShapeError(f"ts: expected (n,) array of times [s], got shape {t.shape}")
+    return t

@@ -616,7 +616,7 @@ class FlatnessMPC:
             sigma0, ref, t, self._fused_data, coeffs, breaks
         )
         self._start_violation = violation
-        if outcome == _SOLVED and (flag == 1 or flag == 2):  # _daqp.ACCEPTED_FLAGS
+        if outcome == _SOLVED and flag in _daqp.ACCEPTED_FLAGS:
             plan = Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
             elapsed = time.perf_counter() - start
             return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, iterations)

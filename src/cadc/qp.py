@@ -20,6 +20,7 @@ from typing import Any, ClassVar, NamedTuple, Protocol
 import numpy as np
 from scipy.sparse import csc_matrix
 
+from cadc import _daqp
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError, SolverUnavailableError
 
@@ -66,8 +67,6 @@ class DaqpBackend:
     def __init__(
         self, H: FloatArray, A: FloatArray, primal_tol: float = 1e-9, interface: str = "auto"
     ) -> None:
-        from cadc import _daqp
-
         if interface not in ("auto", "c", "python"):
             raise ConfigError(f"daqp interface must be auto, c or python, not {interface!r}")
         if interface == "c" and not _daqp.c_interface_available():
@@ -90,19 +89,18 @@ class DaqpBackend:
         """The C workspace, set up with the fixed lower bounds (check its ``ready``); ``f`` and
         ``upper`` are buffers for DAQP to read, which a compiled caller fills. None (and the
         Python layer from then on) if DAQP's workspace does not look as expected."""
-        from cadc._daqp import DaqpWorkspace
-
-        if self.workspace is not None and any(
-            given is not None and given is not mine
-            for given, mine in ((f, self.workspace.f), (upper, self.workspace.upper))
-        ):
-            raise ValueError("the DAQP workspace is already set up with other buffers")
         if self.workspace is None:
             try:
-                self.workspace = DaqpWorkspace(self._H, self._A, lower, self._primal_tol, f, upper)
+                self.workspace = _daqp.DaqpWorkspace(
+                    self._H, self._A, lower, self._primal_tol, f, upper
+                )
             except RuntimeError:  # DAQP's workspace is not laid out as expected: its Python layer
                 self.interface = "python"
                 return None
+        elif (f is not None and f is not self.workspace.f) or (
+            upper is not None and upper is not self.workspace.upper
+        ):
+            raise ValueError("the DAQP workspace is already set up with other buffers")
         return self.workspace
 
     def solve(self, f: FloatArray, upper: FloatArray, lower: FloatArray) -> QpSolution:
@@ -112,10 +110,10 @@ class DaqpBackend:
             x = workspace.x.copy()
         else:
             flag, iterations, x = self._solve_python(f, upper, lower)
-        if (flag == 1 or flag == 2) and np.isfinite(x).all():  # optimal, soft optimal
+        if flag in _daqp.ACCEPTED_FLAGS and np.isfinite(x).all():  # optimal, soft optimal
             return QpSolution(x, QpStatus.OPTIMAL, iterations)
         self.reset()  # a failed solve leaves a stale active set: start the next one afresh
-        status = QpStatus.SOLVER_ERROR if flag in (1, 2) else self.qp_status(flag)
+        status = QpStatus.SOLVER_ERROR if flag in _daqp.ACCEPTED_FLAGS else self.qp_status(flag)
         return QpSolution(None, status, iterations, f"daqp exitflag {flag}")
 
     @classmethod

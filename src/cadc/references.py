@@ -20,7 +20,7 @@ from pydantic import BeforeValidator, Field, PositiveFloat, field_validator, mod
 
 from cadc._config import FrozenModel
 from cadc._typing import FloatArray
-from cadc.errors import ShapeError
+from cadc.errors import as_times
 
 __all__ = [
     "REFERENCE_KINDS",
@@ -54,13 +54,6 @@ def expect_three(labels: str) -> Callable[[Any], Any]:
 
 Vec3: TypeAlias = Annotated[tuple[float, float, float], BeforeValidator(expect_three("x, y, z"))]
 """A 3-vector ``[x, y, z]`` of finite floats (a TOML array of 3 numbers)."""
-
-
-def _as_times(ts: FloatArray | float) -> FloatArray:
-    t = np.asarray(ts, dtype=float)
-    if t.ndim != 1:
-        raise ShapeError(f"ts: expected (n,) array of times [s], got shape {t.shape}")
-    return t
 
 
 class _ReferenceBase(FrozenModel):
@@ -121,7 +114,7 @@ class StepReference(_ReferenceBase):
         (n, 4) ndarray
             Rows ``[x, y, z, psi]`` [m, m, m, rad].
         """
-        t = _as_times(ts)
+        t = as_times(ts)
         out = np.empty((t.size, 4))
         out[:] = self._target
         before = t < self.at
@@ -190,7 +183,7 @@ class WaypointsReference(_ReferenceBase):
         (n, 4) ndarray
             Rows ``[x, y, z, psi]`` [m, m, m, rad].
         """
-        t = _as_times(ts)
+        t = as_times(ts)
         out = np.empty((t.size, 4))
         for k in range(3):  # np.interp holds the end values outside [times[0], times[-1]]
             out[:, k] = np.interp(t, self._t, self._p[:, k])
@@ -231,7 +224,7 @@ class CircleReference(_ReferenceBase):
         (n, 4) ndarray
             Rows ``[x, y, z, psi]`` [m, m, m, rad].
         """
-        t = _as_times(ts)
+        t = as_times(ts)
         w = 2.0 * math.pi / self.period
         cx, cy, cz = self.center
         out = np.empty((t.size, 4))
@@ -253,7 +246,7 @@ REFERENCE_KINDS = ("step", "waypoints", "circle")
 def interpolate_table(times: FloatArray, values: FloatArray, ts: FloatArray) -> FloatArray:
     """Evaluate a piecewise-linear table at ``ts`` (the reading :meth:`StepReference.table` and
     :meth:`WaypointsReference.table` use): hold before the first and from the last time on."""
-    ts = _as_times(ts)
+    ts = as_times(ts)
     out = np.empty((ts.size, values.shape[1]))
     for i, t in enumerate(ts):
         if t < times[0]:

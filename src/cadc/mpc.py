@@ -239,9 +239,14 @@ def _assemble_coeffs(
 
 #: outcomes of the fused re-plan kernel
 _SOLVED, _BAD_INPUT, _BAD_VECTORS, _BAD_START, _BAD_SOLUTION = range(5)
+_NON_FINITE_START = "non-finite initial condition"
 _BAD_VECTORS_DETAIL = (
     "non-finite QP vectors: a non-finite reference, or an initial condition too large"
 )
+
+
+def _infeasible_start(violation: float) -> str:
+    return f"initial condition violates the constraints by {violation:.3g} m/s^2"
 
 
 @structref.register
@@ -546,9 +551,7 @@ class FlatnessMPC:
         if self._workspace is not None and self._workspace.ready:
             return self._solve_fused(t, sigma0, ref, start)
         if not np.isfinite(sigma0).all():
-            return self._fail(
-                t, sigma0, MpcStatus.INVALID_INPUT, start, 0, "non-finite initial condition"
-            )
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _NON_FINITE_START)
         if self.compiled:  # the lean path: vectors straight into preallocated buffers
             self._start_violation = _replan_vectors(sigma0, ref, t, *self._vector_args)
             f: FloatArray = self._f_xyz
@@ -559,14 +562,8 @@ class FlatnessMPC:
         if math.isnan(self._start_violation):
             return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
         if self._start_violation > START_TOLERANCE:
-            return self._fail(
-                t,
-                sigma0,
-                MpcStatus.INFEASIBLE_START,
-                start,
-                0,
-                f"initial condition violates the constraints by {self._start_violation:.3g} m/s^2",
-            )
+            detail = _infeasible_start(self._start_violation)
+            return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
         sol = self.backend.solve(f, upper, self._lower)
         if sol.status is not QpStatus.OPTIMAL or sol.x is None:
             status = (
@@ -621,12 +618,11 @@ class FlatnessMPC:
             elapsed = time.perf_counter() - start
             return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, iterations)
         if outcome == _BAD_INPUT:
-            detail = "non-finite initial condition"
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, detail)
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _NON_FINITE_START)
         if outcome == _BAD_VECTORS:
             return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
         if outcome == _BAD_START:
-            detail = f"initial condition violates the constraints by {violation:.3g} m/s^2"
+            detail = _infeasible_start(violation)
             return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
         # DAQP failed, or gave a non-finite solution: its active set is stale, start afresh
         self._workspace.reset()

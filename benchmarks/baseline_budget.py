@@ -8,9 +8,9 @@ shows how the comparison depends on that budget.
 import numpy as np
 
 from _common import dump, header
+from cadc.inner.synthesis import save_gains, synthesize_chadc, synthesize_integral_hinf
 from cadc.scenario import load_scenario
 from cadc.sim import simulate
-from cadc.synthesis import save_gains, synthesize_chadc, synthesize_integral_hinf
 
 if __name__ == "__main__":
     import tempfile

@@ -14,9 +14,9 @@ def test_public_api_shapes():
     assert xdot.shape == (12,)
     A, B, Bd = cadc.models.hover_linearisation(p)
     assert (A.shape, B.shape, Bd.shape) == ((12, 12), (12, 4), (12, 6))
-    x, u = cadc.flatness.flat_to_state_input(np.zeros((4, 5)), p)
+    x, u = cadc.flat.flatness.flat_to_state_input(np.zeros((4, 5)), p)
     assert x.shape == (12,) and u.shape == (4,)
-    g = cadc.synthesis.synthesize_chadc(p, gamma=0.8, lam=2.0)
+    g = cadc.inner.synthesis.synthesize_chadc(p, gamma=0.8, lam=2.0)
     assert g.K.shape == (4, 12) and g.L.shape == (6, 12) and g.hinf_norm <= 0.8
     sc = cadc.load_scenario("paper-step20")
     r = cadc.simulate(sc)

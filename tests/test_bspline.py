@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import BSpline
 
-from cadc.bspline import BSplineBasis
+from cadc.flat.bspline import BSplineBasis
 
 PAPER = BSplineBasis.clamped(7, [0.3, 0.6])
 DEFAULT = BSplineBasis.clamped(7, [0.1, 0.2, 0.3, 0.45, 0.6, 0.8])

@@ -125,7 +125,7 @@ def test_synth_prints_and_writes_gains(tmp_path):
     res = runner.invoke(app, ["synth", "--mass", "1.0", "--out", str(path)])
     assert res.exit_code == 0, res.output
     assert "H" in res.output and "pole" in res.output.lower()
-    from cadc.synthesis import load_gains
+    from cadc.inner.synthesis import load_gains
 
     g = load_gains(path)
     assert g.K.shape == (4, 12)

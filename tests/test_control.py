@@ -5,9 +5,9 @@ import pytest
 from scipy.linalg import expm
 
 from cadc import QuadrotorParams
-from cadc.control import CompositeController, IntegralHinfController, StepFlag
+from cadc.inner.control import CompositeController, IntegralHinfController, StepFlag
+from cadc.inner.synthesis import paper_gains, synthesize_integral_hinf
 from cadc.models import hover_linearisation
-from cadc.synthesis import paper_gains, synthesize_integral_hinf
 
 P = QuadrotorParams()
 A, B, Bd = hover_linearisation(P)

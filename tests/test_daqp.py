@@ -1,4 +1,4 @@
-"""DAQP's C interface (cadc._daqp) against its Python layer, and the fused re-plan kernel."""
+"""DAQP's C interface (cadc.outer.daqp_c) against its Python layer, and the fused re-plan kernel."""
 
 import gc
 import os
@@ -8,15 +8,15 @@ import sys
 import numpy as np
 import pytest
 
-from cadc import _daqp
 from cadc.bench.suite import replan_sequence
 from cadc.errors import SolverUnavailableError
-from cadc.mpc import FlatnessMPC, MpcStatus
-from cadc.qp import INFINITY, DaqpBackend, QpStatus
+from cadc.outer import daqp_c
+from cadc.outer.mpc import FlatnessMPC, MpcStatus
+from cadc.outer.qp import INFINITY, DaqpBackend, QpStatus
 from cadc.scenario import load_scenario
 
 pytestmark = pytest.mark.skipif(
-    not _daqp.c_interface_available(), reason="the installed DAQP has no supported C interface"
+    not daqp_c.c_interface_available(), reason="the installed DAQP has no supported C interface"
 )
 
 
@@ -106,37 +106,37 @@ def test_a_hessian_daqp_cannot_factorise_is_a_solver_error(interface):
 
 
 def test_only_optimal_and_soft_optimal_are_usable():
-    assert _daqp.ACCEPTED_FLAGS == (1, 2)
+    assert daqp_c.ACCEPTED_FLAGS == (1, 2)
     for flag in (1, 2):
         assert DaqpBackend.qp_status(flag) is QpStatus.OPTIMAL
     assert DaqpBackend.qp_status(-1) is QpStatus.INFEASIBLE
-    for flag in (3, 4, 5, -2, -4, _daqp.SETUP_FAILED):  # 4: optimal but a row violated
+    for flag in (3, 4, 5, -2, -4, daqp_c.SETUP_FAILED):  # 4: optimal but a row violated
         assert DaqpBackend.qp_status(flag) is QpStatus.SOLVER_ERROR
 
 
 def test_the_load_time_self_test_guards_the_c_path(monkeypatch):
-    assert _daqp._self_test(_daqp._LIB)
-    monkeypatch.setattr(_daqp, "_self_test", lambda lib: False)
-    assert _daqp._load() is None
+    assert daqp_c._self_test(daqp_c._LIB)
+    monkeypatch.setattr(daqp_c, "_self_test", lambda lib: False)
+    assert daqp_c._load() is None
 
 
 def test_a_workspace_that_cannot_be_set_up_fails_the_self_test(monkeypatch):
-    monkeypatch.setattr(_daqp.DaqpWorkspace, "reset", lambda self: _daqp.SETUP_FAILED)
-    assert _daqp._self_test(_daqp._LIB) is False  # and no call into an unset workspace
+    monkeypatch.setattr(daqp_c.DaqpWorkspace, "reset", lambda self: daqp_c.SETUP_FAILED)
+    assert daqp_c._self_test(daqp_c._LIB) is False  # and no call into an unset workspace
 
 
 def test_workspace_rejects_a_wrong_buffer_and_frees_its_memory(monkeypatch):
     H, A = _random_qp(np.random.default_rng(1))
     lower = np.full(A.shape[0], -INFINITY)
     with pytest.raises(ValueError, match="contiguous float64"):
-        _daqp.DaqpWorkspace(H, A, lower, f=np.zeros(H.shape[0] + 1))
+        daqp_c.DaqpWorkspace(H, A, lower, f=np.zeros(H.shape[0] + 1))
     with pytest.raises(ValueError, match="contiguous float64"):
-        _daqp.DaqpWorkspace(H, A, lower, upper=np.zeros(2 * A.shape[0])[::2])
+        daqp_c.DaqpWorkspace(H, A, lower, upper=np.zeros(2 * A.shape[0])[::2])
     freed = []
-    real_free = _daqp._free
-    monkeypatch.setattr(_daqp, "_free", lambda lib, work: freed.append(real_free(lib, work)))
+    real_free = daqp_c._free
+    monkeypatch.setattr(daqp_c, "_free", lambda lib, work: freed.append(real_free(lib, work)))
     for _ in range(200):  # set up and dropped: the finalizer frees DAQP's allocations
-        ws = _daqp.DaqpWorkspace(H, A, lower)
+        ws = daqp_c.DaqpWorkspace(H, A, lower)
         assert ws.ready and ws.solve(np.ones(H.shape[0]), np.ones(A.shape[0]))[0] == 1
         del ws
     gc.collect()
@@ -148,7 +148,7 @@ def test_workspace_rejects_a_wrong_buffer_and_frees_its_memory(monkeypatch):
 
 
 def test_without_a_supported_c_interface_the_python_layer_is_used(monkeypatch):
-    monkeypatch.setattr(_daqp, "_LIB", None)
+    monkeypatch.setattr(daqp_c, "_LIB", None)
     H, A = _random_qp(np.random.default_rng(2))
     assert DaqpBackend(H, A).interface == "python"
     with pytest.raises(SolverUnavailableError, match="C interface"):
@@ -161,7 +161,7 @@ def test_an_unexpected_workspace_layout_falls_back_to_the_python_layer(monkeypat
     def unexpected(work):
         raise RuntimeError("DAQP's workspace does not hold its settings where expected")
 
-    monkeypatch.setattr(_daqp, "_settings_word", unexpected)
+    monkeypatch.setattr(daqp_c, "_settings_word", unexpected)
     sc = load_scenario("paper-step20")
     mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
     assert mpc._workspace is None and mpc.backend.interface == "python"
@@ -302,13 +302,13 @@ def test_with_numba_disabled_the_python_layer_is_used():
     # NUMBA_DISABLE_JIT runs the kernels as Python (for debugging): no C calls from them then
     code = (
         "import numpy as np\n"
-        "from cadc import _daqp\n"
-        "from cadc.mpc import FlatnessMPC\n"
+        "from cadc.outer import daqp_c\n"
+        "from cadc.outer.mpc import FlatnessMPC\n"
         "from cadc.scenario import load_scenario\n"
         "sc = load_scenario('paper-step20')\n"
         "m = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)\n"
         "r = m.step(0.0, np.zeros(12), sc.vehicle.hover_thrust)\n"
-        "print(_daqp.c_interface_available(), m.backend.interface, r.status.value)\n"
+        "print(daqp_c.c_interface_available(), m.backend.interface, r.status.value)\n"
     )
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     out = subprocess.run(

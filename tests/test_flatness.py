@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cadc import QuadrotorParams, SingularityError
-from cadc.flatness import flat_to_state_input, measured_flat_state
+from cadc.flat.flatness import flat_to_state_input, measured_flat_state
 from cadc.models import nominal_dynamics
 
 P = QuadrotorParams()

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from cadc import QuadrotorParams
-from cadc.flatness import flat_to_state_input
+from cadc.flat.flatness import flat_to_state_input
 from cadc.models import nominal_dynamics
-from cadc.mpc import FlatnessMPC, MpcStatus, constraint_violation
-from cadc.qp import INFINITY, available_backends
+from cadc.outer.mpc import FlatnessMPC, MpcStatus, constraint_violation
+from cadc.outer.qp import INFINITY, available_backends
 from cadc.references import StepReference
 from cadc.scenario import load_scenario
 from cadc.settings import MpcSettings

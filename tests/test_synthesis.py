@@ -11,8 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cadc import ConfigError, QuadrotorParams, SynthesisError
-from cadc.models import hover_linearisation
-from cadc.synthesis import (
+from cadc.inner.synthesis import (
     PAPER_K,
     PAPER_L,
     ChadcGains,
@@ -29,6 +28,7 @@ from cadc.synthesis import (
     synthesize_chadc,
     synthesize_integral_hinf,
 )
+from cadc.models import hover_linearisation
 
 MASSES = (0.3, 0.5, 1.0, 2.0)
 

@@ -9,8 +9,8 @@ The public API (SPEC §8)::
     cadc.QuadrotorParams()
     cadc.models.nominal_dynamics(x, u, d, params)
     cadc.models.hover_linearisation(params)
-    cadc.flatness.flat_to_state_input(sigma, params)
-    cadc.synthesis.synthesize_chadc(params, gamma=0.8, lam=2.0)
+    cadc.flat.flatness.flat_to_state_input(sigma, params)
+    cadc.inner.synthesis.synthesize_chadc(params, gamma=0.8, lam=2.0)
     cadc.load_scenario(name_or_path)
     cadc.simulate(scenario)
 
@@ -35,7 +35,7 @@ from cadc.params import QuadrotorParams
 from cadc.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
-    from cadc import mpc, sim, synthesis
+    from cadc import flat, inner, outer, report, sim, synthesis  # noqa: F401
     from cadc.sim import SimulationResult, simulate
 
 __version__ = "0.1.0"
@@ -54,13 +54,12 @@ __all__ = [
     "flatness",
     "load_scenario",
     "models",
-    "mpc",
     "sim",
     "simulate",
     "synthesis",
 ]
 
-_LAZY_MODULES = {"mpc", "sim", "synthesis", "control", "observer", "reproduce", "bench"}
+_LAZY_MODULES = {"flat", "outer", "inner", "sim", "synthesis", "report", "bench"}
 
 
 def __getattr__(name: str) -> Any:

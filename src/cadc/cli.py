@@ -178,7 +178,7 @@ def run(
             if csv:
                 result.write_csv(stage / "log.csv")
             if figures:
-                from cadc.plots import run_figures
+                from cadc.report.plots import run_figures
 
                 run_figures(result, stage, sc.mpc.max_tilt_deg)
     m = result.metrics
@@ -199,8 +199,8 @@ def reproduce(
     engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
 ) -> None:
     """Run the paper's section 6 and the smooth steps; write fig03..fig11 and summary.json."""
-    from cadc import plots
-    from cadc.reproduce import run_studies, square_event_times, summary
+    from cadc.report import plots
+    from cadc.report.reproduce import run_studies, square_event_times, summary
 
     bar = _LazyProgress()
     start = time.perf_counter()
@@ -269,13 +269,13 @@ def synth(
     out_file: Path | None = typer.Option(None, "--out", "-o", help="Write a gains TOML file."),
 ) -> None:
     """Solve the LMIs of Theorem 5.1 (or the baseline's); print and optionally save the gains."""
-    from cadc.params import QuadrotorParams
-    from cadc.synthesis import (
+    from cadc.inner.synthesis import (
         format_report,
         save_gains,
         synthesize_chadc,
         synthesize_integral_hinf,
     )
+    from cadc.params import QuadrotorParams
 
     with _errors():
         params = QuadrotorParams(mass=mass)

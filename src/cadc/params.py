@@ -10,6 +10,12 @@ from pydantic import Field, PositiveFloat, field_validator
 from cadc._config import FrozenModel
 from cadc._typing import FloatArray
 
+# Layout of :attr:`QuadrotorParams.packed`, the parameter vector that the compiled twins read.
+P_MASS, P_GRAVITY, P_JX, P_JY, P_JZ, P_WMAX2 = range(6)
+P_MIX = 6  # mixing, row-major (16 entries)
+P_MIXINV = 22  # mixing_inverse, row-major (16 entries)
+P_SIZE = 38
+
 
 class QuadrotorParams(FrozenModel):
     """Rigid-body quadrotor parameters [SI]; defaults are the paper's Table 1 (SPEC §3).
@@ -68,6 +74,18 @@ class QuadrotorParams(FrozenModel):
     def mixing_inverse(self) -> FloatArray:
         """(4, 4) inverse of :attr:`mixing`."""
         return np.linalg.inv(self.mixing)
+
+    @cached_property
+    def packed(self) -> FloatArray:
+        """(P_SIZE,) read-only vector of the parameters for the compiled twins (layout ``P_*``)."""
+        out = np.empty(P_SIZE)
+        out[P_MASS], out[P_GRAVITY] = self.mass, self.gravity
+        out[P_JX : P_JZ + 1] = self.inertia
+        out[P_WMAX2] = self.max_rotor_speed**2
+        out[P_MIX : P_MIX + 16] = self.mixing.ravel()
+        out[P_MIXINV : P_MIXINV + 16] = self.mixing_inverse.ravel()
+        out.setflags(write=False)
+        return out
 
     def with_updates(self, **changes: float | tuple[float, float, float]) -> QuadrotorParams:
         """A validated copy with some fields changed."""

@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from cadc._daqp import c_interface_available
 from cadc._typing import FloatArray
 from cadc.errors import SolverUnavailableError
-from cadc.mpc import FlatnessMPC, MpcStatus
-from cadc.qp import available_backends
+from cadc.outer.daqp_c import c_interface_available
+from cadc.outer.mpc import FlatnessMPC, MpcStatus
+from cadc.outer.qp import available_backends
 from cadc.scenario import Scenario, load_scenario
 from cadc.settings import MpcSettings
 
@@ -178,7 +178,7 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     """One inner-loop step (plan evaluation, flatness maps, observer, control law, actuator chain,
     RK4 of the rigid body, logging) in the compiled kernel, and in the Python blocks."""
     from cadc.models.rigid_body import from_flat_state
-    from cadc.sim import kernel
+    from cadc.sim import engine_numba as kernel
     from cadc.sim.result import StepLog
     from cadc.sim.simulator import _reference_at, build_inner_controller, build_plant
 
@@ -196,7 +196,7 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     force[:, :] = (1.0, 1.0, 1.0)
     log = StepLog.empty(n)
     cp = pp = kernel.pack_params(params)
-    from cadc.control import CompositeController
+    from cadc.inner.control import CompositeController
 
     assert isinstance(inner, CompositeController)
     obs = inner.observer

@@ -8,13 +8,22 @@ What was commanded and what the rotors deliver are both reported.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
-from cadc.models.rotation import euler_rate_matrix, euler_rate_matrix_dot
-from cadc.params import QuadrotorParams
+from cadc.indices import PHI, PSI, THRUST, U_PHI, U_PSI, U_THETA
+from cadc.models.rotation import (
+    body_rates_nb,
+    body_rates_to_euler_rates_nb,
+    euler_rate_matrix,
+    euler_rate_matrix_dot,
+    euler_rate_matrix_dot_times_nb,
+)
+from cadc.params import P_JX, P_JY, P_JZ, P_MIX, P_MIXINV, P_WMAX2, QuadrotorParams
 
 
 def pseudo_to_wrench(x: FloatArray, u: FloatArray, params: QuadrotorParams) -> FloatArray:
@@ -103,3 +112,92 @@ def actuate(x: FloatArray, u: FloatArray, params: QuadrotorParams) -> ActuatorOu
         rotor_sq_applied=rotor_applied,
         saturated=saturated,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled twins; ``pp`` is :attr:`QuadrotorParams.packed`, ``tmp`` a (3,) work array
+# ---------------------------------------------------------------------------------------------
+
+
+@twin
+def pseudo_to_wrench_nb(x, u, pp, w, tmp):  # pragma: no cover - compiled
+    """:func:`pseudo_to_wrench` into ``w`` (4,)."""
+    jx, jy, jz = pp[P_JX], pp[P_JY], pp[P_JZ]
+    phi, psi = x[PHI], x[PSI]
+    cf, sf, cs, ss = math.cos(phi), math.sin(phi), math.cos(psi), math.sin(psi)
+    body_rates_nb(x, tmp)
+    p, q, r = tmp[0], tmp[1], tmp[2]
+    euler_rate_matrix_dot_times_nb(x, tmp)
+    a0 = cs * u[U_PHI] + cf * ss * u[U_THETA] + tmp[0]
+    a1 = -ss * u[U_PHI] + cf * cs * u[U_THETA] + tmp[1]
+    a2 = -sf * u[U_THETA] + u[U_PSI] + tmp[2]
+    w[0] = u[THRUST]
+    w[1] = jx * a0 + (q * jz * r - r * jy * q)
+    w[2] = jy * a1 + (r * jx * p - p * jz * r)
+    w[3] = jz * a2 + (p * jy * q - q * jx * p)
+
+
+@twin
+def wrench_to_pseudo_nb(x, w, pp, u, tmp):  # pragma: no cover - compiled
+    """:func:`wrench_to_pseudo` into ``u`` (4,)."""
+    jx, jy, jz = pp[P_JX], pp[P_JY], pp[P_JZ]
+    body_rates_nb(x, tmp)
+    p, q, r = tmp[0], tmp[1], tmp[2]
+    i0 = (w[1] - (q * jz * r - r * jy * q)) / jx
+    i1 = (w[2] - (r * jx * p - p * jz * r)) / jy
+    i2 = (w[3] - (p * jy * q - q * jx * p)) / jz
+    euler_rate_matrix_dot_times_nb(x, tmp)
+    body_rates_to_euler_rates_nb(x[PHI], x[PSI], i0 - tmp[0], i1 - tmp[1], i2 - tmp[2], tmp)
+    u[THRUST] = w[0]
+    u[U_PHI], u[U_THETA], u[U_PSI] = tmp[0], tmp[1], tmp[2]
+
+
+@twin
+def _mix_nb(pp, offset, v, out):  # pragma: no cover - compiled
+    for i in range(4):
+        acc = 0.0
+        for j in range(4):
+            acc += pp[offset + 4 * i + j] * v[j]
+        out[i] = acc
+
+
+@twin
+def rotor_speeds_squared_nb(w, pp, out):  # pragma: no cover - compiled
+    """:func:`rotor_speeds_squared` into ``out`` (4,)."""
+    _mix_nb(pp, P_MIXINV, w, out)
+
+
+@twin
+def wrench_from_rotors_nb(rotor_sq, pp, out):  # pragma: no cover - compiled
+    """:func:`wrench_from_rotors` into ``out`` (4,)."""
+    _mix_nb(pp, P_MIX, rotor_sq, out)
+
+
+@twin
+def actuate_nb(x, u, pp, u_applied, rotor_cmd, rotor_applied, work):  # pragma: no cover
+    """:func:`actuate`: fills the (4,) outputs; returns whether a rotor saturated.
+
+    ``work`` is a (11,) work array.
+    """
+    w = work[0:4]
+    tmp = work[4:7]
+    w_app = work[7:11]
+    pseudo_to_wrench_nb(x, u, pp, w, tmp)
+    rotor_speeds_squared_nb(w, pp, rotor_cmd)
+    saturated = False
+    for i in range(4):
+        v = rotor_cmd[i]
+        if v < 0.0:
+            v = 0.0
+            saturated = True
+        elif v > pp[P_WMAX2]:
+            v = pp[P_WMAX2]
+            saturated = True
+        rotor_applied[i] = v
+    if saturated:
+        wrench_from_rotors_nb(rotor_applied, pp, w_app)
+        wrench_to_pseudo_nb(x, w_app, pp, u_applied, tmp)
+    else:
+        for i in range(4):
+            u_applied[i] = u[i]
+    return saturated

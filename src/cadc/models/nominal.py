@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
+from cadc.indices import PHI, THETA, THRUST, U_PHI, U_PSI, U_THETA
 from cadc.params import QuadrotorParams
 
 
@@ -34,3 +38,18 @@ def nominal_dynamics(
     xdot[6:9] = x[9:12]
     xdot[9:12] = u[1:4] + d[3:6]
     return xdot
+
+
+@twin
+def nominal_dynamics_nb(x, u, d, m, g, out):  # pragma: no cover - compiled
+    """:func:`nominal_dynamics` into ``out`` (12,); ``m`` [kg] and ``g`` [m/s^2] as scalars."""
+    phi, theta = x[PHI], x[THETA]
+    a = u[THRUST] / m
+    out[0], out[1], out[2] = x[3], x[4], x[5]
+    out[3] = -a * math.cos(phi) * math.sin(theta) + d[0]
+    out[4] = a * math.sin(phi) + d[1]
+    out[5] = -a * math.cos(phi) * math.cos(theta) + g + d[2]
+    out[6], out[7], out[8] = x[9], x[10], x[11]
+    out[9] = u[U_PHI] + d[3]
+    out[10] = u[U_THETA] + d[4]
+    out[11] = u[U_PSI] + d[5]

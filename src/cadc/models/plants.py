@@ -10,17 +10,26 @@ from typing import Protocol
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
+from cadc.indices import ATT, DPHI, DPSI, DTHETA, PHI, PSI, RATE, VEL, VX, VY, VZ
 from cadc.models.actuators import wrench_from_rotors, wrench_to_pseudo
 from cadc.models.integrate import rk4_step
-from cadc.models.nominal import nominal_dynamics
+from cadc.models.nominal import nominal_dynamics, nominal_dynamics_nb
 from cadc.models.rigid_body import (
     from_flat_state,
     lumped_disturbance,
     rigid_body_dynamics,
+    rigid_body_dynamics_nb,
     to_flat_state,
 )
-from cadc.params import QuadrotorParams
+from cadc.models.rotation import (
+    body_rates_to_euler_rates_nb,
+    euler_rate_matrix,
+    euler_rate_matrix_dot,
+    euler_rate_matrix_dot_times_nb,
+)
+from cadc.params import P_GRAVITY, P_MASS, QuadrotorParams
 
 
 class Plant(Protocol):
@@ -81,3 +90,125 @@ class NominalPlant:
         d = lumped_disturbance(self._x, force_dist, torque_dist, self.params)
         self._x = rk4_step(lambda x: nominal_dynamics(x, u, d, self.params), self._x, dt)
         return self.x
+
+
+def true_lumped_disturbance(
+    x: FloatArray,
+    rotor_sq: FloatArray,
+    u_applied: FloatArray,
+    force: FloatArray,
+    torque: FloatArray,
+    plant_params: QuadrotorParams,
+    model_params: QuadrotorParams,
+    rigid: bool,
+) -> FloatArray:
+    """(6,) what the plant's accelerations differ by from eq. (6) of the controller's model.
+
+    This is the lumped ``d`` the observer estimates: external forces and torques and any
+    mismatch between the plant and the controller's model, but not the rotor saturation (the
+    observer sees the applied input).
+
+    Parameters
+    ----------
+    x : (12,) ndarray — state of eq. (6) at the step start
+    rotor_sq : (4,) ndarray — squared rotor speeds the plant receives [rad^2/s^2]
+    u_applied : (4,) ndarray — the input the controller's actuator model applied
+    force, torque : (3,) ndarray — body-frame disturbance [N], [N m]
+    plant_params, model_params : QuadrotorParams — the simulated vehicle and the controller's model
+    rigid : bool — the plant is the rigid body (else eq. 6)
+    """
+    nominal = nominal_dynamics(x, u_applied, np.zeros(6), model_params)
+    if not rigid:
+        d = lumped_disturbance(x, force, torque, plant_params)
+        wrench = wrench_from_rotors(rotor_sq, plant_params)
+        u_plant = wrench_to_pseudo(x, wrench, plant_params)
+        actual = nominal_dynamics(x, u_plant, d, plant_params)
+    else:
+        eta, eta_dot = x[ATT], x[RATE]
+        Psi = euler_rate_matrix(eta)
+        s = x.copy()
+        s[RATE] = Psi @ eta_dot
+        sdot = rigid_body_dynamics(
+            s, wrench_from_rotors(rotor_sq, plant_params), force, torque, plant_params
+        )
+        actual = nominal.copy()
+        actual[VEL] = sdot[VEL]
+        actual[RATE] = np.linalg.solve(
+            Psi, sdot[RATE] - euler_rate_matrix_dot(eta, eta_dot) @ eta_dot
+        )
+    return np.concatenate([actual[VEL] - nominal[VEL], actual[RATE] - nominal[RATE]])
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled twins. The first RK4 stage ``k1`` (the plant's derivative at the step start) is an
+# input: the loop computes it once and uses it for the felt disturbance too.
+# ---------------------------------------------------------------------------------------------
+
+
+@twin
+def rk4_combine_nb(s, k1, k2, k3, k4, dt):  # pragma: no cover - compiled
+    """``s += dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place: :func:`rk4_step`'s last line."""
+    for i in range(s.shape[0]):
+        s[i] = s[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@twin
+def rigid_body_step_nb(s, w, F, M, pp, dt, k1, work):  # pragma: no cover - compiled
+    """:meth:`RigidBodyPlant.step` on the rigid-body state ``s`` (12,), in place.
+
+    ``w`` (4,) wrench from the rotors, ``F``, ``M`` (3,) body-frame disturbance, ``k1`` (12,) the
+    derivative at ``s``; ``work`` (51,).
+    """
+    k2, k3, k4, st, tmp = work[0:12], work[12:24], work[24:36], work[36:48], work[48:51]
+    for i in range(12):
+        st[i] = s[i] + 0.5 * dt * k1[i]
+    rigid_body_dynamics_nb(st, w, F, M, pp, k2, tmp)
+    for i in range(12):
+        st[i] = s[i] + 0.5 * dt * k2[i]
+    rigid_body_dynamics_nb(st, w, F, M, pp, k3, tmp)
+    for i in range(12):
+        st[i] = s[i] + dt * k3[i]
+    rigid_body_dynamics_nb(st, w, F, M, pp, k4, tmp)
+    rk4_combine_nb(s, k1, k2, k3, k4, dt)
+
+
+@twin
+def nominal_step_nb(x, u, d, pp, dt, k1, work):  # pragma: no cover - compiled
+    """:meth:`NominalPlant.step` with the pseudo-controls ``u`` (4,) and lumped ``d`` (6,) held.
+
+    ``k1`` (12,) the derivative at ``x``; ``work`` (48,).
+    """
+    m, g = pp[P_MASS], pp[P_GRAVITY]
+    k2, k3, k4, st = work[0:12], work[12:24], work[24:36], work[36:48]
+    for i in range(12):
+        st[i] = x[i] + 0.5 * dt * k1[i]
+    nominal_dynamics_nb(st, u, d, m, g, k2)
+    for i in range(12):
+        st[i] = x[i] + 0.5 * dt * k2[i]
+    nominal_dynamics_nb(st, u, d, m, g, k3)
+    for i in range(12):
+        st[i] = x[i] + dt * k3[i]
+    nominal_dynamics_nb(st, u, d, m, g, k4)
+    rk4_combine_nb(x, k1, k2, k3, k4, dt)
+
+
+@twin
+def true_lumped_disturbance_nb(x, k1, rigid, u_applied, cp, out, work):  # pragma: no cover
+    """:func:`true_lumped_disturbance` into ``out`` (6,) from the plant's derivative ``k1`` (12,).
+
+    ``cp``: the controller model's packed parameters; ``work`` (18,).
+    """
+    dn, tmp, tmp2 = work[0:12], work[12:15], work[15:18]
+    zero = work[12:18]  # as the zero disturbance, before tmp is used
+    for i in range(6):
+        zero[i] = 0.0
+    nominal_dynamics_nb(x, u_applied, zero, cp[P_MASS], cp[P_GRAVITY], dn)
+    out[0], out[1], out[2] = k1[VX] - dn[VX], k1[VY] - dn[VY], k1[VZ] - dn[VZ]
+    if rigid:
+        euler_rate_matrix_dot_times_nb(x, tmp)
+        body_rates_to_euler_rates_nb(
+            x[PHI], x[PSI], k1[DPHI] - tmp[0], k1[DTHETA] - tmp[1], k1[DPSI] - tmp[2], tmp2
+        )
+        out[3], out[4], out[5] = tmp2[0] - dn[DPHI], tmp2[1] - dn[DTHETA], tmp2[2] - dn[DPSI]
+    else:
+        out[3], out[4], out[5] = k1[DPHI] - dn[DPHI], k1[DTHETA] - dn[DTHETA], k1[DPSI] - dn[DPSI]

@@ -9,9 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
-from cadc.models.rotation import euler_rate_matrix, rotation_matrix
-from cadc.params import QuadrotorParams
+from cadc.indices import DPHI, DPSI, DTHETA, PHI, PSI, THETA, VX, VY, VZ, X, Y, Z
+from cadc.models.rotation import (
+    body_rates_to_euler_rates_nb,
+    euler_rate_matrix,
+    rotate_nb,
+    rotation_matrix,
+)
+from cadc.params import P_GRAVITY, P_JX, P_JY, P_JZ, P_MASS, QuadrotorParams
 
 
 def rigid_body_dynamics(
@@ -80,3 +87,47 @@ def lumped_disturbance(
     d[0:3] = rotation_matrix(eta) @ force_dist / params.mass
     d[3:6] = np.linalg.solve(euler_rate_matrix(eta), torque_dist / np.diag(params.J))
     return d
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled twins; ``pp`` is :attr:`QuadrotorParams.packed`, ``tmp`` a (3,) work array
+# ---------------------------------------------------------------------------------------------
+
+
+@twin
+def rigid_body_dynamics_nb(s, w, F, M, pp, out, tmp):  # pragma: no cover - compiled
+    """:func:`rigid_body_dynamics` into ``out`` (12,)."""
+    m, g, jx, jy, jz = pp[P_MASS], pp[P_GRAVITY], pp[P_JX], pp[P_JY], pp[P_JZ]
+    phi, theta, psi = s[PHI], s[THETA], s[PSI]
+    p, q, r = s[9], s[10], s[11]  # Omega in the rigid-body state
+    out[X], out[Y], out[Z] = s[VX], s[VY], s[VZ]
+    rotate_nb(phi, theta, psi, F[0], F[1], F[2] - w[0], tmp)
+    out[VX] = tmp[0] / m
+    out[VY] = tmp[1] / m
+    out[VZ] = tmp[2] / m + g
+    body_rates_to_euler_rates_nb(phi, psi, p, q, r, tmp)
+    out[PHI], out[THETA], out[PSI] = tmp[0], tmp[1], tmp[2]
+    out[9] = (w[1] + M[0] - (q * jz * r - r * jy * q)) / jx
+    out[10] = (w[2] + M[1] - (r * jx * p - p * jz * r)) / jy
+    out[11] = (w[3] + M[2] - (p * jy * q - q * jx * p)) / jz
+
+
+@twin
+def to_flat_state_nb(s, x, tmp):  # pragma: no cover - compiled
+    """:func:`to_flat_state` into ``x`` (12,)."""
+    for i in range(9):
+        x[i] = s[i]
+    body_rates_to_euler_rates_nb(s[PHI], s[PSI], s[9], s[10], s[11], tmp)
+    x[DPHI], x[DTHETA], x[DPSI] = tmp[0], tmp[1], tmp[2]
+
+
+@twin
+def lumped_disturbance_nb(x, F, M, pp, d, tmp):  # pragma: no cover - compiled
+    """:func:`lumped_disturbance` into ``d`` (6,)."""
+    m = pp[P_MASS]
+    rotate_nb(x[PHI], x[THETA], x[PSI], F[0], F[1], F[2], tmp)
+    d[0], d[1], d[2] = tmp[0] / m, tmp[1] / m, tmp[2] / m
+    body_rates_to_euler_rates_nb(
+        x[PHI], x[PSI], M[0] / pp[P_JX], M[1] / pp[P_JY], M[2] / pp[P_JZ], tmp
+    )
+    d[3], d[4], d[5] = tmp[0], tmp[1], tmp[2]

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
+from cadc.indices import DPHI, DPSI, DTHETA, PHI, PSI
 
 
 def rotation_matrix(eta: FloatArray) -> FloatArray:
@@ -62,3 +66,49 @@ def euler_rate_matrix_dot(eta: FloatArray, eta_dot: FloatArray) -> FloatArray:
 def body_rates_to_euler_rates(eta: FloatArray, omega: FloatArray) -> FloatArray:
     """``eta_dot = Phi(eta) @ Omega`` with ``Phi = Psi^-1`` (singular at phi = ±90°)."""
     return np.linalg.solve(euler_rate_matrix(eta), omega)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled twins (scalars, no allocation): tests/test_twins.py holds each to the function above
+# ---------------------------------------------------------------------------------------------
+
+
+@twin
+def rotate_nb(phi, theta, psi, v0, v1, v2, out):  # pragma: no cover - compiled
+    """``out = rotation_matrix([phi, theta, psi]) @ v`` (3,)."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    ss, cs = math.sin(psi), math.cos(psi)
+    out[0] = (ct * cs + st * sf * ss) * v0 + (-ct * ss + sf * st * cs) * v1 + st * cf * v2
+    out[1] = cf * ss * v0 + cf * cs * v1 - sf * v2
+    out[2] = (-st * cs + sf * ct * ss) * v0 + (st * ss + sf * ct * cs) * v1 + ct * cf * v2
+
+
+@twin
+def body_rates_to_euler_rates_nb(phi, psi, v0, v1, v2, out):  # pragma: no cover - compiled
+    """``out = Psi(eta)^-1 v`` (3,): :func:`body_rates_to_euler_rates` (theta does not enter)."""
+    cs, ss = math.cos(psi), math.sin(psi)
+    out[0] = cs * v0 - ss * v1
+    out[1] = (ss * v0 + cs * v1) / math.cos(phi)
+    out[2] = v2 + math.sin(phi) * out[1]
+
+
+@twin
+def body_rates_nb(x, out):  # pragma: no cover - compiled
+    """``out = Psi(eta) eta_dot`` (3,) from the eq. (6) state (12,): :func:`euler_rate_matrix`."""
+    phi, psi = x[PHI], x[PSI]
+    cf, sf, cs, ss = math.cos(phi), math.sin(phi), math.cos(psi), math.sin(psi)
+    out[0] = cs * x[DPHI] + cf * ss * x[DTHETA]
+    out[1] = -ss * x[DPHI] + cf * cs * x[DTHETA]
+    out[2] = -sf * x[DTHETA] + x[DPSI]
+
+
+@twin
+def euler_rate_matrix_dot_times_nb(x, out):  # pragma: no cover - compiled
+    """``out = Psi_dot(eta, eta_dot) eta_dot`` (3,): :func:`euler_rate_matrix_dot` times eta_dot."""
+    phi, psi = x[PHI], x[PSI]
+    dphi, dth, dpsi = x[DPHI], x[DTHETA], x[DPSI]
+    cf, sf, cs, ss = math.cos(phi), math.sin(phi), math.cos(psi), math.sin(psi)
+    out[0] = -ss * dpsi * dphi + (-sf * ss * dphi + cf * cs * dpsi) * dth
+    out[1] = -cs * dpsi * dphi + (-sf * cs * dphi - cf * ss * dpsi) * dth
+    out[2] = -cf * dphi * dth

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.mpc import constraint_violation
+from cadc.outer.mpc import constraint_violation
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
 

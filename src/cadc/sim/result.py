@@ -65,7 +65,7 @@ class SimulationResult:
     t : (k,) [s]; x, x_ref : (k, 12) state and reference state; u_cmd, u_applied : (k, 4);
     d_true, d_hat : (k, 6) lumped disturbance and its estimate (NaN without an observer);
     y_ref : (k, 4) the user's reference [m, rad]; ref_accel : (k, 3) plan acceleration [m/s^2];
-    flags : (k,) int bitmask (:class:`cadc.control.StepFlag`).
+    flags : (k,) int bitmask (:class:`cadc.inner.control.StepFlag`).
     """
 
     scenario: str

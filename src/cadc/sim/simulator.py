@@ -8,7 +8,7 @@ held (RK4). Every ``replan_interval`` the MPC re-plans first.
 
 Two engines run the same loop: ``"python"`` calls the stateful blocks of cadc (the reference
 implementation), ``"compiled"`` runs the inner steps between two re-plans in one numba kernel
-(``cadc.sim.kernel``); tests hold them to the same trajectory.
+(``cadc.sim.engine_numba``); tests hold them to the same trajectory.
 """
 
 from __future__ import annotations
@@ -20,35 +20,28 @@ from typing import Literal
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.control import (
+from cadc.disturbances import sample_disturbances
+from cadc.errors import ConfigError, SingularityError
+from cadc.flat.flatness import flat_to_state_input
+from cadc.flat.plan import Plan
+from cadc.inner.control import (
     CompositeController,
     InnerController,
     IntegralHinfController,
     StepFlag,
 )
-from cadc.disturbances import sample_disturbances
-from cadc.errors import ConfigError, SingularityError
-from cadc.flatness import flat_to_state_input
+from cadc.inner.synthesis import ChadcGains, IntegralHinfGains, load_gains, paper_gains
 from cadc.models.actuators import wrench_from_rotors
 from cadc.models.nominal import nominal_dynamics
 from cadc.models.plants import NominalPlant, Plant, RigidBodyPlant
 from cadc.models.rigid_body import rigid_body_dynamics
 from cadc.models.rotation import euler_rate_matrix, euler_rate_matrix_dot
-from cadc.mpc import FlatnessMPC
+from cadc.outer.mpc import FlatnessMPC
 from cadc.params import QuadrotorParams
-from cadc.plan import Plan
 from cadc.scenario import Scenario
 from cadc.settings import InnerSettings
 from cadc.sim.metrics import compute_metrics
 from cadc.sim.result import SimStatus, SimulationResult, StepLog
-from cadc.synthesis import (
-    ChadcGains,
-    IntegralHinfGains,
-    load_gains,
-    paper_gains,
-    synthesize_chadc,
-    synthesize_integral_hinf,
-)
 
 Engine = Literal["python", "compiled"]
 
@@ -68,13 +61,17 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
     fly with the same gain budget. ``inner.baseline_max_gain`` sets another budget.
     """
     if inner.gains in ("paper", "synthesize"):
-        chadc = (
-            paper_gains(params)
-            if inner.gains == "paper"
-            else synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
-        )
+        # cvxpy (the LMI solvers) is imported only when gains are synthesised
+        if inner.gains == "paper":
+            chadc = paper_gains(params)
+        else:
+            from cadc.inner.synthesis.lmi import synthesize_chadc
+
+            chadc = synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
         if inner.controller == "chadc":
             return chadc
+        from cadc.inner.synthesis.baseline import synthesize_integral_hinf
+
         budget = inner.baseline_max_gain
         return synthesize_integral_hinf(
             params,
@@ -223,7 +220,7 @@ def simulate(
     log = StepLog.empty(n_steps)
 
     if engine == "compiled":
-        from cadc.sim.kernel import run_compiled, warm_up
+        from cadc.sim.engine_numba import run_compiled, warm_up
 
         warm_up()  # load (or compile) the kernel outside the timed loop
     start_wall = time.perf_counter()

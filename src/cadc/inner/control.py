@@ -21,9 +21,9 @@ import numpy as np
 from cadc._typing import FloatArray
 from cadc.errors import finite_matrix
 from cadc.indices import PHI, PSI, THETA, X, Y, Z
+from cadc.inner.observer import DisturbanceObserver
 from cadc.models.actuators import actuate
 from cadc.models.linearisation import hover_linearisation
-from cadc.observer import DisturbanceObserver
 from cadc.params import QuadrotorParams
 
 

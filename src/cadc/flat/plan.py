@@ -12,16 +12,21 @@ from functools import lru_cache
 from math import factorial
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
+from cadc.errors import SingularityError
+from cadc.flags import FLAG_REFERENCE_SINGULAR
+from cadc.flat.flatness import flat_to_state_input, flat_to_state_input_nb
+from cadc.indices import PSI, X, Y, Z
+from cadc.params import QuadrotorParams
 
 N_DERIV = 5  # value .. snap
 
 
-@numba.njit(cache=True, nogil=True)
-def plan_eval(breaks, coeffs, t, sig):
+@twin
+def plan_eval(breaks, coeffs, t, sig):  # pragma: no cover - compiled
     """Compiled :meth:`Plan.evaluate` into ``sig`` (4, 5): Horner per derivative, no allocation."""
     S = coeffs.shape[0]
     P = coeffs.shape[1] - 1
@@ -130,3 +135,46 @@ class Plan(NamedTuple):
     def sample(self, times: FloatArray) -> FloatArray:
         """(k, 4, 5) flat outputs at many times (vectorised over spans)."""
         return np.array([self.evaluate(float(t)) for t in np.asarray(times)])
+
+
+def reference_at(
+    plan: Plan, t: float, params: QuadrotorParams
+) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+    """The reference pair the inner loop follows at ``t``: the flat maps (17)-(18) of the plan.
+
+    Plain numpy (:meth:`Plan.evaluate_reference`): the numpy engine's reference. Where the flat
+    map is singular (the plan in free fall) the reference holds the plan's position and yaw
+    level at hover thrust, and the flag says so.
+
+    Returns
+    -------
+    x_ref : (12,) ndarray; u_ref : (4,) ndarray; the plan's acceleration (3,) [m/s^2];
+    flags : int — ``StepFlag.REFERENCE_SINGULAR`` or 0
+    """
+    sigma = plan.evaluate_reference(t)
+    try:
+        x_ref, u_ref = flat_to_state_input(sigma, params)
+        return x_ref, u_ref, sigma[0:3, 2], 0
+    except SingularityError:
+        x_ref = np.zeros(12)
+        x_ref[[X, Y, Z]] = sigma[0:3, 0]
+        x_ref[PSI] = sigma[3, 0]
+        return (
+            x_ref,
+            np.array([params.hover_thrust, 0, 0, 0]),
+            sigma[0:3, 2],  # the plan's own acceleration, so the violation metric sees it
+            FLAG_REFERENCE_SINGULAR,
+        )
+
+
+@twin
+def reference_at_nb(breaks, coeffs, t, m, g, sig, x_ref, u_ref):  # pragma: no cover - compiled
+    """:func:`reference_at` into ``sig`` (4, 5), ``x_ref`` (12,), ``u_ref`` (4,); returns flags."""
+    plan_eval(breaks, coeffs, t, sig)
+    if flat_to_state_input_nb(sig, m, g, x_ref, u_ref):
+        return 0
+    for i in range(12):
+        x_ref[i] = 0.0
+    x_ref[X], x_ref[Y], x_ref[Z], x_ref[PSI] = sig[0, 0], sig[1, 0], sig[2, 0], sig[3, 0]
+    u_ref[0], u_ref[1], u_ref[2], u_ref[3] = m * g, 0.0, 0.0, 0.0
+    return FLAG_REFERENCE_SINGULAR

@@ -27,14 +27,14 @@ import numpy as np
 from numba.core import types
 from numba.experimental import structref
 
-from cadc import _daqp
 from cadc._typing import FloatArray
-from cadc.bspline import BSplineBasis
 from cadc.errors import ConfigError
-from cadc.flatness import measured_flat_state
+from cadc.flat.bspline import BSplineBasis
+from cadc.flat.flatness import measured_flat_state
+from cadc.flat.plan import Plan
+from cadc.outer import daqp_c
+from cadc.outer.qp import INFINITY, DaqpBackend, QpBackend, QpStatus, make_backend
 from cadc.params import QuadrotorParams
-from cadc.plan import Plan
-from cadc.qp import INFINITY, DaqpBackend, QpBackend, QpStatus, make_backend
 from cadc.settings import MpcSettings, hover_feasibility_problem
 
 #: [m/s^2] the QP's bounds are tightened by this much so that a solver tolerance never
@@ -267,7 +267,7 @@ _REPLAN_TYPE = _ReplanDataType(
         ("F_sigma", _F2), ("F_ref", _F2), ("Ca_fixed", _F2), ("C", _F2), ("row_point", _I1),
         ("row_type", _I1), ("b_rows", _F1), ("n_qp", types.int64), ("acc", _F2), ("f", _F1),
         ("upper", _F1), ("tab_t", _F1), ("tab_v", _F2), ("offsets", _F1),
-        # DAQP's workspace (cadc._daqp.DaqpWorkspace) and its solution
+        # DAQP's workspace (cadc.outer.daqp_c.DaqpWorkspace) and its solution
         ("daqp_addresses", types.intp[::1]), ("daqp_result", types.int32[::1]),
         ("daqp_flag_at", types.int64), ("daqp_iter_at", types.int64), ("x", _F1),
         # plan extraction (_assemble_coeffs)
@@ -307,7 +307,7 @@ def _replan_fused(sigma0, ref, t, d, out, breaks):  # pragma: no cover
         return _BAD_VECTORS, 0, 0, violation
     if violation > START_TOLERANCE:
         return _BAD_START, 0, 0, violation
-    flag, iterations = _daqp.solve_warm(
+    flag, iterations = daqp_c.solve_warm(
         d.daqp_addresses, d.daqp_result, d.daqp_flag_at, d.daqp_iter_at
     )
     for i in range(x.size):
@@ -331,7 +331,7 @@ class FlatnessMPC:
     compiled : bool — form the QP vectors and the plan with the compiled (numba) helpers;
         False uses numpy (the reference; both give the same numbers)
     daqp_interface : ``"auto"``, ``"c"`` or ``"python"`` — how DAQP is called
-        (:class:`cadc.qp.DaqpBackend`). With the C interface and ``compiled``, the whole
+        (:class:`cadc.outer.qp.DaqpBackend`). With the C interface and ``compiled``, the whole
         re-plan is one compiled call; ``"python"`` keeps DAQP's Python layer (the reference).
     """
 
@@ -474,14 +474,14 @@ class FlatnessMPC:
         self._start_violation = 0.0
 
         # DAQP through its C library: the whole re-plan is one compiled call
-        self._workspace: Any = None  # cadc._daqp.DaqpWorkspace on that path
+        self._workspace: Any = None  # cadc.outer.daqp_c.DaqpWorkspace on that path
         self._fused_data: Any = None
         if compiled and isinstance(self.backend, DaqpBackend) and self.backend.interface == "c":
             ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
             if ws is not None:
                 self._workspace = ws
                 daqp_args = (
-                    ws.addresses, ws.result_ints, _daqp.RESULT_FLAG_AT, _daqp.RESULT_ITER_AT, ws.x
+                    ws.addresses, ws.result_ints, daqp_c.RESULT_FLAG_AT, daqp_c.RESULT_ITER_AT, ws.x
                 )  # fmt: skip
                 self._fused_data = _new_replan_data(
                     self._vector_args, daqp_args, self._assemble_args
@@ -613,7 +613,7 @@ class FlatnessMPC:
             sigma0, ref, t, self._fused_data, coeffs, breaks
         )
         self._start_violation = violation
-        if outcome == _SOLVED and flag in _daqp.ACCEPTED_FLAGS:
+        if outcome == _SOLVED and flag in daqp_c.ACCEPTED_FLAGS:
             plan = Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
             elapsed = time.perf_counter() - start
             return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, iterations)
@@ -626,7 +626,7 @@ class FlatnessMPC:
             return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
         # DAQP failed, or gave a non-finite solution: its active set is stale, start afresh
         self._workspace.reset()
-        if outcome == _BAD_SOLUTION and flag in _daqp.ACCEPTED_FLAGS:
+        if outcome == _BAD_SOLUTION and flag in daqp_c.ACCEPTED_FLAGS:
             detail = f"daqp exitflag {flag} with a non-finite solution"
         else:
             detail = f"daqp exitflag {flag}"

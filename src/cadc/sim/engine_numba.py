@@ -15,10 +15,10 @@ import numba
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.control import CompositeController, InnerController, IntegralHinfController
-from cadc.mpc import FlatnessMPC
+from cadc.flat.plan import plan_eval
+from cadc.inner.control import CompositeController, InnerController, IntegralHinfController
+from cadc.outer.mpc import FlatnessMPC
 from cadc.params import QuadrotorParams
-from cadc.plan import plan_eval
 from cadc.scenario import Scenario
 from cadc.sim.result import SimStatus, StepLog
 
@@ -44,7 +44,7 @@ def pack_params(p: QuadrotorParams) -> FloatArray:
 
 @_jit
 def flat_map(sig, m, g, x, u):
-    """Eqs. (17)-(18) as in cadc.flatness.flat_to_state_input; returns False when singular."""
+    """Eqs. (17)-(18) as in cadc.flat.flatness.flat_to_state_input; returns False when singular."""
     ax, jx, sx = sig[0, 2], sig[0, 3], sig[0, 4]
     ay, jy, sy = sig[1, 2], sig[1, 3], sig[1, 4]
     az, jz, sz = sig[2, 2], sig[2, 3], sig[2, 4]

@@ -20,9 +20,9 @@ from typing import Any, ClassVar, NamedTuple, Protocol
 import numpy as np
 from scipy.sparse import csc_matrix
 
-from cadc import _daqp
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError, SolverUnavailableError
+from cadc.outer import daqp_c
 
 #: magnitude that DAQP treats as an absent bound
 INFINITY = 1e30
@@ -50,7 +50,7 @@ class QpBackend(Protocol):
 class DaqpBackend:
     """DAQP with a persistent workspace: setup once, then update ``f`` and bounds, warm start.
 
-    ``interface``: ``"c"`` calls DAQP's C library directly (:mod:`cadc._daqp`, what the
+    ``interface``: ``"c"`` calls DAQP's C library directly (:mod:`cadc.outer.daqp_c`, what the
     compiled re-plan uses), ``"python"`` its Python layer; ``"auto"`` takes the C interface
     when the installed DAQP supports it. Both give the same answers.
     """
@@ -69,18 +69,18 @@ class DaqpBackend:
     ) -> None:
         if interface not in ("auto", "c", "python"):
             raise ConfigError(f"daqp interface must be auto, c or python, not {interface!r}")
-        if interface == "c" and not _daqp.c_interface_available():
+        if interface == "c" and not daqp_c.c_interface_available():
             raise SolverUnavailableError(
-                "DAQP's C interface needs daqp " + " or ".join(_daqp.SUPPORTED_VERSIONS)
+                "DAQP's C interface needs daqp " + " or ".join(daqp_c.SUPPORTED_VERSIONS)
             )
         self.interface = (
-            "c" if interface == "c" or (interface == "auto" and _daqp.c_interface_available())
+            "c" if interface == "c" or (interface == "auto" and daqp_c.c_interface_available())
             else "python"
         )  # fmt: skip
         self._H = np.ascontiguousarray(H, dtype=float)
         self._A = np.ascontiguousarray(A, dtype=float)
         self._primal_tol = primal_tol
-        self.workspace: Any = None  # cadc._daqp.DaqpWorkspace once set up (C interface)
+        self.workspace: Any = None  # cadc.outer.daqp_c.DaqpWorkspace once set up (C interface)
         self._model: Any = None  # daqp.Model once set up (Python interface)
 
     def prepare(
@@ -91,7 +91,7 @@ class DaqpBackend:
         Python layer from then on) if DAQP's workspace does not look as expected."""
         if self.workspace is None:
             try:
-                self.workspace = _daqp.DaqpWorkspace(
+                self.workspace = daqp_c.DaqpWorkspace(
                     self._H, self._A, lower, self._primal_tol, f, upper
                 )
             except RuntimeError:  # DAQP's workspace is not laid out as expected: its Python layer
@@ -110,10 +110,10 @@ class DaqpBackend:
             x = workspace.x.copy()
         else:
             flag, iterations, x = self._solve_python(f, upper, lower)
-        if flag in _daqp.ACCEPTED_FLAGS and np.isfinite(x).all():  # optimal, soft optimal
+        if flag in daqp_c.ACCEPTED_FLAGS and np.isfinite(x).all():  # optimal, soft optimal
             return QpSolution(x, QpStatus.OPTIMAL, iterations)
         self.reset()  # a failed solve leaves a stale active set: start the next one afresh
-        status = QpStatus.SOLVER_ERROR if flag in _daqp.ACCEPTED_FLAGS else self.qp_status(flag)
+        status = QpStatus.SOLVER_ERROR if flag in daqp_c.ACCEPTED_FLAGS else self.qp_status(flag)
         return QpSolution(None, status, iterations, f"daqp exitflag {flag}")
 
     @classmethod

@@ -1,7 +1,7 @@
 """DAQP's C interface, for compiled callers: set up once, then update and re-solve in place.
 
 The ``daqp`` Python package is a thin Cython layer over DAQP's C library and exports the C
-symbols. Calling them from numba code (the re-plan kernel of :mod:`cadc.mpc`) skips the
+symbols. Calling them from numba code (the re-plan kernel of :mod:`cadc.outer.mpc`) skips the
 Python layer's argument handling, result copies and info dictionary, which cost more than the
 warm-started solve itself on the MPC's QP. The problem struct and the result struct below mirror
 DAQP 0.11's ``types.h`` and ``api.h``; the workspace is treated as opaque memory (DAQP fills
@@ -169,7 +169,7 @@ def _self_test(lib: ctypes.CDLL) -> bool:
     return True
 
 
-# The fused re-plan kernel of cadc.mpc (cached) compiles solve_warm and the two external
+# The fused re-plan kernel of cadc.outer.mpc (cached) compiles solve_warm and the two external
 # functions into itself, and numba's cache does not notice edits to this file there: after
 # changing them, clear the numba caches (src/cadc/__pycache__/*.nbi, *.nbc). The result layout
 # and the accepted exit flags are passed as data, so they cannot go stale that way.

@@ -1,0 +1,1 @@
+"""The inner loop: disturbance observer, CHADC and baseline control laws, gain synthesis."""

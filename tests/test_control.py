@@ -5,7 +5,8 @@ import pytest
 from scipy.linalg import expm
 
 from cadc import QuadrotorParams
-from cadc.inner.control import CompositeController, IntegralHinfController, StepFlag
+from cadc.flags import StepFlag
+from cadc.inner.control import CompositeController, IntegralHinfController
 from cadc.inner.synthesis import paper_gains, synthesize_integral_hinf
 from cadc.models import hover_linearisation
 

@@ -6,8 +6,9 @@ import pytest
 from cadc import QuadrotorParams
 from cadc.flat.flatness import flat_to_state_input
 from cadc.models import nominal_dynamics
-from cadc.outer.mpc import FlatnessMPC, MpcStatus, constraint_violation
+from cadc.outer.mpc import FlatnessMPC, MpcStatus
 from cadc.outer.qp import INFINITY, available_backends
+from cadc.outer.rows import constraint_violation
 from cadc.references import StepReference
 from cadc.scenario import load_scenario
 from cadc.settings import MpcSettings

@@ -35,7 +35,7 @@ from cadc.params import QuadrotorParams
 from cadc.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
-    from cadc import flat, inner, outer, report, sim, synthesis  # noqa: F401
+    from cadc import flat, inner, outer, sim, synthesis  # noqa: F401
     from cadc.sim import SimulationResult, simulate
 
 __version__ = "0.1.0"
@@ -59,7 +59,7 @@ __all__ = [
     "synthesis",
 ]
 
-_LAZY_MODULES = {"flat", "outer", "inner", "sim", "synthesis", "report", "bench"}
+_LAZY_MODULES = {"flat", "outer", "inner", "sim", "synthesis", "bench"}
 
 
 def __getattr__(name: str) -> Any:

@@ -44,7 +44,8 @@ class Controller(StrEnum):
 
 class Engine(StrEnum):
     compiled = "compiled"
-    python = "python"
+    numpy = "numpy"
+    python = "python"  # alias of numpy
 
 
 def _fail(message: str, code: int = 2) -> typer.Exit:

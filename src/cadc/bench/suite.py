@@ -177,10 +177,10 @@ def bench_backends(
 def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     """One inner-loop step (plan evaluation, flatness maps, observer, control law, actuator chain,
     RK4 of the rigid body, logging) in the compiled kernel, and in the Python blocks."""
-    from cadc.models.rigid_body import from_flat_state
-    from cadc.sim import engine_numba as kernel
+    from cadc.flat.plan import reference_at
+    from cadc.sim.engine_numba import loop_data, run_segment, warm_up
     from cadc.sim.result import StepLog
-    from cadc.sim.simulator import _reference_at, build_inner_controller, build_plant
+    from cadc.sim.setup import build_inner_controller, build_plant
 
     sc = load_scenario("paper-square")
     params = sc.vehicle
@@ -188,44 +188,34 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     x0 = sc.initial_state()
     plan = mpc.step(0.0, x0, params.hover_thrust).plan
     inner = build_inner_controller(sc.inner, params, sc.dt)
-    inner.reset(x0, _reference_at(plan, 0.0, params)[0])
-    kernel.warm_up()
+    inner.reset(x0, reference_at(plan, 0.0, params)[0])
+    warm_up()
     n = blocks * steps
     force = np.zeros((n, 3))
     torque = np.zeros((n, 3))
     force[:, :] = (1.0, 1.0, 1.0)
     log = StepLog.empty(n)
-    cp = pp = kernel.pack_params(params)
-    from cadc.inner.control import CompositeController
-
-    assert isinstance(inner, CompositeController)
-    obs = inner.observer
-    s = from_flat_state(x0)
+    data, state = loop_data(sc, inner, force, torque)
+    data = data._replace(diverged_m=1e9, diverged_tilt=10.0)
+    s0, xi0 = state.s.copy(), inner.observer.xi.copy()  # type: ignore[attr-defined]
     per_step: list[float] = []
-    thrust = params.hover_thrust
     for b in range(blocks + 1):
         k0 = (b % blocks) * steps
-        xi = obs.xi.copy()
-        s_run = s.copy()
+        state.s[:] = s0
+        state.xi[:] = xi0
         start = time.perf_counter()
-        kernel.run_segment(
-            k0, k0 + steps, sc.dt, True, s_run, kernel.CTRL_CHADC, cp, pp,
-            inner.K, obs.L, obs.Phi, obs.Gamma, xi, np.zeros(4),
-            plan.breaks, plan.coeffs, 0, force, torque,
-            log.x, log.x_ref, log.u_cmd, log.u_applied, log.d_true, log.d_hat, log.ref_accel,
-            log.flags, 1e9, 10.0, thrust,
-        )  # fmt: skip
+        run_segment(k0, k0 + steps, plan.breaks, plan.coeffs, 0, data, state, log)
         if b:
             per_step.append((time.perf_counter() - start) / steps)
     compiled = _stats(per_step)
-    # the Python reference blocks, same work per step
+    # the numpy engine's blocks, same work per step
     plant = build_plant(sc)
     py: list[float] = []
     x = plant.x
     for k in range(min(2000, n)):
         start = time.perf_counter()
         t = k * sc.dt
-        x_ref, u_ref, _, _ = _reference_at(plan, t, params)
+        x_ref, u_ref, _, _ = reference_at(plan, t, params)
         out = inner.step(x, x_ref, u_ref)
         x = plant.step(out.rotor_sq_applied, force[k], torque[k], sc.dt)
         py.append(time.perf_counter() - start)

@@ -11,31 +11,24 @@ and the output's ``flags`` say so.
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import finite_matrix
+from cadc.flags import StepFlag
 from cadc.indices import PHI, PSI, THETA, X, Y, Z
-from cadc.inner.observer import DisturbanceObserver
+from cadc.inner.observer import DisturbanceObserver, observer_estimate_nb, observer_step_nb
 from cadc.models.actuators import actuate
 from cadc.models.linearisation import hover_linearisation
 from cadc.params import QuadrotorParams
 
-
-class StepFlag(enum.IntFlag):
-    """Bits in the per-step ``flags`` column of the log."""
-
-    NONE = 0
-    MPC_FALLBACK = 1  # the MPC's last solve failed: flying the previous (or a hold) plan
-    MEASUREMENT_REJECTED = 2  # non-finite measurement: feed-forward only, observer held
-    SATURATED = 4  # a rotor hit 0 or omega_max: applied != commanded
-    COMMAND_REJECTED = 8  # non-finite command: hover thrust applied
-    REFERENCE_SINGULAR = 16  # the plan's flat map was singular: hold-hover reference used
+#: Law kinds of the compiled twins (:func:`feedback_nb`)
+LAW_CHADC, LAW_CHADC_NO_OBSERVER, LAW_INTEGRAL = 0, 1, 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,3 +210,85 @@ class IntegralHinfController(_ActuatedController):
 
     def _held_estimate(self) -> FloatArray:
         return self._nan6.copy()
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled twins
+# ---------------------------------------------------------------------------------------------
+
+
+@twin
+def error_state_nb(x, x_ref, x_e):  # pragma: no cover - compiled
+    """:func:`error_state` into ``x_e`` (12,)."""
+    for i in range(12):
+        x_e[i] = x[i] - x_ref[i]
+    a = x_e[PSI]
+    x_e[PSI] = a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+@twin
+def chadc_feedback_nb(x_e, d_hat, K, m, g, u_fb, work):  # pragma: no cover - compiled
+    """:meth:`CompositeController.feedback`, eq. (44), into ``u_fb`` (4,); ``work`` (12,)."""
+    for i in range(12):
+        work[i] = x_e[i]
+    work[THETA] -= d_hat[0] / g
+    work[PHI] += d_hat[1] / g
+    for i in range(4):
+        acc = 0.0
+        for j in range(12):
+            acc += K[i, j] * work[j]
+        u_fb[i] = acc
+    u_fb[0] += m * d_hat[2]
+    u_fb[1] -= d_hat[3]
+    u_fb[2] -= d_hat[4]
+    u_fb[3] -= d_hat[5]
+
+
+@twin
+def integral_feedback_nb(x_e, integral, K, u_fb):  # pragma: no cover - compiled
+    """The baseline's ``u_fb = K [x_e; int e]`` (:class:`IntegralHinfController`) into ``u_fb``."""
+    for i in range(4):
+        acc = 0.0
+        for j in range(12):
+            acc += K[i, j] * x_e[j]
+        for j in range(4):
+            acc += K[i, 12 + j] * integral[j]
+        u_fb[i] = acc
+
+
+@twin
+def integral_update_nb(integral, x_e, dt):  # pragma: no cover - compiled
+    """The baseline's forward-Euler integral of the x, y, z, psi errors, in place."""
+    integral[0] += dt * x_e[X]
+    integral[1] += dt * x_e[Y]
+    integral[2] += dt * x_e[Z]
+    integral[3] += dt * x_e[PSI]
+
+
+@twin
+def feedback_nb(law, x_e, xi, integral, K, L, m, g, u_fb, d_hat, work):  # pragma: no cover
+    """The inner law's feedback (4,) and disturbance estimate (6,) for a law kind ``LAW_*``.
+
+    ``d_hat`` is NaN for the baseline (no observer) and zero with the observer off.
+    """
+    if law == LAW_INTEGRAL:
+        integral_feedback_nb(x_e, integral, K, u_fb)
+        for i in range(6):
+            d_hat[i] = np.nan
+        return
+    if law == LAW_CHADC:
+        observer_estimate_nb(xi, L, x_e, d_hat)
+    else:
+        for i in range(6):
+            d_hat[i] = 0.0
+    chadc_feedback_nb(x_e, d_hat, K, m, g, u_fb, work)
+
+
+@twin
+def law_update_nb(law, x_e, u_fb_applied, xi, integral, Phi, Gamma, dt, work):  # pragma: no cover
+    """Advance the law's own state with the applied feedback (4,): the observer (CHADC) or the
+    integrals (baseline). ``work`` (6,)."""
+    if law == LAW_CHADC:
+        observer_step_nb(Phi, Gamma, xi, x_e, u_fb_applied, work)
+    elif law == LAW_INTEGRAL:
+        integral_update_nb(integral, x_e, dt)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import ShapeError
 
@@ -72,3 +73,32 @@ class DisturbanceObserver:
         self._xu[:12] = x_e
         self._xu[12:] = u_fb
         self.xi = self.Phi @ self.xi + self.Gamma @ self._xu
+
+
+@twin
+def observer_estimate_nb(xi, L, x_e, d_hat):  # pragma: no cover - compiled
+    """:meth:`DisturbanceObserver.estimate` into ``d_hat`` (6,)."""
+    for i in range(6):
+        acc = xi[i]
+        for j in range(12):
+            acc += L[i, j] * x_e[j]
+        d_hat[i] = acc
+
+
+@twin
+def observer_step_nb(Phi, Gamma, xi, x_e, u_fb, work):  # pragma: no cover - compiled
+    """:meth:`DisturbanceObserver.step`: ``xi <- Phi xi + Gamma [x_e; u_fb]`` in place.
+
+    ``work`` (6,).
+    """
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += Phi[i, j] * xi[j]
+        for j in range(12):
+            acc += Gamma[i, j] * x_e[j]
+        for j in range(4):
+            acc += Gamma[i, 12 + j] * u_fb[j]
+        work[i] = acc
+    for i in range(6):
+        xi[i] = work[i]

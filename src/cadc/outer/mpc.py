@@ -22,27 +22,31 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
 
-import numba
 import numpy as np
-from numba.core import types
-from numba.experimental import structref
 
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
-from cadc.flat.bspline import BSplineBasis
 from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
-from cadc.outer import daqp_c
-from cadc.outer.qp import INFINITY, DaqpBackend, QpBackend, QpStatus, make_backend
+from cadc.outer.build import build_qp
+from cadc.outer.qp import DaqpBackend, QpBackend, QpStatus, make_backend
+from cadc.outer.replan import (
+    BAD_INPUT,
+    BAD_SOLUTION,
+    BAD_START,
+    BAD_VECTORS,
+    BAD_VECTORS_DETAIL,
+    NON_FINITE_START,
+    SOLVED,
+    START_TOLERANCE,
+    assemble_coeffs,
+    infeasible_start,
+    new_replan_data,
+    replan_fused,
+    replan_vectors,
+)
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings, hover_feasibility_problem
-
-#: [m/s^2] the QP's bounds are tightened by this much so that a solver tolerance never
-#: turns into a constraint violation of the plan.
-BOUND_MARGIN = 1e-6
-#: [m/s^2] slack allowed on rows fixed by the initial condition alone before a start is
-#: declared infeasible.
-START_TOLERANCE = 1e-7
 
 
 class ReferenceLike(Protocol):
@@ -76,247 +80,6 @@ class MpcStats:
     failures: int = 0
     solve_times_s: list[float] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, status, detail)
-
-
-# Constraint row types on the accelerations [a_x, a_y, a_z, a_psi] of one point.
-_ROW_NAMES = ("x+z tilt", "-x+z tilt", "y+z tilt", "-y+z tilt", "thrust floor", "thrust ceiling")
-
-
-def constraint_rows(
-    settings: MpcSettings, params: QuadrotorParams
-) -> tuple[FloatArray, FloatArray]:
-    """Coefficients (6, 4) on ``[x'', y'', z'', psi'']`` and upper bounds (6,) of set (20).
-
-    With ``t = tan(max_tilt)``: ``±x'' + t z'' <= t g``, ``±y'' + t z'' <= t g`` (pitch exact,
-    roll an inner approximation, SPEC §4.4), ``z'' <= g - eps`` (thrust floor ``m eps``) and
-    ``z'' >= max(-g, g - u_max / (m sqrt(1 + 2 t^2)))`` (thrust ceiling).
-    """
-    g, t = params.gravity, settings.tan_tilt
-    z_min = max(-g, g - params.max_thrust / (params.mass * math.sqrt(1.0 + 2.0 * t * t)))
-    C = np.array(
-        [
-            [1.0, 0.0, t, 0.0],
-            [-1.0, 0.0, t, 0.0],
-            [0.0, 1.0, t, 0.0],
-            [0.0, -1.0, t, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-            [0.0, 0.0, -1.0, 0.0],
-        ]
-    )
-    b = np.array([t * g] * 4 + [g - settings.vertical_accel_margin, -z_min])
-    return C, b
-
-
-def constraint_violation(
-    accel: FloatArray, settings: MpcSettings, params: QuadrotorParams
-) -> FloatArray:
-    """Largest violation [m/s^2] of set (20) per sample; ``accel`` (k, 3 or 4) -> (k,) >= 0."""
-    C, b = constraint_rows(settings, params)
-    acc = np.asarray(accel, dtype=float)[:, :3]
-    return np.maximum((acc @ C[:, :3].T - b).max(axis=1), 0.0)
-
-
-@numba.njit(cache=True, nogil=True)
-def _sample_table(tab_t, tab_v, t, offsets, ref):  # pragma: no cover
-    """ref[q] = the piecewise-linear table at t + offsets[q] (cadc.references.interpolate_table)."""
-    n = tab_t.size
-    k = 0
-    for q in range(offsets.size):
-        tq = t + offsets[q]
-        if tq < tab_t[0]:
-            for j in range(4):
-                ref[q, j] = tab_v[0, j]
-        elif tq >= tab_t[n - 1]:
-            for j in range(4):
-                ref[q, j] = tab_v[n - 1, j]
-        else:
-            while k > 0 and tq < tab_t[k]:
-                k -= 1
-            while k < n - 2 and tq >= tab_t[k + 1]:
-                k += 1
-            w = (tq - tab_t[k]) / (tab_t[k + 1] - tab_t[k])
-            for j in range(4):
-                ref[q, j] = (1.0 - w) * tab_v[k, j] + w * tab_v[k + 1, j]
-
-
-#: fast-math flags that keep NaN and inf meaningful (the kernels check for them)
-_FAST = {"nsz", "arcp", "contract", "reassoc"}
-
-
-@numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def _replan_vectors(
-    sigma0,
-    ref,
-    t,
-    F_sigma,
-    F_ref,
-    Ca_fixed,
-    C,
-    row_point,
-    row_type,
-    b_rows,
-    n_qp,
-    acc,
-    f,
-    upper,
-    tab_t,
-    tab_v,
-    offsets,
-):  # pragma: no cover
-    """Compiled :meth:`FlatnessMPC.qp_vectors` using the block structure (no Kronecker zeros).
-
-    ``f[j nv + i] = F_sigma[i] . sigma0[j] + F_ref[i] . ref[:, j]``; the slack of row q (point
-    i, type r) is ``b_q - C[r] . acc[i]`` with ``acc = Ca_fixed sigma0^T`` the accelerations
-    the initial condition fixes. Returns the largest violation of the rows no QP variable
-    reaches, or NaN when a cost or a row is not finite.
-    """
-    if tab_t.size > 0:  # the reference is a table: sample it here
-        _sample_table(tab_t, tab_v, t, offsets, ref)
-    nv, c = F_sigma.shape
-    nq = F_ref.shape[1]
-    # unwrap the reference yaw next to the current one
-    turns = np.round((sigma0[3, 0] - ref[0, 3]) / (2.0 * np.pi))
-    for j in range(4):
-        shift = 2.0 * np.pi * turns if j == 3 else 0.0
-        for i in range(nv):
-            a = 0.0
-            for k in range(c):
-                a += F_sigma[i, k] * sigma0[j, k]
-            for q in range(nq):
-                a += F_ref[i, q] * (ref[q, j] + shift)
-            f[j * nv + i] = a
-    for i in range(Ca_fixed.shape[0]):
-        for j in range(3):
-            a = 0.0
-            for k in range(c):
-                a += Ca_fixed[i, k] * sigma0[j, k]
-            acc[i, j] = a
-    violation = 0.0
-    for q in range(b_rows.size):
-        i = row_point[q]
-        r = row_type[q]
-        v = b_rows[q] - (C[r, 0] * acc[i, 0] + C[r, 1] * acc[i, 1] + C[r, 2] * acc[i, 2])
-        if not np.isfinite(v):
-            return np.nan
-        if q < n_qp:
-            upper[q] = v
-        elif -v > violation:
-            violation = -v
-    for i in range(f.size):
-        if not np.isfinite(f[i]):
-            return np.nan
-    return violation
-
-
-@numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def _assemble_coeffs(
-    sigma0, free_xyz, f_yaw, H_inv, T_sigma, T_free, span_ends, yaw, t, out, breaks
-):  # pragma: no cover
-    """Compiled plan extraction: yaw ``-H^-1 f_yaw``; per output ``T_sigma s0_j + T_free P_j``;
-    the span boundaries ``t + span_ends``."""
-    for i in range(span_ends.size):
-        breaks[i] = t + span_ends[i]
-    nv = H_inv.shape[0]
-    for i in range(nv):
-        y = 0.0
-        for k in range(nv):
-            y -= H_inv[i, k] * f_yaw[k]
-        yaw[i] = y
-    rows, c = T_sigma.shape
-    for j in range(4):
-        for r in range(rows):
-            a = 0.0
-            for k in range(c):
-                a += T_sigma[r, k] * sigma0[j, k]
-            if j < 3:
-                for i in range(nv):
-                    a += T_free[r, i] * free_xyz[j * nv + i]
-            else:
-                for i in range(nv):
-                    a += T_free[r, i] * yaw[i]
-            out[r, j] = a
-
-
-#: outcomes of the fused re-plan kernel
-_SOLVED, _BAD_INPUT, _BAD_VECTORS, _BAD_START, _BAD_SOLUTION = range(5)
-_NON_FINITE_START = "non-finite initial condition"
-_BAD_VECTORS_DETAIL = (
-    "non-finite QP vectors: a non-finite reference, or an initial condition too large"
-)
-
-
-def _infeasible_start(violation: float) -> str:
-    return f"initial condition violates the constraints by {violation:.3g} m/s^2"
-
-
-@structref.register
-class _ReplanDataType(types.StructRef):
-    def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class _ReplanData(structref.StructRefProxy):
-    """What the fused re-plan reads and writes besides its inputs, as one argument (numba
-    unboxes one struct reference in a third of the time of two dozen arrays)."""
-
-
-_F2, _F1, _I1 = types.float64[:, ::1], types.float64[::1], types.int64[::1]
-_REPLAN_TYPE = _ReplanDataType(
-    [
-        # QP vectors (_replan_vectors)
-        ("F_sigma", _F2), ("F_ref", _F2), ("Ca_fixed", _F2), ("C", _F2), ("row_point", _I1),
-        ("row_type", _I1), ("b_rows", _F1), ("n_qp", types.int64), ("acc", _F2), ("f", _F1),
-        ("upper", _F1), ("tab_t", _F1), ("tab_v", _F2), ("offsets", _F1),
-        # DAQP's workspace (cadc.outer.daqp_c.DaqpWorkspace) and its solution
-        ("daqp_addresses", types.intp[::1]), ("daqp_result", types.int32[::1]),
-        ("daqp_flag_at", types.int64), ("daqp_iter_at", types.int64), ("x", _F1),
-        # plan extraction (_assemble_coeffs)
-        ("H_inv", _F2), ("T_sigma", _F2), ("T_free", _F2), ("span_ends", _F1), ("yaw", _F1),
-    ]
-)  # fmt: skip
-structref.define_boxing(_ReplanDataType, _ReplanData)
-
-
-@numba.njit(cache=True)
-def _new_replan_data(vector_args, daqp_args, assemble_args):  # pragma: no cover
-    """A :class:`_ReplanData` from the argument tuples of the three kernels it joins."""
-    d = structref.new(_REPLAN_TYPE)
-    (d.F_sigma, d.F_ref, d.Ca_fixed, d.C, d.row_point, d.row_type, d.b_rows, d.n_qp, d.acc, d.f,
-     d.upper, d.tab_t, d.tab_v, d.offsets) = vector_args  # fmt: skip
-    d.daqp_addresses, d.daqp_result, d.daqp_flag_at, d.daqp_iter_at, d.x = daqp_args
-    d.H_inv, d.T_sigma, d.T_free, d.span_ends, d.yaw = assemble_args
-    return d
-
-
-@numba.njit(cache=True, nogil=True)
-def _replan_fused(sigma0, ref, t, d, out, breaks):  # pragma: no cover
-    """The whole re-plan in one compiled call: input checks, QP vectors, DAQP's warm re-solve
-    (its C library), solution check, plan coefficients (``d``: a :class:`_ReplanData`).
-    Returns (outcome, DAQP exit flag or 0, iterations, start violation); whether the exit flag
-    is a usable solution is the caller's decision (no DAQP constant is compiled in here)."""
-    for j in range(sigma0.shape[0]):
-        for k in range(sigma0.shape[1]):
-            if not np.isfinite(sigma0[j, k]):
-                return _BAD_INPUT, 0, 0, 0.0
-    f, x = d.f, d.x
-    violation = _replan_vectors(
-        sigma0, ref, t, d.F_sigma, d.F_ref, d.Ca_fixed, d.C, d.row_point, d.row_type, d.b_rows,
-        d.n_qp, d.acc, f, d.upper, d.tab_t, d.tab_v, d.offsets,
-    )  # fmt: skip
-    if np.isnan(violation):
-        return _BAD_VECTORS, 0, 0, violation
-    if violation > START_TOLERANCE:
-        return _BAD_START, 0, 0, violation
-    flag, iterations = daqp_c.solve_warm(
-        d.daqp_addresses, d.daqp_result, d.daqp_flag_at, d.daqp_iter_at
-    )
-    for i in range(x.size):
-        if not np.isfinite(x[i]):
-            return _BAD_SOLUTION, flag, iterations, violation
-    _assemble_coeffs(
-        sigma0, x, f[x.size :], d.H_inv, d.T_sigma, d.T_free, d.span_ends, d.yaw, t, out, breaks
-    )
-    return _SOLVED, flag, iterations, violation
 
 
 class FlatnessMPC:
@@ -353,104 +116,38 @@ class FlatnessMPC:
         self.settings = settings
         self.params = params
         self.reference = reference
-        T = settings.horizon
-        self.horizon = T
-        self.basis = basis = BSplineBasis.clamped(settings.degree, settings.interior_knots)
-        n, p = basis.n, basis.degree
-        c = self.n_fixed = settings.continuity + 1
-        self.n_free = nv = n - c
-        fixed, free = slice(0, c), slice(c, n)
-
-        # Initial condition (eq. 34 generalised): sigma0[r] = N^(r)(0) P / T^r, r < c.
-        E = np.array([basis.evaluate(0.0, r)[:c] / T**r for r in range(c)])
-        self._E_inv = np.linalg.inv(E)
-
-        # Cost (33) per output: P' H0 P - 2 P' g, g = G_ref @ r_nodes.
-        wq, wr, ws = (
-            settings.terminal_weight,
-            settings.tracking_weight,
-            settings.acceleration_weight,
-        )
-        N1 = basis.evaluate(1.0)
-        H0 = wq * np.outer(N1, N1) + wr * T * basis.gram(0) + ws * basis.gram(2) / T**3
-        nodes, weights = basis.quadrature(p + 1)
-        self._node_times = np.concatenate([nodes * T, [T]])  # relative to the re-plan time
-        G_ref = np.column_stack(
-            [wr * T * (basis.evaluate(nodes) * weights[:, None]).T, wq * N1[:, None]]
-        )
-        F_sigma = 2.0 * H0[free, fixed] @ self._E_inv  # (nv, c)
-        F_ref = -2.0 * G_ref[free]  # (nv, nodes + 1)
-        eye4 = np.eye(4)
-        # Flattened so that a re-plan is two matrix-vector products: f = [x, y, z, yaw] blocks
-        # from sigma0.ravel() (order [output, derivative]) and ref.ravel() (order [node, output]).
-        self._Mf_sigma = np.kron(eye4, F_sigma)
-        self._Mf_ref = np.einsum("iq,jk->jiqk", F_ref, eye4).reshape(4 * nv, -1)
-        self._F_sigma, self._F_ref = F_sigma, np.ascontiguousarray(F_ref)
-        H_free = 2.0 * H0[free, free]
-        self._H_free_inv = np.linalg.inv(H_free)  # yaw: unconstrained optimum
-
-        # Constraints on the accelerations: Acc = Ca @ P (eps control points -> m/s^2). Each
-        # row is (point p, type r) of constraint_rows: C[r] . acc[p] <= b[r].
-        C, b = constraint_rows(settings, params)
-        if settings.constraint_form == "continuous":
-            # Tilt rows on the refined hull (tight where the manoeuvre saturates); the
-            # vertical rows (thrust floor and ceiling) on the coarse hull, which bounds the
-            # curve as well: they rarely bind, and each refined point costs QP rows.
-            acc_basis = basis.derivative_basis(2)
-            D2 = basis.derivative_matrix(2) / T**2
-            refine = acc_basis.insert_knots_matrix(
-                acc_basis.refined_knots(
-                    settings.hull_refinement,
-                    settings.hull_refinement_tail,
-                    split=settings.replan_interval / T,
-                )
-            )
-            Ca: FloatArray = np.vstack([refine @ D2, D2])
-            m_t = refine.shape[0]
-            pairs = [(q, r) for q in range(m_t) for r in range(4)]
-            pairs += [(m_t + q, r) for q in range(D2.shape[0]) for r in (4, 5)]
-        else:
-            Ca = basis.evaluate(np.linspace(0.0, 1.0, settings.samples), 2) / T**2
-            pairs = [(q, r) for q in range(Ca.shape[0]) for r in range(6)]
-        row_point = np.array([q for q, _ in pairs], dtype=np.int64)
-        row_type = np.array([r for _, r in pairs], dtype=np.int64)
-        A_full = np.zeros((len(pairs), 3 * nv))
-        for j in range(3):
-            A_full[:, j * nv : (j + 1) * nv] = C[row_type, j : j + 1] * Ca[row_point][:, free]
-        Ca_fixed = Ca[:, fixed] @ self._E_inv  # accelerations from sigma0 alone
-        # rows fixed by sigma0: value = R_sigma @ sigma0.ravel() (sigma0 ordered [j, k])
-        R_sigma = (C[row_type][:, :, None] * Ca_fixed[row_point][:, None, :]).reshape(
-            len(pairs), 4 * c
-        )
-        # rows that involve free control points go to the QP (first), the others are checked
-        reaches = np.linalg.norm(A_full, axis=1) > 1e-12
-        order = np.argsort(~reaches, kind="stable")
-        self._n_qp_rows = n_qp = int(np.count_nonzero(reaches))
-        self._R_sigma = np.ascontiguousarray(R_sigma[order])
-        self._Ca_fixed = np.ascontiguousarray(Ca_fixed)
-        self._C_rows = C
-        self._row_point = row_point[order]
-        self._row_type = row_type[order]
-        self._acc = np.empty((Ca.shape[0], 3))
-        self._b_rows = b[row_type][order].copy()
-        self._b_rows[:n_qp] -= BOUND_MARGIN
-        self._lower = np.full(n_qp, -INFINITY)
-        self.H = np.kron(np.eye(3), H_free)
-        self.A = np.ascontiguousarray(A_full[order][:n_qp])
+        q = build_qp(settings, params)
+        self.horizon = q.horizon
+        self.basis = q.basis
+        self.n_fixed = q.n_fixed
+        self.n_free = q.n_free
+        self._E_inv = q.E_inv
+        self._node_times = q.node_times
+        self._Mf_sigma = q.Mf_sigma
+        self._Mf_ref = q.Mf_ref
+        self._F_sigma = q.F_sigma
+        self._F_ref = q.F_ref
+        self._H_free_inv = q.H_free_inv
+        self._n_qp_rows = q.n_qp_rows
+        self._R_sigma = q.R_sigma
+        self._Ca_fixed = q.Ca_fixed
+        self._C_rows = q.C_rows
+        self._row_point = q.row_point
+        self._row_type = q.row_type
+        self._acc = q.acc
+        self._b_rows = q.b_rows
+        self._lower = q.lower
+        self.H = q.H
+        self.A = q.A
+        self._C_sigma = q.C_sigma
+        self._C_free = q.C_free
+        self._coef_shape = q.coef_shape
+        self._T_sigma = q.T_sigma
+        self._T_free = q.T_free
+        T, nv, c, n_qp, basis = q.horizon, q.n_free, q.n_fixed, q.n_qp_rows, q.basis
         self.backend: QpBackend = make_backend(
             solver or settings.solver, self.H, self.A, daqp_interface=daqp_interface
         )
-        taylor = basis.taylor_matrix(T).reshape(-1, n)  # (s (p+1), n)
-        # plan coefficients (s, p+1, 4).ravel() = C_sigma @ sigma0.ravel() + C_free @ free
-        self._C_sigma = np.einsum("rk,jl->rjlk", taylor[:, fixed] @ self._E_inv, eye4).reshape(
-            4 * taylor.shape[0], 4 * c
-        )
-        self._C_free = np.einsum("ri,jl->rjli", taylor[:, free], eye4).reshape(
-            4 * taylor.shape[0], 4 * nv
-        )
-        self._coef_shape = (basis.spans.size - 1, p + 1, 4)
-        self._T_sigma = np.ascontiguousarray(taylor[:, fixed] @ self._E_inv)
-        self._T_free = np.ascontiguousarray(taylor[:, free])
         # buffers and argument tuples of the compiled re-plan (built once)
         self._span_ends = basis.spans * T
         self._f: FloatArray = np.empty(4 * nv)
@@ -480,15 +177,13 @@ class FlatnessMPC:
             ws = self.backend.prepare(self._lower, self._f_xyz, self._upper)
             if ws is not None:
                 self._workspace = ws
-                daqp_args = (
-                    ws.addresses, ws.result_ints, daqp_c.RESULT_FLAG_AT, daqp_c.RESULT_ITER_AT, ws.x
-                )  # fmt: skip
-                self._fused_data = _new_replan_data(
+                daqp_args = self.backend.compiled_handle()
+                self._fused_data = new_replan_data(
                     self._vector_args, daqp_args, self._assemble_args
                 )
                 # load the compiled kernel now (a NaN input returns at once, touching nothing),
                 # so that the first re-plan's time is that of a re-plan
-                _replan_fused(
+                replan_fused(
                     np.full((4, c), np.nan), self._ref_buffer, 0.0, self._fused_data,
                     np.empty((self._T_sigma.shape[0], 4)), np.empty(self._span_ends.size),
                 )  # fmt: skip
@@ -518,7 +213,7 @@ class FlatnessMPC:
         if self.compiled:
             empty = (np.zeros(0), np.zeros((0, 4)), self._node_times)
             args = (*self._vector_args[:-3], *empty)
-            self._start_violation = _replan_vectors(sigma0, ref, t, *args)
+            self._start_violation = replan_vectors(sigma0, ref, t, *args)
             return self._f[:nv3].copy(), self._upper.copy(), self._f[nv3:].copy()
         gap = (sigma0[3, 0] - ref[0, 3]) / (2.0 * math.pi)
         turns = round(gap) if math.isfinite(gap) else 0
@@ -551,18 +246,18 @@ class FlatnessMPC:
         if self._workspace is not None and self._workspace.ready:
             return self._solve_fused(t, sigma0, ref, start)
         if not np.isfinite(sigma0).all():
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _NON_FINITE_START)
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, NON_FINITE_START)
         if self.compiled:  # the lean path: vectors straight into preallocated buffers
-            self._start_violation = _replan_vectors(sigma0, ref, t, *self._vector_args)
+            self._start_violation = replan_vectors(sigma0, ref, t, *self._vector_args)
             f: FloatArray = self._f_xyz
             upper: FloatArray = self._upper
             f_yaw: FloatArray = self._f_yaw
         else:
             f, upper, f_yaw = self._vectors(t, sigma0, ref)
         if math.isnan(self._start_violation):
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, BAD_VECTORS_DETAIL)
         if self._start_violation > START_TOLERANCE:
-            detail = _infeasible_start(self._start_violation)
+            detail = infeasible_start(self._start_violation)
             return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
         sol = self.backend.solve(f, upper, self._lower)
         if sol.status is not QpStatus.OPTIMAL or sol.x is None:
@@ -609,24 +304,24 @@ class FlatnessMPC:
         """:meth:`solve` as one compiled call (vectors, DAQP, plan)."""
         coeffs = np.empty((self._T_sigma.shape[0], 4))
         breaks = np.empty(self._span_ends.size)
-        outcome, flag, iterations, violation = _replan_fused(
+        outcome, flag, iterations, violation = replan_fused(
             sigma0, ref, t, self._fused_data, coeffs, breaks
         )
         self._start_violation = violation
-        if outcome == _SOLVED and flag in daqp_c.ACCEPTED_FLAGS:
+        if outcome == SOLVED and DaqpBackend.accepts(flag):
             plan = Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
             elapsed = time.perf_counter() - start
             return MpcResult(plan, MpcStatus.OPTIMAL, False, elapsed, iterations)
-        if outcome == _BAD_INPUT:
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _NON_FINITE_START)
-        if outcome == _BAD_VECTORS:
-            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, _BAD_VECTORS_DETAIL)
-        if outcome == _BAD_START:
-            detail = _infeasible_start(violation)
+        if outcome == BAD_INPUT:
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, NON_FINITE_START)
+        if outcome == BAD_VECTORS:
+            return self._fail(t, sigma0, MpcStatus.INVALID_INPUT, start, 0, BAD_VECTORS_DETAIL)
+        if outcome == BAD_START:
+            detail = infeasible_start(violation)
             return self._fail(t, sigma0, MpcStatus.INFEASIBLE_START, start, 0, detail)
         # DAQP failed, or gave a non-finite solution: its active set is stale, start afresh
         self._workspace.reset()
-        if outcome == _BAD_SOLUTION and flag in daqp_c.ACCEPTED_FLAGS:
+        if outcome == BAD_SOLUTION and DaqpBackend.accepts(flag):
             detail = f"daqp exitflag {flag} with a non-finite solution"
         else:
             detail = f"daqp exitflag {flag}"
@@ -641,7 +336,7 @@ class FlatnessMPC:
         if self.compiled:
             coeffs = np.empty((self._T_sigma.shape[0], 4))
             breaks = np.empty(self._span_ends.size)
-            _assemble_coeffs(sigma0, free_xyz, f_yaw, *self._assemble_args, t, coeffs, breaks)
+            assemble_coeffs(sigma0, free_xyz, f_yaw, *self._assemble_args, t, coeffs, breaks)
             return Plan(t, self.horizon, breaks, coeffs.reshape(self._coef_shape))
         else:
             free = self._free

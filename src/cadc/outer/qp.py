@@ -24,6 +24,9 @@ from cadc._typing import FloatArray
 from cadc.errors import ConfigError, SolverUnavailableError
 from cadc.outer import daqp_c
 
+#: DAQP's warm-started solve, callable from compiled code (:func:`cadc.outer.daqp_c.solve_warm`)
+daqp_solve_warm = daqp_c.solve_warm
+
 #: magnitude that DAQP treats as an absent bound
 INFINITY = 1e30
 
@@ -115,6 +118,20 @@ class DaqpBackend:
         self.reset()  # a failed solve leaves a stale active set: start the next one afresh
         status = QpStatus.SOLVER_ERROR if flag in daqp_c.ACCEPTED_FLAGS else self.qp_status(flag)
         return QpSolution(None, status, iterations, f"daqp exitflag {flag}")
+
+    @staticmethod
+    def accepts(flag: int) -> bool:
+        """Whether DAQP's exit flag is a usable solution (optimal, or soft optimal)."""
+        return flag in daqp_c.ACCEPTED_FLAGS
+
+    def compiled_handle(self) -> tuple[Any, ...] | None:
+        """What a compiled caller passes to :func:`daqp_solve_warm` after filling the buffers:
+        (addresses, result words, flag index, iteration index, solution x); None without a
+        C workspace."""
+        ws = self.workspace
+        if ws is None:
+            return None
+        return ws.addresses, ws.result_ints, daqp_c.RESULT_FLAG_AT, daqp_c.RESULT_ITER_AT, ws.x
 
     @classmethod
     def qp_status(cls, flag: int) -> QpStatus:

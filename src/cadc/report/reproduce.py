@@ -42,7 +42,7 @@ def square_event_times() -> list[float]:
 
 def summary(results: dict[str, SimulationResult]) -> dict[str, Any]:
     """``summary.json``: the metrics of every run under its key, plus the CHADC/baseline ratio."""
-    out: dict[str, Any] = {key: r.metrics for key, r in results.items()}
+    out: dict[str, Any] = {key: r.metrics.to_dict() for key, r in results.items()}
     if "square-chadc" in results and "square-hinf" in results:
         a = results["square-chadc"].metrics["tracking_rmse_m"]
         b = results["square-hinf"].metrics["tracking_rmse_m"]

@@ -1,14 +1,23 @@
-"""Metrics of a run (SPEC §7), computed from its time series."""
+"""Metrics of a run (SPEC §7), computed from its time series, as one frozen typed object.
+
+:class:`Metrics` holds what ``metrics.json`` holds (:meth:`Metrics.to_dict` gives its keys, units
+in the names, angles in degrees); ``metrics["key"]`` reads a top-level entry as in that file.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.outer.mpc import constraint_violation
+from cadc.flags import FLAG_SATURATED
+from cadc.indices import PHI, POS, THETA, THRUST
+from cadc.outer.rows import constraint_violation
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
 
@@ -16,20 +25,64 @@ from cadc.settings import MpcSettings
 RECOVERY_THRESHOLD_M = 0.05
 
 
-def _stats_us(times_s: FloatArray) -> dict[str, float]:
-    if times_s.size == 0:
-        return {"median": 0.0, "p99": 0.0, "max": 0.0}
-    us = times_s * 1e6
-    return {
-        "median": float(np.median(us)),
-        "p99": float(np.percentile(us, 99)),
-        "max": float(np.max(us)),
-    }
+@dataclass(frozen=True, slots=True)
+class RollPitch:
+    """A roll and a pitch value [deg]."""
+
+    roll: float
+    pitch: float
+
+
+@dataclass(frozen=True, slots=True)
+class TimeStats:
+    """Median, 99th percentile and maximum of a set of durations [µs]."""
+
+    median: float
+    p99: float
+    max: float
+
+    @classmethod
+    def of(cls, times_s: FloatArray) -> TimeStats:
+        """Statistics of durations given in seconds (zeros when there are none)."""
+        if times_s.size == 0:
+            return cls(0.0, 0.0, 0.0)
+        us = times_s * 1e6
+        return cls(float(np.median(us)), float(np.percentile(us, 99)), float(np.max(us)))
+
+
+@dataclass(frozen=True, slots=True)
+class MpcEvent:
+    """A re-plan that did not return a fresh optimal plan: when, its status, what happened."""
+
+    time_s: float
+    status: str
+    detail: str
+
+
+@dataclass(frozen=True, slots=True)
+class MpcMetrics:
+    """The outer loop's re-plans: how many, how many failed, their solve times, the events."""
+
+    solves: int
+    failures: int
+    solve_time_us: TimeStats
+    events: tuple[MpcEvent, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class DisturbanceEvent:
+    """Per change of the disturbance: the peak tracking error until the next change [m], and the
+    time after the change until the error is back below the threshold for good [s] (``None``:
+    not recovered before the next change or the end)."""
+
+    time_s: float
+    peak_tracking_error_m: float
+    recovery_time_s: float | None
 
 
 def disturbance_events(
-    t: FloatArray, tracking_err: FloatArray, event_times: list[float]
-) -> list[dict[str, float | None]]:
+    t: FloatArray, tracking_err: FloatArray, event_times: Sequence[float]
+) -> tuple[DisturbanceEvent, ...]:
     """Per change of the disturbance: peak tracking error until the next change, and the time
     after the change until the error is back below :data:`RECOVERY_THRESHOLD_M` for good."""
     out = []
@@ -43,13 +96,74 @@ def disturbance_events(
         recovery = 0.0 if above.size == 0 else float(tt[above[-1]] - start + (t[1] - t[0]))
         recovered = above.size == 0 or above[-1] < err.size - 1
         out.append(
-            {
-                "time_s": float(start),
-                "peak_tracking_error_m": float(err.max()),
-                "recovery_time_s": recovery if recovered else None,  # not recovered
-            }
+            DisturbanceEvent(
+                time_s=float(start),
+                peak_tracking_error_m=float(err.max()),
+                recovery_time_s=recovery if recovered else None,
+            )
         )
-    return out
+    return tuple(out)
+
+
+@dataclass(frozen=True, slots=True)
+class Metrics(Mapping[str, Any]):
+    """The metrics of a run (SPEC §7): ``position_*`` against the user's reference,
+    ``tracking_*`` against the MPC's plan, ``reference_*`` of the plan on the dt grid.
+
+    Read-only; as a mapping it reads the entries of :meth:`to_dict` (``metrics["mpc"]`` is a
+    dict there, ``metrics.mpc`` the typed object).
+    """
+
+    scenario: str
+    controller: str
+    status: str
+    duration_s: float
+    simulated_s: float
+    position_rmse_m: float
+    position_error_max_m: float
+    final_position_error_m: float
+    tracking_rmse_m: float
+    tracking_error_max_m: float
+    attitude_max_deg: RollPitch
+    reference_attitude_max_deg: RollPitch
+    reference_attitude_min_deg: RollPitch
+    attitude_tracking_error_max_deg: RollPitch
+    attitude_envelope_excess_deg: float
+    reference_constraint_violation: float
+    thrust_range_n: tuple[float, float]
+    rotor_saturation_fraction: float
+    mpc: MpcMetrics
+    disturbance_events: tuple[DisturbanceEvent, ...]
+    wall_time_s: float
+    realtime_factor: float | None
+    engine: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``metrics.json`` dictionary (nested dicts and lists, in the file's key order)."""
+        out: dict[str, Any] = _plain(self)
+        return out
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in _FIELDS:
+            raise KeyError(key)
+        return _plain(getattr(self, key))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_FIELDS)
+
+    def __len__(self) -> int:
+        return len(_FIELDS)
+
+
+def _plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple | list):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(Metrics))
 
 
 def compute_metrics(
@@ -67,57 +181,56 @@ def compute_metrics(
     duration_s: float,
     mpc_solve_times_s: FloatArray,
     mpc_failures: int,
+    mpc_events: Sequence[tuple[float, str, str]],
     wall_time_s: float,
     mpc_settings: MpcSettings,
     params: QuadrotorParams,
-    event_times: list[float],
-) -> dict[str, Any]:
-    """The ``metrics.json`` dictionary (units in the key names, angles in degrees)."""
-    pos_err = np.linalg.norm(x[:, 0:3] - y_ref[:, 0:3], axis=1)
-    trk_err = np.linalg.norm(x[:, 0:3] - x_ref[:, 0:3], axis=1)
+    event_times: Sequence[float],
+    engine: str,
+) -> Metrics:
+    """The metrics of a run from its time series (one row per inner step)."""
+    pos_err = np.linalg.norm(x[:, POS] - y_ref[:, 0:3], axis=1)
+    trk_err = np.linalg.norm(x[:, POS] - x_ref[:, POS], axis=1)
     deg = np.degrees
-    att = np.abs(deg(x[:, 6:8]))
-    ref_att = np.abs(deg(x_ref[:, 6:8]))
-    att_trk = np.abs(deg(x[:, 6:8] - x_ref[:, 6:8]))
-    tilt = mpc_settings.max_tilt_deg
+    tilt_cols = [PHI, THETA]
+    att = np.abs(deg(x[:, tilt_cols]))
+    ref_att = np.abs(deg(x_ref[:, tilt_cols]))
+    att_trk = np.abs(deg(x[:, tilt_cols] - x_ref[:, tilt_cols]))
     violation = constraint_violation(ref_accel, mpc_settings, params)
-    sat = (flags & 4) != 0
+    sat = (flags & FLAG_SATURATED) != 0
     n = max(t.size, 1)
     simulated = float(t[-1] + (t[1] - t[0])) if t.size > 1 else 0.0
-    return {
-        "scenario": scenario,
-        "controller": controller,
-        "status": status,
-        "duration_s": float(duration_s),
-        "simulated_s": simulated,
-        "position_rmse_m": float(np.sqrt(np.mean(pos_err**2))),
-        "position_error_max_m": float(pos_err.max()),
-        "final_position_error_m": float(pos_err[-1]),
-        "tracking_rmse_m": float(np.sqrt(np.mean(trk_err**2))),
-        "tracking_error_max_m": float(trk_err.max()),
-        "attitude_max_deg": {"roll": float(att[:, 0].max()), "pitch": float(att[:, 1].max())},
-        "reference_attitude_max_deg": {
-            "roll": float(ref_att[:, 0].max()),
-            "pitch": float(ref_att[:, 1].max()),
-        },
-        "reference_attitude_min_deg": {
-            "roll": float(deg(x_ref[:, 6]).min()),
-            "pitch": float(deg(x_ref[:, 7]).min()),
-        },
-        "attitude_tracking_error_max_deg": {
-            "roll": float(att_trk[:, 0].max()),
-            "pitch": float(att_trk[:, 1].max()),
-        },
-        "attitude_envelope_excess_deg": float(max(att.max() - tilt, 0.0)),
-        "reference_constraint_violation": float(violation.max()),
-        "thrust_range_n": [float(u_applied[:, 0].min()), float(u_applied[:, 0].max())],
-        "rotor_saturation_fraction": float(np.count_nonzero(sat) / n),
-        "mpc": {
-            "solves": int(mpc_solve_times_s.size),
-            "failures": int(mpc_failures),
-            "solve_time_us": _stats_us(mpc_solve_times_s),
-        },
-        "disturbance_events": disturbance_events(t, trk_err, event_times),
-        "wall_time_s": float(wall_time_s),
-        "realtime_factor": float(simulated / wall_time_s) if wall_time_s > 0 else None,
-    }
+
+    def roll_pitch(a: FloatArray, reduce: Any = np.max) -> RollPitch:
+        return RollPitch(roll=float(reduce(a[:, 0])), pitch=float(reduce(a[:, 1])))
+
+    return Metrics(
+        scenario=scenario,
+        controller=controller,
+        status=status,
+        duration_s=float(duration_s),
+        simulated_s=simulated,
+        position_rmse_m=float(np.sqrt(np.mean(pos_err**2))),
+        position_error_max_m=float(pos_err.max()),
+        final_position_error_m=float(pos_err[-1]),
+        tracking_rmse_m=float(np.sqrt(np.mean(trk_err**2))),
+        tracking_error_max_m=float(trk_err.max()),
+        attitude_max_deg=roll_pitch(att),
+        reference_attitude_max_deg=roll_pitch(ref_att),
+        reference_attitude_min_deg=roll_pitch(deg(x_ref[:, tilt_cols]), np.min),
+        attitude_tracking_error_max_deg=roll_pitch(att_trk),
+        attitude_envelope_excess_deg=float(max(att.max() - mpc_settings.max_tilt_deg, 0.0)),
+        reference_constraint_violation=float(violation.max()),
+        thrust_range_n=(float(u_applied[:, THRUST].min()), float(u_applied[:, THRUST].max())),
+        rotor_saturation_fraction=float(np.count_nonzero(sat) / n),
+        mpc=MpcMetrics(
+            solves=int(mpc_solve_times_s.size),
+            failures=int(mpc_failures),
+            solve_time_us=TimeStats.of(mpc_solve_times_s),
+            events=tuple(MpcEvent(float(a), str(b), str(c)) for a, b, c in mpc_events),
+        ),
+        disturbance_events=disturbance_events(t, trk_err, event_times),
+        wall_time_s=float(wall_time_s),
+        realtime_factor=float(simulated / wall_time_s) if wall_time_s > 0 else None,
+        engine=engine,
+    )

@@ -5,14 +5,15 @@ from __future__ import annotations
 import enum
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from cadc._typing import FloatArray, IntArray
-from cadc.indices import DIST_NAMES, INPUT_NAMES, STATE_NAMES
+from cadc.indices import DIST_NAMES, INPUT_NAMES, PHI, PSI, STATE_NAMES, THETA
+from cadc.sim.metrics import Metrics
 
 
 class SimStatus(enum.Enum):
@@ -34,9 +35,11 @@ def log_columns() -> list[str]:
     return cols
 
 
-@dataclass
-class StepLog:
-    """Preallocated per-step arrays that both engines write into (one row per inner step)."""
+class StepLog(NamedTuple):
+    """Preallocated per-step arrays that both engines write into (one row per inner step).
+
+    A named tuple of arrays, so the compiled loop takes it as one argument.
+    """
 
     x: FloatArray
     x_ref: FloatArray
@@ -65,7 +68,8 @@ class SimulationResult:
     t : (k,) [s]; x, x_ref : (k, 12) state and reference state; u_cmd, u_applied : (k, 4);
     d_true, d_hat : (k, 6) lumped disturbance and its estimate (NaN without an observer);
     y_ref : (k, 4) the user's reference [m, rad]; ref_accel : (k, 3) plan acceleration [m/s^2];
-    flags : (k,) int bitmask (:class:`cadc.inner.control.StepFlag`).
+    flags : (k,) int bitmask (:class:`cadc.flags.StepFlag`);
+    metrics : :class:`~cadc.sim.metrics.Metrics`.
     """
 
     scenario: str
@@ -87,7 +91,7 @@ class SimulationResult:
     mpc_events: list[tuple[float, str, str]]
     wall_time_s: float
     duration_s: float
-    metrics: dict[str, Any] = field(default_factory=dict)
+    metrics: Metrics
 
     @property
     def ok(self) -> bool:
@@ -121,7 +125,49 @@ class SimulationResult:
 
     def write_metrics(self, path: str | Path) -> None:
         """Write ``metrics.json`` (strict JSON: a non-finite value is written as null)."""
-        Path(path).write_text(to_json(self.metrics) + "\n", encoding="utf-8")
+        Path(path).write_text(to_json(self.metrics.to_dict()) + "\n", encoding="utf-8")
+
+    def plot(self, fig: Any = None) -> Any:
+        """A quick look at the run (matplotlib): position against plan and reference, attitude
+        against its reference, thrust, and the lumped disturbance against its estimate.
+
+        Parameters
+        ----------
+        fig : matplotlib Figure, optional — drawn into (cleared first); a new one otherwise
+
+        Returns
+        -------
+        matplotlib Figure
+        """
+        import matplotlib.pyplot as plt
+
+        if fig is None:
+            fig = plt.figure(figsize=(10, 7))
+        fig.clear()
+        axes = fig.subplots(2, 2, sharex=True)
+        t = self.t
+        for i, name in enumerate("xyz"):
+            (line,) = axes[0, 0].plot(t, self.x[:, i], label=name)
+            axes[0, 0].plot(t, self.x_ref[:, i], "--", color=line.get_color(), lw=0.8)
+        axes[0, 0].set_ylabel("position [m] (dashed: plan)")
+        for i, name in ((PHI, "roll"), (THETA, "pitch"), (PSI, "yaw")):
+            (line,) = axes[0, 1].plot(t, np.degrees(self.x[:, i]), label=name)
+            axes[0, 1].plot(t, np.degrees(self.x_ref[:, i]), "--", color=line.get_color(), lw=0.8)
+        axes[0, 1].set_ylabel("attitude [deg] (dashed: reference)")
+        axes[1, 0].plot(t, self.u_cmd[:, 0], label="commanded")
+        axes[1, 0].plot(t, self.u_applied[:, 0], label="applied")
+        axes[1, 0].set_ylabel("thrust [N]")
+        for i in range(3):
+            (line,) = axes[1, 1].plot(t, self.d_true[:, i], label=DIST_NAMES[i])
+            axes[1, 1].plot(t, self.d_hat[:, i], "--", color=line.get_color(), lw=0.8)
+        axes[1, 1].set_ylabel("d [m/s^2] (dashed: estimate)")
+        for ax in axes.flat:
+            ax.legend(loc="best", fontsize="small")
+            ax.grid(True, alpha=0.3)
+        for ax in axes[1]:
+            ax.set_xlabel("t [s]")
+        fig.suptitle(f"{self.scenario} / {self.controller}: {self.status.value}")
+        return fig
 
 
 def _finite(obj: Any) -> Any:

@@ -1,0 +1,85 @@
+"""The numpy engine: the closed loop on the stateful Python blocks of cadc.
+
+It calls only the Python originals of each equation (the flat maps on the numpy evaluation of
+the plan, the controllers, the actuator chain, the plants with RK4); the compiled engine runs
+their twins, so each checks the other. Slow (about 250 µs per step) and plain to read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from cadc._typing import FloatArray
+from cadc.flags import FLAG_MPC_FALLBACK, FLAG_SATURATED
+from cadc.flat.plan import Plan, reference_at
+from cadc.indices import PHI, POS, THETA
+from cadc.inner.control import InnerController
+from cadc.models.plants import true_lumped_disturbance
+from cadc.outer.mpc import FlatnessMPC
+from cadc.scenario import Scenario
+from cadc.sim.result import SimStatus, StepLog
+from cadc.sim.setup import DIVERGED_TILT_RAD, DIVERGED_TRACKING_M, build_plant
+
+
+def run_numpy(
+    scenario: Scenario,
+    mpc: FlatnessMPC,
+    inner: InnerController,
+    force: FloatArray,
+    torque: FloatArray,
+    log: StepLog,
+    progress: Callable[[float], None] | None,
+) -> tuple[SimStatus, str, int]:
+    """The closed loop on the Python blocks of cadc (the numpy originals of every equation)."""
+    params = scenario.vehicle
+    plant_params = scenario.plant_params()
+    rigid = scenario.plant.model == "rigid-body"
+    plant = build_plant(scenario)
+    dt, n_steps, per_replan = scenario.dt, scenario.n_steps, scenario.steps_per_replan
+    x = plant.x
+    thrust = params.hover_thrust
+    plan: Plan | None = None
+    mpc_flag = 0
+    for k in range(n_steps):
+        t = k * dt
+        if k % per_replan == 0:
+            res = mpc.step(t, x, thrust)
+            plan = res.plan
+            mpc_flag = FLAG_MPC_FALLBACK if res.fallback else 0
+            if k == 0:
+                inner.reset(x, reference_at(plan, t, params)[0])
+            if progress is not None:
+                progress(k / n_steps)
+        assert plan is not None
+        x_ref, u_ref, acc, ref_flag = reference_at(plan, t, params)
+        out = inner.step(x, x_ref, u_ref)
+        log.x[k] = x
+        log.x_ref[k] = x_ref
+        log.u_cmd[k] = out.u_commanded
+        log.u_applied[k] = out.u_applied
+        log.d_hat[k] = out.d_hat
+        log.ref_accel[k] = acc
+        log.flags[k] = out.flags | mpc_flag | ref_flag
+        rotor_plant = np.minimum(out.rotor_sq_applied, plant_params.max_rotor_speed**2)
+        if np.any(rotor_plant != out.rotor_sq_applied):
+            log.flags[k] |= FLAG_SATURATED  # the plant's rotors are weaker than the model's
+        log.d_true[k] = true_lumped_disturbance(
+            x, rotor_plant, out.u_applied, force[k], torque[k], plant_params, params, rigid
+        )
+        thrust = float(out.u_applied[0])
+        x = plant.step(rotor_plant, force[k], torque[k], dt)
+        if not np.all(np.isfinite(x)):
+            return SimStatus.NON_FINITE, f"state became non-finite at t = {t + dt:.3f} s", k + 1
+        err = float(np.linalg.norm(x[POS] - x_ref[POS]))
+        if err > DIVERGED_TRACKING_M or max(abs(x[PHI]), abs(x[THETA])) > DIVERGED_TILT_RAD:
+            return (
+                SimStatus.DIVERGED,
+                f"diverged at t = {t + dt:.3f} s: tracking error {err:.1f} m, "
+                f"roll {np.degrees(x[PHI]):.0f} deg, pitch {np.degrees(x[THETA]):.0f} deg",
+                k + 1,
+            )
+    if progress is not None:
+        progress(1.0)
+    return SimStatus.COMPLETED, "completed", n_steps

@@ -1,0 +1,87 @@
+"""What both engines start from: gains, the inner controller, the plant, the run's limits."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cadc.errors import ConfigError
+from cadc.inner.control import CompositeController, InnerController, IntegralHinfController
+from cadc.inner.synthesis import ChadcGains, IntegralHinfGains, load_gains, paper_gains
+from cadc.models.plants import NominalPlant, Plant, RigidBodyPlant
+from cadc.params import QuadrotorParams
+from cadc.scenario import Scenario
+from cadc.settings import InnerSettings
+
+#: [m] the run is declared diverged when the vehicle is this far from the plan
+DIVERGED_TRACKING_M = 25.0
+#: [rad] ... or when roll or pitch pass this angle (eq. 6 and Psi are meaningless beyond)
+DIVERGED_TILT_RAD = float(np.radians(85.0))
+
+
+def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains | IntegralHinfGains:
+    """The gains an ``[inner]`` table asks for: the paper's, synthesised, or read from a file.
+
+    The paper prints no baseline gains: for ``controller = "hinf-integral"`` both ``"paper"``
+    and ``"synthesize"`` synthesise it (SPEC §4.8) at the smallest gamma the bounded real lemma
+    reaches with its largest gain entry no larger than that of the CHADC gains the same
+    ``gains`` setting gives (the paper's 154, or the synthesised CHADC's): both inner loops
+    fly with the same gain budget. ``inner.baseline_max_gain`` sets another budget.
+    """
+    if inner.gains in ("paper", "synthesize"):
+        # cvxpy (the LMI solvers) is imported only when gains are synthesised
+        if inner.gains == "paper":
+            chadc = paper_gains(params)
+        else:
+            from cadc.inner.synthesis.lmi import synthesize_chadc
+
+            chadc = synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
+        if inner.controller == "chadc":
+            return chadc
+        from cadc.inner.synthesis.baseline import synthesize_integral_hinf
+
+        budget = inner.baseline_max_gain
+        return synthesize_integral_hinf(
+            params,
+            integral_weight=inner.integral_weight,
+            max_gain=float(np.max(np.abs(chadc.K))) if budget is None else budget,
+            radius=12.0,
+        )
+    gains = load_gains(inner.gains)
+    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
+    if not isinstance(gains, wanted):
+        raise ConfigError(
+            f"inner.gains: {inner.gains} holds gains of another controller than "
+            f"inner.controller = {inner.controller!r}"
+        )
+    return gains
+
+
+def build_inner_controller(
+    inner: InnerSettings, params: QuadrotorParams, dt: float
+) -> InnerController:
+    gains = resolve_gains(inner, params)
+    if isinstance(gains, ChadcGains):
+        return CompositeController(gains.K, gains.L, params, dt, observer=inner.observer_enabled)
+    return IntegralHinfController(gains.K, params, dt)
+
+
+def build_plant(scenario: Scenario) -> Plant:
+    params = scenario.plant_params()
+    x0 = scenario.initial_state()
+    if scenario.plant.model == "rigid-body":
+        return RigidBodyPlant(params, x0)
+    return NominalPlant(params, x0)
+
+
+def disturbance_event_times(scenario: Scenario) -> list[float]:
+    """Times at which the disturbance changes (starts and stops) within the run."""
+    out = []
+    for d in scenario.disturbances:
+        start = float(d.start)
+        out.append(start)
+        stop = getattr(d, "stop", None)
+        if stop is None and hasattr(d, "duration"):
+            stop = start + float(d.duration)
+        if stop is not None:
+            out.append(float(stop))
+    return sorted(t for t in set(out) if 0.0 <= t < scenario.duration)

@@ -42,6 +42,7 @@ from cadc.references import (
     expect_three,
 )
 from cadc.settings import InnerSettings, MpcSettings, hover_feasibility_problem
+from cadc.world import DragSettings, FaultSettings, MotorSettings, SensorSettings, WindSettings
 
 __all__ = [
     "MAX_STEPS",
@@ -87,6 +88,10 @@ class PlantSettings(FrozenModel):
     torque_coefficient: PositiveFloat | None = Field(None, description="[N m/(rad/s)^2]")
     max_rotor_speed: PositiveFloat | None = Field(None, description="[rad/s]")
     gravity: PositiveFloat | None = Field(None, description="[m/s^2]")
+    drag: DragSettings | None = Field(None, description="[plant.drag] (SPEC §9); None: no drag")
+    motors: MotorSettings | None = Field(
+        None, description="[plant.motors] (SPEC §9); None: ideal rotors"
+    )
 
     @field_validator("inertia", mode="before")
     @classmethod
@@ -97,7 +102,8 @@ class PlantSettings(FrozenModel):
 
     def overrides(self) -> dict[str, Any]:
         """The vehicle parameters this table changes: ``{field: value}`` of the given keys."""
-        return {k: v for k, v in self.model_dump(exclude={"model"}).items() if v is not None}
+        dumped = self.model_dump(exclude={"model", "drag", "motors"})
+        return {k: v for k, v in dumped.items() if v is not None}
 
     def params(self, vehicle: QuadrotorParams) -> QuadrotorParams:
         """The simulated vehicle's parameters: ``vehicle`` with this table's overrides applied.
@@ -239,6 +245,11 @@ class Scenario(FrozenModel):
     mpc: MpcSettings = Field(default_factory=MpcSettings)
     inner: InnerSettings = Field(default_factory=InnerSettings)
     disturbances: tuple[Disturbance, ...] = ()
+    # The real world (SPEC §9, cadc.world): each table optional, None = the paper's ideal world.
+    seed: int = Field(0, ge=0, strict=True, description="root of the flight's random streams")
+    wind: WindSettings | None = Field(None, description="[wind]; None: still air")
+    sensors: SensorSettings | None = Field(None, description="[sensors]; None: the exact state")
+    faults: FaultSettings | None = Field(None, description="[faults]; None: no faults")
 
     def __init__(self, **data: Any) -> None:
         try:
@@ -303,6 +314,13 @@ class Scenario(FrozenModel):
         )
         if problem is not None:
             raise ValueError(problem)
+        motors = self.plant.motors
+        top = self.plant_params().max_rotor_speed
+        if motors is not None and motors.min_speed >= (motors.max_speed or top):
+            raise ValueError(
+                f"plant.motors.min_speed ({motors.min_speed} rad/s) must be below the rotors' "
+                f"top speed ({motors.max_speed or top} rad/s)"
+            )
         k = round(delta / dt)
         if abs(delta - k * dt) > _REL_TOL * delta:
             raise ValueError(

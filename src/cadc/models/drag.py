@@ -1,0 +1,139 @@
+"""Aerodynamic drag of the airframe and the rotors: the only way wind reaches the vehicle.
+
+Everything is in body axes (forward-right-down). The airspeed is ``v_a = R^T (v - w)`` with v the
+vehicle's and w the wind's NED velocity; at a hub r_i it is ``v_a,i = v_a + Omega x r_i``.
+
+- Parasitic (airframe) drag, quadratic: ``F_p = -|v_a| diag(c) v_a``.
+- Linear rotor drag at each hub (Faessler, Franchi and Scaramuzza, "Differential flatness of
+  quadrotor dynamics subject to rotor drag for accurate tracking of high-speed trajectories",
+  IEEE RA-L 3(2), 2018; in the per-rotor form of RotorPy): ``H_i = -omega_i diag(k) v_a,i`` with
+  ``k = [k_d, k_d, k_z]`` — k_d the in-plane blade-flapping / induced drag, k_z the induced inflow
+  (a thrust change with the axial airspeed) — and the moment ``r_i x H_i`` about the centre of
+  mass.
+
+Defaults for a 0.5 kg vehicle are RotorPy's AscTec Hummingbird set (``hummingbird_params.py``):
+c = [5e-3, 5e-3, 1e-2] N/(m/s)^2, k_d = 1.19e-4, k_z = 2.32e-4 N/((m/s)(rad/s)).
+
+Rotor positions follow cadc's mixing (after eq. 2, :attr:`cadc.QuadrotorParams.mixing`): rotor 1
+behind, 2 right, 3 ahead, 4 left, each at the arm length l, in the rotor plane (z = 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from cadc._typing import FloatArray
+
+__all__ = [
+    "HUMMINGBIRD_PARASITIC",
+    "HUMMINGBIRD_ROTOR",
+    "airspeed_body",
+    "airspeed_body_nb",
+    "drag_wrench",
+    "drag_wrench_nb",
+    "rotor_positions",
+]
+
+HUMMINGBIRD_PARASITIC = (5e-3, 5e-3, 1e-2)
+"""[N/(m/s)^2] RotorPy's Hummingbird c_Dx, c_Dy, c_Dz (0.5 kg vehicle)."""
+HUMMINGBIRD_ROTOR = (1.19e-4, 1.19e-4, 2.32e-4)
+"""[N/((m/s)(rad/s))] RotorPy's Hummingbird k_d, k_d, k_z."""
+
+
+def rotor_positions(arm_length: float) -> FloatArray:
+    """Hub positions (4, 3) [m] in body axes, in the order of cadc's mixing matrix."""
+    ell = float(arm_length)
+    return np.array([[-ell, 0.0, 0.0], [0.0, ell, 0.0], [ell, 0.0, 0.0], [0.0, -ell, 0.0]])
+
+
+def airspeed_body(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> FloatArray:
+    """``v_a = R^T (v - w)`` (3,) [m/s], body axes.
+
+    Parameters
+    ----------
+    R : (3, 3) ndarray — rotation body -> NED (SPEC §2)
+    velocity : (3,) ndarray — vehicle velocity, NED [m/s]
+    wind : (3,) ndarray — wind at the vehicle, NED [m/s]
+    """
+    return np.asarray(R, float).T @ (np.asarray(velocity, float) - np.asarray(wind, float))
+
+
+@numba.njit(cache=True)
+def airspeed_body_nb(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> FloatArray:  # pragma: no cover - jit
+    """Twin of :func:`airspeed_body`."""
+    out = np.zeros(3)
+    for j in range(3):
+        for i in range(3):
+            out[j] += R[i, j] * (velocity[i] - wind[i])
+    return out
+
+
+def drag_wrench(
+    v_air: FloatArray,
+    omega: FloatArray,
+    rotor_speeds: FloatArray,
+    parasitic: FloatArray,
+    rotor: FloatArray,
+    positions: FloatArray,
+) -> FloatArray:
+    """Drag force and moment on the vehicle, body axes.
+
+    Parameters
+    ----------
+    v_air : (3,) ndarray — airspeed v_a at the centre of mass, body axes [m/s]
+    omega : (3,) ndarray — body rates Omega [rad/s]
+    rotor_speeds : (4,) ndarray — actual rotor speeds omega_i >= 0 [rad/s]
+    parasitic : (3,) ndarray — c [N/(m/s)^2]
+    rotor : (3,) ndarray — k = [k_d, k_d, k_z] [N/((m/s)(rad/s))]
+    positions : (4, 3) ndarray — hub positions r_i [m] (:func:`rotor_positions`)
+
+    Returns
+    -------
+    (6,) ndarray — [F (3) N, M (3) N m], body axes
+    """
+    va = np.asarray(v_air, dtype=float)
+    om = np.asarray(omega, dtype=float)
+    out = np.zeros(6)
+    out[0:3] = -np.linalg.norm(va) * np.asarray(parasitic, float) * va
+    k = np.asarray(rotor, dtype=float)
+    for i in range(4):
+        r = positions[i]
+        v_hub = va + np.cross(om, r)
+        H = -rotor_speeds[i] * k * v_hub
+        out[0:3] += H
+        out[3:6] += np.cross(r, H)
+    return out
+
+
+@numba.njit(cache=True)
+def drag_wrench_nb(
+    v_air: FloatArray,
+    omega: FloatArray,
+    rotor_speeds: FloatArray,
+    parasitic: FloatArray,
+    rotor: FloatArray,
+    positions: FloatArray,
+) -> FloatArray:  # pragma: no cover - jit
+    """Twin of :func:`drag_wrench`."""
+    out = np.zeros(6)
+    speed = math.sqrt(v_air[0] ** 2 + v_air[1] ** 2 + v_air[2] ** 2)
+    for j in range(3):
+        out[j] = -speed * parasitic[j] * v_air[j]
+    for i in range(4):
+        rx, ry, rz = positions[i, 0], positions[i, 1], positions[i, 2]
+        vx = v_air[0] + omega[1] * rz - omega[2] * ry
+        vy = v_air[1] + omega[2] * rx - omega[0] * rz
+        vz = v_air[2] + omega[0] * ry - omega[1] * rx
+        hx = -rotor_speeds[i] * rotor[0] * vx
+        hy = -rotor_speeds[i] * rotor[1] * vy
+        hz = -rotor_speeds[i] * rotor[2] * vz
+        out[0] += hx
+        out[1] += hy
+        out[2] += hz
+        out[3] += ry * hz - rz * hy
+        out[4] += rz * hx - rx * hz
+        out[5] += rx * hy - ry * hx
+    return out

@@ -1,5 +1,6 @@
 """Dryden turbulence and mean wind (cadc.models.wind): scales, exact discretisation, statistics."""
 
+import itertools
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import welch
 
-from cadc.models import wind as W
+from cadc.models import wind as wm
 
 TOL = 1e-12
 finite = st.floats(-50.0, 50.0, allow_nan=False)
@@ -24,51 +25,51 @@ vec = lambda n: st.lists(finite, min_size=n, max_size=n).map(np.array)  # noqa: 
 
 
 def test_named_intensities_are_mil_f_8785c_knots():
-    assert W.TURBULENCE_W20["light"] == pytest.approx(7.7, abs=0.05)
-    assert W.TURBULENCE_W20["moderate"] == pytest.approx(15.4, abs=0.05)
-    assert W.TURBULENCE_W20["severe"] == pytest.approx(23.2, abs=0.05)
-    assert W.TURBULENCE_W20["moderate"] == pytest.approx(30 * 1852 / 3600, rel=1e-15)
+    assert wm.TURBULENCE_W20["light"] == pytest.approx(7.7, abs=0.05)
+    assert wm.TURBULENCE_W20["moderate"] == pytest.approx(15.4, abs=0.05)
+    assert wm.TURBULENCE_W20["severe"] == pytest.approx(23.2, abs=0.05)
+    assert wm.TURBULENCE_W20["moderate"] == pytest.approx(30 * 1852 / 3600, rel=1e-15)
 
 
 def test_low_altitude_scales_by_hand():
     # at 1000 ft the low-altitude model is isotropic: sigma_u = sigma_w, L_u = L_w = 1000 ft
-    s = W.dryden_parameters(1000 * W.FT, 15.0)
+    s = wm.dryden_parameters(1000 * wm.FT, 15.0)
     np.testing.assert_allclose(s, [1.5, 1.5, 1.5, 304.8, 304.8, 304.8], rtol=1e-12)
     # 100 ft by hand: base = 0.177 + 0.0823
     h, base = 100.0, 0.177 + 0.0823
-    s = W.dryden_parameters(h * W.FT, 10.0)
+    s = wm.dryden_parameters(h * wm.FT, 10.0)
     np.testing.assert_allclose(
-        s, [1 / base**0.4, 1 / base**0.4, 1.0, *(2 * [h / base**1.2 * W.FT]), h * W.FT]
+        s, [1 / base**0.4, 1 / base**0.4, 1.0, *(2 * [h / base**1.2 * wm.FT]), h * wm.FT]
     )
 
 
 def test_height_is_floored_at_10_ft_and_capped_at_1000_ft():
-    np.testing.assert_array_equal(W.dryden_parameters(-3.0, 5.0), W.dryden_parameters(3.048, 5.0))
+    np.testing.assert_array_equal(wm.dryden_parameters(-3.0, 5.0), wm.dryden_parameters(3.048, 5.0))
     np.testing.assert_array_equal(
-        W.dryden_parameters(1e4, 5.0), W.dryden_parameters(1000 * W.FT, 5.0)
+        wm.dryden_parameters(1e4, 5.0), wm.dryden_parameters(1000 * wm.FT, 5.0)
     )
 
 
 def test_log_shear_profile():
     m = np.array([4.0, -3.0, 0.0])
-    np.testing.assert_allclose(W.mean_wind_at(m, 20 * W.FT, True), m, rtol=1e-14)
-    assert np.linalg.norm(W.mean_wind_at(m, 100.0, True)) > 5.0
-    np.testing.assert_array_equal(W.mean_wind_at(m, 100.0, False), m)
+    np.testing.assert_allclose(wm.mean_wind_at(m, 20 * wm.FT, True), m, rtol=1e-14)
+    assert np.linalg.norm(wm.mean_wind_at(m, 100.0, True)) > 5.0
+    np.testing.assert_array_equal(wm.mean_wind_at(m, 100.0, False), m)
 
 
 def test_airspeed_floor():
-    assert W.wind_airspeed(np.zeros(3), np.zeros(3), 1.0) == 1.0
-    assert W.wind_airspeed(np.array([3.0, 4.0, 0.0]), np.zeros(3), 1.0) == 5.0
+    assert wm.wind_airspeed(np.zeros(3), np.zeros(3), 1.0) == 1.0
+    assert wm.wind_airspeed(np.array([3.0, 4.0, 0.0]), np.zeros(3), 1.0) == 5.0
 
 
 def test_analytic_spectra_integrate_to_sigma_squared():
     f = np.logspace(-6, 5, 400_001)
     for axis in "uvw":
-        P = W.dryden_psd(f, 2.0, 30.0, 5.0, axis)
+        P = wm.dryden_psd(f, 2.0, 30.0, 5.0, axis)
         assert np.trapezoid(P, f) == pytest.approx(4.0, rel=2e-3)
 
 
-# -- exact discretisation ---------------------------------------------------------------------------
+# -- exact discretisation --------------------------------------------------------------------------
 
 
 def _continuous(axis: str, b: float):
@@ -97,24 +98,24 @@ def test_step_is_the_exact_zero_order_discretisation(x):
         # the filter's own matrices, read off by stepping unit vectors with zero / unit noise
         lens = np.array([L, L, L])
         Phi_f = np.column_stack(
-            [W.dryden_step(np.eye(5)[j], np.zeros(5), lens, V, dt)[rows] for j in rows]
+            [wm.dryden_step(np.eye(5)[j], np.zeros(5), lens, V, dt)[rows] for j in rows]
         )
         Lc = np.column_stack(
-            [W.dryden_step(np.zeros(5), np.eye(5)[j], lens, V, dt)[rows] for j in rows]
+            [wm.dryden_step(np.zeros(5), np.eye(5)[j], lens, V, dt)[rows] for j in rows]
         )
         np.testing.assert_allclose(Phi_f, Phi, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(Lc @ Lc.T, Q, rtol=1e-7, atol=1e-15)
         np.testing.assert_allclose(Phi @ Phi.T + Q, np.eye(n), atol=1e-10)
 
 
-# -- twins --------------------------------------------------------------------------------------------
+# -- twins -----------------------------------------------------------------------------------------
 
 
 @settings(deadline=None)
 @given(h=heights, w20=st.floats(0.0, 30.0))
 def test_parameters_twin(h, w20):
     np.testing.assert_allclose(
-        W.dryden_parameters_nb(h, w20), W.dryden_parameters(h, w20), rtol=TOL, atol=TOL
+        wm.dryden_parameters_nb(h, w20), wm.dryden_parameters(h, w20), rtol=TOL, atol=TOL
     )
 
 
@@ -122,10 +123,10 @@ def test_parameters_twin(h, w20):
 @given(m=vec(3), h=heights, shear=st.booleans(), v=vec(3), floor=st.floats(0.1, 3.0))
 def test_mean_wind_and_airspeed_twins(m, h, shear, v, floor):
     np.testing.assert_allclose(
-        W.mean_wind_at_nb(m, h, shear), W.mean_wind_at(m, h, shear), rtol=TOL, atol=TOL
+        wm.mean_wind_at_nb(m, h, shear), wm.mean_wind_at(m, h, shear), rtol=TOL, atol=TOL
     )
-    assert W.wind_airspeed_nb(v, m, floor) == pytest.approx(
-        W.wind_airspeed(v, m, floor), rel=TOL, abs=TOL
+    assert wm.wind_airspeed_nb(v, m, floor) == pytest.approx(
+        wm.wind_airspeed(v, m, floor), rel=TOL, abs=TOL
     )
 
 
@@ -134,7 +135,7 @@ def test_mean_wind_and_airspeed_twins(m, h, shear, v, floor):
 def test_step_twin(z, xi, L, V, dt):
     L = np.array(L)
     np.testing.assert_allclose(
-        W.dryden_step_nb(z, xi, L, V, dt), W.dryden_step(z, xi, L, V, dt), rtol=TOL, atol=TOL
+        wm.dryden_step_nb(z, xi, L, V, dt), wm.dryden_step(z, xi, L, V, dt), rtol=TOL, atol=TOL
     )
 
 
@@ -143,43 +144,43 @@ def test_step_twin(z, xi, L, V, dt):
 def test_output_twin(z, s, m):
     s = np.array(s)
     np.testing.assert_allclose(
-        W.turbulence_ned_nb(z, s, m), W.turbulence_ned(z, s, m), rtol=TOL, atol=TOL
+        wm.turbulence_ned_nb(z, s, m), wm.turbulence_ned(z, s, m), rtol=TOL, atol=TOL
     )
 
 
 def test_output_is_in_mean_wind_axes():
     z = np.array([1.0, 0.0, 0.0, 0.0, 0.0])  # longitudinal only
     s = np.array([2.0, 2.0, 1.0])
-    np.testing.assert_allclose(W.turbulence_ned(z, s, np.array([0.0, 3.0, 0.0])), [0, 2, 0])
-    np.testing.assert_allclose(W.turbulence_ned(z, s, np.zeros(3)), [2, 0, 0])
+    np.testing.assert_allclose(wm.turbulence_ned(z, s, np.array([0.0, 3.0, 0.0])), [0, 2, 0])
+    np.testing.assert_allclose(wm.turbulence_ned(z, s, np.zeros(3)), [2, 0, 0])
 
 
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**32), dt=dts, V=speeds)
 def test_series_twin(seed, dt, V):
     n = 200
-    noise = W.turbulence_noise(np.random.default_rng(seed), n)
+    noise = wm.turbulence_noise(np.random.default_rng(seed), n)
     h = np.linspace(0.0, 30.0, n)
     Vs = np.full(n, V)
     m = np.array([3.0, 1.0, 0.0])
     np.testing.assert_allclose(
-        W.dryden_series_nb(noise, dt, h, Vs, 15.4, m),
-        W.dryden_series(noise, dt, h, Vs, 15.4, m),
+        wm.dryden_series_nb(noise, dt, h, Vs, 15.4, m),
+        wm.dryden_series(noise, dt, h, Vs, 15.4, m),
         rtol=1e-11,
         atol=1e-12,
     )
 
 
-# -- statistics (what it must show) -------------------------------------------------------------------
+# -- statistics (what it must show) ----------------------------------------------------------------
 
 H, V = 3.0, 20.0  # at the 10 ft floor, 20 m/s: short correlation times, so a long sample is cheap
 
 
 def _series(dt: float, n: int, seed: int = 11) -> tuple[np.ndarray, np.ndarray]:
-    noise = W.turbulence_noise(np.random.default_rng(seed), n)
-    w20 = W.TURBULENCE_W20["moderate"]
-    y = W.dryden_series_nb(noise, dt, np.full(n, H), np.full(n, V), w20, np.zeros(3))
-    return y, W.dryden_parameters(H, w20)
+    noise = wm.turbulence_noise(np.random.default_rng(seed), n)
+    w20 = wm.TURBULENCE_W20["moderate"]
+    y = wm.dryden_series_nb(noise, dt, np.full(n, H), np.full(n, V), w20, np.zeros(3))
+    return y, wm.dryden_parameters(H, w20)
 
 
 @pytest.mark.parametrize(("dt", "n"), [(0.001, 3_000_000), (0.02, 300_000)])
@@ -195,9 +196,9 @@ def test_rms_follows_sigma_along_a_changing_height_and_airspeed():
     k = np.arange(n)
     h = 3.0 + 60.0 * (0.5 + 0.5 * np.sin(2 * np.pi * k / 40_000))
     Vs = 5.0 + 15.0 * (0.5 + 0.5 * np.cos(2 * np.pi * k / 70_000))
-    noise = W.turbulence_noise(np.random.default_rng(5), n)
-    y = W.dryden_series_nb(noise, dt, h, Vs, 15.4, np.array([1.0, 0.0, 0.0]))
-    sig = np.array([W.dryden_parameters(hk, 15.4)[:3] for hk in h[::100]])
+    noise = wm.turbulence_noise(np.random.default_rng(5), n)
+    y = wm.dryden_series_nb(noise, dt, h, Vs, 15.4, np.array([1.0, 0.0, 0.0]))
+    sig = np.array([wm.dryden_parameters(hk, 15.4)[:3] for hk in h[::100]])
     normalised = y[::100] / sig
     np.testing.assert_allclose(np.sqrt(np.mean(normalised**2, axis=0)), 1.0, atol=0.05)
 
@@ -211,10 +212,10 @@ def test_welch_psd_matches_dryden_over_a_decade(dt, n):
     nperseg = 2 ** math.ceil(math.log2(30 * fc_low**-1 / dt))  # resolution < f_c / 30
     for i, axis in enumerate("uvw"):
         f, P = welch(y[:, i], fs=1.0 / dt, nperseg=nperseg)
-        A = W.dryden_psd(f, par[i], par[3 + i], V, axis)
+        A = wm.dryden_psd(f, par[i], par[3 + i], V, axis)
         fc = V / par[3 + i] / (2 * np.pi)
         edges = np.logspace(np.log10(fc / 3), np.log10(fc * 10 / 3), 7)
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        for lo, hi in itertools.pairwise(edges):
             band = (f >= lo) & (f < hi)
             assert band.sum() >= 2, (axis, lo, hi)
             ratio = P[band].mean() / A[band].mean()
@@ -226,10 +227,11 @@ def test_initial_state_is_stationary():
     rng = np.random.default_rng(3)
     first = np.array(
         [
-            W.dryden_series(W.turbulence_noise(rng, 1), 0.001, np.full(1, H), np.full(1, V), 10.0,
-                            np.zeros(3))[0]
+            wm.dryden_series(
+                wm.turbulence_noise(rng, 1), 0.001, np.full(1, H), np.full(1, V), 10.0, np.zeros(3)
+            )[0]
             for _ in range(4000)
         ]
     )
-    par = W.dryden_parameters(H, 10.0)
+    par = wm.dryden_parameters(H, 10.0)
     np.testing.assert_allclose(first.std(axis=0) / par[:3], 1.0, atol=0.05)

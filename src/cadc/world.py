@@ -21,6 +21,7 @@ table that is absent does not shift the numbers of another.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Literal, TypeAlias
 
@@ -35,7 +36,7 @@ from pydantic import (
 )
 
 from cadc._config import FrozenModel
-from cadc._typing import FloatArray, IntArray
+from cadc._typing import BoolArray, FloatArray, IntArray
 from cadc.models.drag import HUMMINGBIRD_PARASITIC, HUMMINGBIRD_ROTOR
 from cadc.models.sensors import channel_faults, dropouts, sensor_noise
 from cadc.models.wind import TURBULENCE_W20, turbulence_noise
@@ -60,7 +61,7 @@ STREAMS = ("turbulence", "sensor_noise", "dropouts", "channel_faults", "qp_failu
 Probability: TypeAlias = Annotated[float, Field(ge=0.0, le=1.0)]
 
 
-def _expect(n: int, labels: str):  # type: ignore[no-untyped-def]
+def _expect(n: int, labels: str) -> Callable[[object], object]:
     def check(v: object) -> object:
         if isinstance(v, np.ndarray):
             v = v.tolist()
@@ -173,6 +174,16 @@ class SensorSettings(FrozenModel):
         0.0, description="per step: the whole measurement is missing"
     )
 
+    @field_validator("delay_steps", mode="before")
+    @classmethod
+    def _whole_steps(cls, v: object) -> object:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(
+                "expected a whole number of inner steps (an integer, e.g. delay_steps = 2; "
+                "a delay of 5 ms at dt = 1 ms is 5 steps)"
+            )
+        return v
+
     def sigmas(self) -> FloatArray:
         """(4,) standard deviations [m, m/s, rad, rad/s] of the four groups."""
         return np.array(
@@ -197,7 +208,10 @@ class SensorSettings(FrozenModel):
 
 
 class RotorFault(FrozenModel):
-    """``[[faults.rotor]]``: from ``at`` on, rotor ``rotor`` gives ``thrust_scale`` of its thrust."""
+    """``[[faults.rotor]]``: from ``at`` on, rotor ``rotor`` gives ``thrust_scale`` of its thrust.
+
+    Rotors are numbered 1-4 in the order of cadc's mixing matrix.
+    """
 
     rotor: int = Field(ge=1, le=4, strict=True, description="1-4, in cadc's mixing order")
     at: NonNegativeFloat = Field(0.0, description="[s]")
@@ -230,7 +244,7 @@ class FaultSettings(FrozenModel):
 def world_streams(seed: int) -> dict[str, np.random.Generator]:
     """One numpy Generator per name of :data:`STREAMS`, spawned in that order from ``seed``."""
     children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return {name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)}
+    return {n: np.random.default_rng(c) for n, c in zip(STREAMS, children, strict=True)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,9 +260,9 @@ class WorldDraws:
 
     turbulence: FloatArray | None
     sensor_noise: FloatArray | None
-    dropped: FloatArray | None
+    dropped: BoolArray | None
     channel_faults: FloatArray | None
-    qp_failures: FloatArray | None
+    qp_failures: BoolArray | None
 
 
 def draw_world(

@@ -62,7 +62,7 @@ def airspeed_body(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> Floa
 
 
 @numba.njit(cache=True)
-def airspeed_body_nb(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> FloatArray:  # pragma: no cover - jit
+def airspeed_body_nb(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> FloatArray:
     """Twin of :func:`airspeed_body`."""
     out = np.zeros(3)
     for j in range(3):
@@ -116,7 +116,7 @@ def drag_wrench_nb(
     parasitic: FloatArray,
     rotor: FloatArray,
     positions: FloatArray,
-) -> FloatArray:  # pragma: no cover - jit
+) -> FloatArray:
     """Twin of :func:`drag_wrench`."""
     out = np.zeros(6)
     speed = math.sqrt(v_air[0] ** 2 + v_air[1] ** 2 + v_air[2] ** 2)

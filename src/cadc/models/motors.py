@@ -64,7 +64,7 @@ def motor_step_nb(
     dt: float,
     min_speed: float,
     max_speed: float,
-) -> FloatArray:  # pragma: no cover - jit
+) -> FloatArray:
     """Twin of :func:`motor_step`."""
     out = np.empty(4)
     a = math.exp(-dt / time_constant) if time_constant > 0.0 else 0.0
@@ -109,7 +109,7 @@ def thrust_scales_at_nb(
     fault_rotor: FloatArray,
     fault_at: FloatArray,
     fault_scale: FloatArray,
-) -> FloatArray:  # pragma: no cover - jit
+) -> FloatArray:
     """Twin of :func:`thrust_scales_at`."""
     out = base.copy()
     for j in range(fault_at.shape[0]):

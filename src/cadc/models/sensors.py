@@ -28,7 +28,7 @@ import math
 import numba
 import numpy as np
 
-from cadc._typing import FloatArray
+from cadc._typing import BoolArray, FloatArray
 from cadc.errors import ShapeError
 from cadc.models.rotation import body_rates_to_euler_rates, euler_rate_matrix
 
@@ -60,7 +60,7 @@ def sensor_noise(rng: np.random.Generator, n_steps: int, sigmas: FloatArray) -> 
     return rng.standard_normal((n_steps, 12)) * s
 
 
-def dropouts(rng: np.random.Generator, n_steps: int, probability: float) -> FloatArray:
+def dropouts(rng: np.random.Generator, n_steps: int, probability: float) -> BoolArray:
     """(n_steps,) bool: the whole measurement of that step is missing (probability per step)."""
     return rng.random(n_steps) < probability
 
@@ -112,7 +112,7 @@ def measure(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -
 
 
 @numba.njit(cache=True)
-def measure_nb(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -> FloatArray:  # pragma: no cover - jit
+def measure_nb(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -> FloatArray:
     """Twin of :func:`measure` (Psi and its inverse written out, eq. 3)."""
     out = np.empty(12)
     if dropped:
@@ -140,7 +140,7 @@ def measure_nb(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool
 def measure_series(
     x_true: FloatArray,
     noise: FloatArray,
-    dropped: FloatArray,
+    dropped: BoolArray,
     bias: FloatArray,
     delay_steps: int,
 ) -> FloatArray:

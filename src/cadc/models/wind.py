@@ -62,8 +62,8 @@ from cadc.errors import ShapeError
 __all__ = [
     "FT",
     "KNOT",
-    "MIN_ALTITUDE_FT",
     "MAX_ALTITUDE_FT",
+    "MIN_ALTITUDE_FT",
     "SHEAR_Z0_FT",
     "TURBULENCE_W20",
     "dryden_parameters",
@@ -131,7 +131,7 @@ def dryden_parameters(height_m: float, w20: float) -> FloatArray:
 
 
 @numba.njit(cache=True)
-def dryden_parameters_nb(height_m: float, w20: float) -> FloatArray:  # pragma: no cover - jit
+def dryden_parameters_nb(height_m: float, w20: float) -> FloatArray:
     """Twin of :func:`dryden_parameters`."""
     h = min(max(height_m / FT, MIN_ALTITUDE_FT), MAX_ALTITUDE_FT)
     base = 0.177 + 0.000823 * h
@@ -207,7 +207,7 @@ def mean_wind_at(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray
 
 
 @numba.njit(cache=True)
-def mean_wind_at_nb(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray:  # pragma: no cover - jit
+def mean_wind_at_nb(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray:
     """Twin of :func:`mean_wind_at`."""
     if not shear:
         return mean20.copy()
@@ -229,7 +229,7 @@ def wind_airspeed(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: flo
 
 
 @numba.njit(cache=True)
-def wind_airspeed_nb(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: float) -> float:  # pragma: no cover - jit
+def wind_airspeed_nb(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: float) -> float:
     """Twin of :func:`wind_airspeed`."""
     d0 = velocity[0] - mean_wind[0]
     d1 = velocity[1] - mean_wind[1]
@@ -237,7 +237,7 @@ def wind_airspeed_nb(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: 
     return max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), min_airspeed)
 
 
-# -- the filters -------------------------------------------------------------------------------------
+# -- the filters -----------------------------------------------------------------------------------
 
 
 def _p3(y: float) -> float:
@@ -297,7 +297,7 @@ def dryden_step(
 @numba.njit(cache=True)
 def dryden_step_nb(
     z: FloatArray, xi: FloatArray, lengths: FloatArray, airspeed: float, dt: float
-) -> FloatArray:  # pragma: no cover - jit
+) -> FloatArray:
     """Twin of :func:`dryden_step`."""
     out = np.empty(N_STATE)
     x = airspeed * dt / lengths[0]
@@ -345,7 +345,7 @@ def turbulence_ned(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> 
 
 
 @numba.njit(cache=True)
-def turbulence_ned_nb(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> FloatArray:  # pragma: no cover - jit
+def turbulence_ned_nb(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> FloatArray:
     """Twin of :func:`turbulence_ned`."""
     u = sigmas[0] * z[0]
     v = sigmas[1] * (0.5 * z[1] + _SQRT3_2 * z[2])
@@ -381,7 +381,7 @@ def turbulence_noise(rng: np.random.Generator, n_steps: int) -> FloatArray:
     return rng.standard_normal((n_steps + 1, N_STATE))
 
 
-# -- a whole series (tests, figures, offline use) ----------------------------------------------------
+# -- a whole series (tests, figures, offline use) --------------------------------------------------
 
 
 def _check_series_args(noise: FloatArray, heights: FloatArray, airspeeds: FloatArray) -> int:
@@ -442,7 +442,7 @@ def _dryden_series_kernel(
     airspeeds: FloatArray,
     w20: float,
     mean_wind: FloatArray,
-) -> FloatArray:  # pragma: no cover - jit
+) -> FloatArray:
     n = noise.shape[0] - 1
     out = np.empty((n, 3))
     z = noise[0].copy()

@@ -374,7 +374,9 @@ def test_frozen():
 
 
 def test_plant_settings_cover_every_vehicle_field():
-    assert set(PlantSettings.model_fields) == set(QuadrotorParams.model_fields) | {"model"}
+    # besides the vehicle fields: the model choice and the SPEC §9 tables drag, motors
+    extra = {"model", "drag", "motors"}
+    assert set(PlantSettings.model_fields) == set(QuadrotorParams.model_fields) | extra
     vehicle = QuadrotorParams(mass=0.7)
     assert PlantSettings().params(vehicle) is vehicle
     p = PlantSettings(inertia=(1e-2, 1e-2, 2e-2), gravity=9.8).params(vehicle)

@@ -235,3 +235,23 @@ def test_initial_state_is_stationary():
     )
     par = wm.dryden_parameters(H, 10.0)
     np.testing.assert_allclose(first.std(axis=0) / par[:3], 1.0, atol=0.05)
+
+
+def test_wind_figure_draws_headless():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from cadc.report.wind import wind_figure
+
+    n, dt = 20_000, 0.01
+    mean = np.array([4.0, 0.0, 0.0])
+    y = wm.dryden_series_nb(
+        wm.turbulence_noise(np.random.default_rng(0), n),
+        dt,
+        np.full(n, 5.0),
+        np.full(n, 4.0),
+        15.4,
+        mean,
+    )
+    fig = wind_figure(np.arange(n) * dt, y + mean, mean, 15.4, 5.0, 4.0)
+    assert len(fig.axes) == 2 and len(fig.axes[1].lines) == 6

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 
 __all__ = [
@@ -61,7 +61,7 @@ def airspeed_body(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> Floa
     return np.asarray(R, float).T @ (np.asarray(velocity, float) - np.asarray(wind, float))
 
 
-@numba.njit(cache=True)
+@twin
 def airspeed_body_nb(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> FloatArray:
     """Twin of :func:`airspeed_body`."""
     out = np.zeros(3)
@@ -108,7 +108,7 @@ def drag_wrench(
     return out
 
 
-@numba.njit(cache=True)
+@twin
 def drag_wrench_nb(
     v_air: FloatArray,
     omega: FloatArray,

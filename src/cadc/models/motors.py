@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 
 __all__ = [
@@ -56,7 +56,7 @@ def motor_step(
     return cmd + (np.asarray(speeds, dtype=float) - cmd) * a
 
 
-@numba.njit(cache=True)
+@twin
 def motor_step_nb(
     speeds: FloatArray,
     commanded: FloatArray,
@@ -102,7 +102,7 @@ def thrust_scales_at(
     return out
 
 
-@numba.njit(cache=True)
+@twin
 def thrust_scales_at_nb(
     t: float,
     base: FloatArray,

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import BoolArray, FloatArray
 from cadc.errors import ShapeError
 from cadc.models.rotation import body_rates_to_euler_rates, euler_rate_matrix
@@ -111,7 +111,7 @@ def measure(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -
     return out
 
 
-@numba.njit(cache=True)
+@twin
 def measure_nb(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -> FloatArray:
     """Twin of :func:`measure` (Psi and its inverse written out, eq. 3)."""
     out = np.empty(12)

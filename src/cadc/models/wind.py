@@ -53,9 +53,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import ShapeError
 
@@ -130,7 +130,7 @@ def dryden_parameters(height_m: float, w20: float) -> FloatArray:
     return np.array([sigma_uv, sigma_uv, sigma_w, L_uv, L_uv, h * FT])
 
 
-@numba.njit(cache=True)
+@twin
 def dryden_parameters_nb(height_m: float, w20: float) -> FloatArray:
     """Twin of :func:`dryden_parameters`."""
     h = min(max(height_m / FT, MIN_ALTITUDE_FT), MAX_ALTITUDE_FT)
@@ -206,7 +206,7 @@ def mean_wind_at(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray
     return m * (math.log(h / SHEAR_Z0_FT) / math.log(20.0 / SHEAR_Z0_FT))
 
 
-@numba.njit(cache=True)
+@twin
 def mean_wind_at_nb(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray:
     """Twin of :func:`mean_wind_at`."""
     if not shear:
@@ -228,7 +228,7 @@ def wind_airspeed(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: flo
     return max(math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]), min_airspeed)
 
 
-@numba.njit(cache=True)
+@twin
 def wind_airspeed_nb(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: float) -> float:
     """Twin of :func:`wind_airspeed`."""
     d0 = velocity[0] - mean_wind[0]
@@ -254,7 +254,7 @@ def _p3(y: float) -> float:
     return 1.0 - math.exp(-y) * (1.0 + y + 0.5 * y * y)
 
 
-_p3_nb = numba.njit(cache=True)(_p3)
+_p3_nb = twin(_p3)
 
 
 def dryden_step(
@@ -294,7 +294,7 @@ def dryden_step(
     return out
 
 
-@numba.njit(cache=True)
+@twin
 def dryden_step_nb(
     z: FloatArray, xi: FloatArray, lengths: FloatArray, airspeed: float, dt: float
 ) -> FloatArray:
@@ -344,7 +344,7 @@ def turbulence_ned(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> 
     return np.array([c * u - s * v, s * u + c * v, w])
 
 
-@numba.njit(cache=True)
+@twin
 def turbulence_ned_nb(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> FloatArray:
     """Twin of :func:`turbulence_ned`."""
     u = sigmas[0] * z[0]
@@ -434,7 +434,7 @@ def dryden_series(
     return out
 
 
-@numba.njit(cache=True)
+@twin
 def _dryden_series_kernel(
     noise: FloatArray,
     dt: float,

@@ -4,7 +4,7 @@ import cadc
 from cadc.scenario import Scenario
 
 params = cadc.QuadrotorParams(mass=0.8, max_rotor_speed=1500.0)
-gains = cadc.inner.synthesis.synthesize_chadc(params, gamma=0.5)
+gains = cadc.synthesis.synthesize_chadc(params, gamma=0.5)
 print(f"max |K| = {abs(gains.K).max():.1f}, H-infinity norm {gains.hinf_norm:.3f} <= 0.5")
 
 scenario = Scenario(

@@ -196,7 +196,7 @@ def test_compiled_replan_equals_the_numpy_reference():
             pa, pb = a.solve(t, sigma0).plan, b.solve(t, sigma0).plan
             assert np.allclose(pa.coeffs, pb.coeffs, rtol=1e-11, atol=1e-11)
             for tt in (t, t + 0.7, t + 5.9, t + 7.0):
-                assert np.allclose(pa.evaluate(tt), pb.evaluate_reference(tt), atol=1e-10)
+                assert np.allclose(pa.evaluate(tt), pb.evaluate_numpy(tt), atol=1e-10)
 
 
 def test_reference_tables_match_evaluate_many():

@@ -19,8 +19,9 @@ class ConfigError(CadcError, ValueError):
     """A parameter, setting or scenario is invalid; the message names the key and a fix."""
 
 
-class ShapeError(CadcError, ValueError):
-    """An array argument has the wrong shape: "expected (n, m), got ..."."""
+class ShapeError(ConfigError):
+    """An array argument has the wrong shape: "expected (n, m), got ...". Every shape check of
+    cadc raises this one class (a :class:`ConfigError`, so a ``ValueError`` too)."""
 
 
 class SingularityError(CadcError, ValueError):
@@ -62,10 +63,11 @@ def format_validation_error(exc: object, prefix: str = "") -> str:
 def finite_matrix(
     name: str, M: object, shape: tuple[int, int], error: type[CadcError] = ShapeError
 ) -> Any:
-    """``M`` as a float array of ``shape`` with finite entries, else ``error`` naming ``name``."""
+    """``M`` as a float array of ``shape`` with finite entries: else :class:`ShapeError` for the
+    shape, ``error`` for non-finite entries, each naming ``name``."""
     arr = np.asarray(M, dtype=float)
     if arr.shape != shape:
-        raise error(f"{name}: expected shape {shape}, got {arr.shape}")
+        raise ShapeError(f"{name}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise error(f"{name}: entries must be finite")
     return arr

@@ -106,7 +106,7 @@ class Plan(NamedTuple):
         )
 
     def evaluate(self, t: float) -> FloatArray:
-        """Flat outputs and derivatives at time ``t`` (compiled; see :meth:`evaluate_reference`).
+        """Flat outputs and derivatives at time ``t`` (compiled; see :meth:`evaluate_numpy`).
 
         Returns
         -------
@@ -116,8 +116,8 @@ class Plan(NamedTuple):
         plan_eval(self.breaks, self.coeffs, float(t), out)
         return out
 
-    def evaluate_reference(self, t: float) -> FloatArray:
-        """:meth:`evaluate` in plain numpy (the reference the compiled one is tested against)."""
+    def evaluate_numpy(self, t: float) -> FloatArray:
+        """:meth:`evaluate` in numpy (the numpy engine's; the compiled one is tested on it)."""
         p = self.degree
         fac, expo = _derivative_factors(p)
         if t >= self.breaks[-1]:
@@ -142,7 +142,7 @@ def reference_at(
 ) -> tuple[FloatArray, FloatArray, FloatArray, int]:
     """The reference pair the inner loop follows at ``t``: the flat maps (17)-(18) of the plan.
 
-    Plain numpy (:meth:`Plan.evaluate_reference`): the numpy engine's reference. Where the flat
+    Plain numpy (:meth:`Plan.evaluate_numpy`): the numpy engine's reference. Where the flat
     map is singular (the plan in free fall) the reference holds the plan's position and yaw
     level at hover thrust, and the flag says so.
 
@@ -151,7 +151,7 @@ def reference_at(
     x_ref : (12,) ndarray; u_ref : (4,) ndarray; the plan's acceleration (3,) [m/s^2];
     flags : int — ``StepFlag.REFERENCE_SINGULAR`` or 0
     """
-    sigma = plan.evaluate_reference(t)
+    sigma = plan.evaluate_numpy(t)
     try:
         x_ref, u_ref = flat_to_state_input(sigma, params)
         return x_ref, u_ref, sigma[0:3, 2], 0

@@ -25,6 +25,7 @@ import numpy as np
 from numba import types
 
 from cadc._typing import FloatArray
+from cadc.errors import ShapeError
 
 #: DAQP releases whose C structs match the ones below (checked against their headers); any
 #: other release, even a patch release, uses the Python layer until it is checked
@@ -219,10 +220,10 @@ class DaqpWorkspace:
         self.A = np.ascontiguousarray(A, dtype=np.float64)
         self.lower = np.ascontiguousarray(lower, dtype=np.float64).copy()
         if self.A.ndim != 2 or self.H.shape != (self.A.shape[1],) * 2:
-            raise ValueError(f"H {self.H.shape} and A {self.A.shape} do not fit (n, n), (m, n)")
+            raise ShapeError(f"H {self.H.shape} and A {self.A.shape} do not fit (n, n), (m, n)")
         m, n = self.A.shape
         if self.lower.shape != (m,):
-            raise ValueError(f"lower has shape {self.lower.shape}, expected ({m},)")
+            raise ShapeError(f"lower has shape {self.lower.shape}, expected ({m},)")
         # the caller may hand in its own buffers (a compiled kernel writes them directly)
         self.f = _buffer(f, n, 0.0)
         self.upper = _buffer(upper, m, INFINITY)

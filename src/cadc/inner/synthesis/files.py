@@ -12,7 +12,7 @@ import numpy as np
 import tomli_w
 
 from cadc._typing import FloatArray
-from cadc.errors import ConfigError
+from cadc.errors import ConfigError, ShapeError
 from cadc.inner.synthesis.gains import (
     ChadcGains,
     IntegralHinfGains,
@@ -192,7 +192,7 @@ def _file_matrix(where: str, key: str, value: object, shape: tuple[int, int]) ->
     except ValueError:
         raise ConfigError(f"{where}: key {key!r} has rows of different lengths") from None
     if arr.shape != shape:
-        raise ConfigError(f"{where}: key {key!r}: expected shape {shape}, got {arr.shape}")
+        raise ShapeError(f"{where}: key {key!r}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{where}: key {key!r} contains non-finite entries (NaN or inf)")
     return arr

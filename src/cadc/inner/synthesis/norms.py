@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.errors import ConfigError
+from cadc.errors import ConfigError, ShapeError
 
 # ---------------------------------------------------------------------------------------------
 # H-infinity norm, independent of any LMI
@@ -60,14 +60,14 @@ def hinf_norm(
     C = np.asarray(C, dtype=float)
     n = A.shape[0]
     if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n:
-        raise ConfigError(
+        raise ShapeError(
             f"hinf_norm: inconsistent shapes A {A.shape}, B {B.shape}, C {C.shape}; "
             "expected A (n, n), B (n, m), C (p, n)"
         )
     m, p = B.shape[1], C.shape[0]
     D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float)
     if D.shape != (p, m):
-        raise ConfigError(f"hinf_norm: expected D of shape {(p, m)}, got {D.shape}")
+        raise ShapeError(f"hinf_norm: expected D of shape {(p, m)}, got {D.shape}")
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(C))):
         raise ConfigError("hinf_norm: A, B, C must be finite")
     poles = np.linalg.eigvals(A)

@@ -10,5 +10,9 @@ from __future__ import annotations
 
 import numba
 
-#: ``@twin`` compiles a function with numba (cached on disk, GIL released, strict IEEE maths)
-twin = numba.njit(cache=True, fastmath=False, nogil=True)
+#: ``@twin`` compiles a function with numba (cached on disk, GIL released, strict IEEE maths),
+#: inlined into its compiled callers at numba's IR level: the loop calls some twenty twins per
+#: step, and real calls (argument structs, reference counts of the arrays) doubled its cost.
+#: After editing a twin, clear the ``__pycache__`` folders: numba's cache of a caller does not
+#: notice a change in a callee it inlined.
+twin = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")

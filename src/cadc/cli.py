@@ -290,6 +290,103 @@ def synth(
 
 
 @app.command()
+def campaign(
+    source: str = typer.Argument(..., help="A campaign TOML file or a built-in name."),
+    flights: int | None = typer.Option(None, "--flights", help="Override the file's flights."),
+    workers: int | None = typer.Option(
+        None, "--workers", help="Local worker processes (default: all cores; 1: this process)."
+    ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="Dask scheduler tcp://host:port (default: $DASK_SCHEDULER_ADDRESS, else local).",
+    ),
+    out_dir: Path = typer.Option(Path("cadc-campaign"), "--out", "-o", help="Output folder."),
+    resume: bool = typer.Option(False, "--resume", help="Complete a campaign started in --out."),
+    flight: int | None = typer.Option(None, "--flight", help="Re-fly flight K alone."),
+    logs: bool = typer.Option(False, "--logs", help="Per-flight logs in --out/logs."),
+) -> None:
+    """Fly a Monte Carlo campaign: flights.parquet, summary.json, figures, report.html."""
+    from cadc.campaign import flight_rows, load_campaign, run_campaign, summarize
+    from cadc.sim.result import to_json
+
+    with _errors():
+        plan = load_campaign(source, flights=flights)
+        if flight is not None:
+            flight_rows(plan, flight, out_dir)
+            out.print(f"flight {flight}: rows written to {out_dir / 'flights.parquet'}")
+            return
+        bar = _FlightsBar(plan.flights, plan.campaign.name)
+        try:
+            outcome = run_campaign(
+                plan,
+                out_dir,
+                workers=workers,
+                scheduler=scheduler,
+                resume=resume,
+                logs=logs,
+                progress=bar.update,
+            )
+        except KeyboardInterrupt:
+            bar.close()
+            raise _fail(
+                f"interrupted: the finished batches are in {out_dir / 'parts'}; "
+                f"run the same command with --resume to complete the campaign",
+                code=130,
+            ) from None
+        finally:
+            bar.close()
+        assert outcome.table is not None
+        doc = summarize(outcome.table, plan.controllers, plan.campaign.seed)
+        doc["wall_time_s"] = outcome.wall_s
+        doc["where"] = outcome.where
+        (out_dir / "summary.json").write_text(to_json(doc) + "\n", encoding="utf-8")
+        from cadc.campaign.report import write_figures, write_report
+
+        write_figures(outcome.table, plan.controllers, out_dir)
+        write_report(
+            outcome.table, doc, plan.controllers, plan.campaign.name, out_dir / "report.html"
+        )
+    out.print(doc["verdict"], highlight=False)
+    out.print(
+        f"{plan.flights} flights ({outcome.flown} flown now, {outcome.skipped} resumed) on "
+        f"{outcome.where} in {outcome.wall_s:.1f} s -> {out_dir}",
+        highlight=False,
+    )
+
+
+class _FlightsBar:
+    """Flights done, flights per second and the time left."""
+
+    def __init__(self, total: int, name: str) -> None:
+        from rich.progress import MofNCompleteColumn
+
+        self._progress = Progress(
+            TextColumn(f"{name[:24]:<24}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]} flights/s"),
+            TimeRemainingColumn(),
+            console=err,
+            transient=False,
+        )
+        self._task = self._progress.add_task(name, total=total, rate="-")
+        self._start: tuple[float, int] | None = None
+        self._progress.start()
+
+    def update(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if self._start is None:
+            self._start = (now, done)
+        t0, d0 = self._start
+        rate = f"{(done - d0) / (now - t0):.2f}" if now > t0 and done > d0 else "-"
+        self._progress.update(self._task, completed=done, total=total, rate=rate)
+
+    def close(self) -> None:
+        self._progress.stop()
+
+
+@app.command()
 def bench(
     quick: bool = typer.Option(
         False, "--quick", help="Few repetitions (seconds, for a smoke test)."

@@ -90,9 +90,19 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
 
 
 def build_inner_controller(
-    inner: InnerSettings, params: QuadrotorParams, dt: float
+    inner: InnerSettings,
+    params: QuadrotorParams,
+    dt: float,
+    gains: ChadcGains | IntegralHinfGains | None = None,
 ) -> InnerController:
-    gains = resolve_gains(inner, params)
+    """The inner controller of ``inner``, with ``gains`` if given, else :func:`resolve_gains`."""
+    if gains is None:
+        gains = resolve_gains(inner, params)
+    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
+    if not isinstance(gains, wanted):
+        raise ConfigError(
+            f"gains: got {type(gains).__name__} for inner.controller = {inner.controller!r}"
+        )
     if isinstance(gains, ChadcGains):
         return CompositeController(gains.K, gains.L, params, dt, observer=inner.observer_enabled)
     return IntegralHinfController(gains.K, params, dt)
@@ -189,6 +199,7 @@ def simulate(
     engine: Engine = "compiled",
     progress: Callable[[float], None] | None = None,
     solver: str | None = None,
+    gains: ChadcGains | IntegralHinfGains | None = None,
 ) -> SimulationResult:
     """Run a scenario in closed loop and compute its metrics (SPEC §7, §8).
 
@@ -199,6 +210,8 @@ def simulate(
     engine : "compiled" (default, numba) or "python" (the reference implementation)
     progress : callable, optional — called with the fraction done after each re-plan
     solver : str, optional — QP backend, overriding ``mpc.solver``
+    gains : ChadcGains or IntegralHinfGains, optional — gains resolved beforehand (a campaign
+        synthesises them once and ships them to its workers) instead of from ``inner.gains``
 
     Returns
     -------
@@ -214,7 +227,7 @@ def simulate(
     times = np.arange(n_steps) * dt
     force, torque = sample_disturbances(scenario.disturbances, times)
     mpc = FlatnessMPC(scenario.mpc, params, scenario.reference, solver=solver)
-    inner = build_inner_controller(scenario.inner, params, dt)
+    inner = build_inner_controller(scenario.inner, params, dt, gains)
     y_ref = scenario.reference.evaluate_many(times)
 
     log = StepLog.empty(n_steps)

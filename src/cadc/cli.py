@@ -336,7 +336,12 @@ def campaign(
             ) from None
         finally:
             bar.close()
-        assert outcome.table is not None
+        if outcome.table is None:
+            raise _fail(
+                f"{len(outcome.lost)} flights lost with their workers ({outcome.lost_message}); "
+                f"the finished batches are in {out_dir / 'parts'}: run again with --resume",
+                code=1,
+            )
         doc = summarize(outcome.table, plan.controllers, plan.campaign.seed)
         doc["wall_time_s"] = outcome.wall_s
         doc["where"] = outcome.where

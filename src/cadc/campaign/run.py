@@ -266,7 +266,12 @@ def write_table(rows: Sequence[dict[str, Any]], plan: CampaignPlan, out: Path) -
 
 def collect(plan: CampaignPlan, out: Path) -> pa.Table:
     """The table of a finished campaign from its parts (every flight must be there)."""
-    rows = _read_parts(out)
+    seen: set[tuple[int, str]] = set()
+    rows = []
+    for r in _read_parts(out):  # a batch re-flown after its first result was written: once
+        if (r["flight"], r["controller"]) not in seen:
+            seen.add((r["flight"], r["controller"]))
+            rows.append(r)
     done = {r["flight"] for r in rows}
     missing = plan.flights - len(done & set(range(plan.flights)))
     if missing:
@@ -290,6 +295,8 @@ class CampaignOutcome:
     flight_times_s: list[float] = field(default_factory=list)
     where: str = "serial"
     table: pa.Table | None = None
+    lost: list[int] = field(default_factory=list)  # flights of batches whose worker died
+    lost_message: str = ""
 
 
 class _Batcher:
@@ -483,30 +490,31 @@ def _execute_dask(
         batcher = _Batcher(pending, workers, target_s)
         running = as_completed()
         depth = 2 * workers
+        batches: dict[str, list[int]] = {}
 
         def submit() -> bool:
             b = batcher.next()
             if b is None:
                 return False
-            running.add(
-                client.submit(
-                    fly_batch,
-                    plan_f,
-                    b,
-                    gains_f,
-                    logs,
-                    engine,
-                    pure=False,
-                    key=f"cadc-flights-{b[0]}-{uuid.uuid4().hex[:8]}",
-                )
-            )
+            key = f"cadc-flights-{b[0]}-{uuid.uuid4().hex[:8]}"
+            fut = client.submit(fly_batch, plan_f, b, gains_f, logs, engine, pure=False, key=key)
+            batches[key] = b
+            running.add(fut)
             return True
 
         for _ in range(depth):
             if not submit():
                 break
         for fut in running:
-            res = fut.result()
+            try:
+                res = fut.result()
+            except Exception as exc:  # a worker died (KilledWorker) or the task was lost
+                lost = batches.pop(fut.key, [])
+                outcome.lost += lost
+                outcome.lost_message = f"{type(exc).__name__}: {exc}"
+                submit()
+                continue
+            batches.pop(fut.key, None)
             batcher.record(res["times"])
             submit()
             yield res

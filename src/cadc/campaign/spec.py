@@ -235,9 +235,10 @@ def _lookup(tree: Any, path: tuple[str | int, ...], key: str) -> Any:
             node = node[part]
         elif isinstance(node, list | tuple):
             if not isinstance(part, int) or part >= len(node):
+                where = ".".join(map(str, path[:i])) or "the scenario"
                 raise ConfigError(
-                    f"vary key {key!r}: {here!r} is not an index of a list of {len(node)} "
-                    f"(indices 0..{len(node) - 1})"
+                    f"vary key {key!r}: no item {here!r}: {where} has {len(node)} "
+                    f"item(s), indexed from 0"
                 )
             node = node[part]
         else:
@@ -281,7 +282,7 @@ class ResolvedVary:
     def apply(self, draw: Any) -> Any:
         """The scenario value for one draw."""
         if self.spec.mode == "set":
-            return _plain(draw.tolist() if isinstance(draw, np.ndarray) else draw)
+            return _plain(draw.tolist() if isinstance(draw, np.ndarray | np.generic) else draw)
         out = np.asarray(self.base, dtype=float) * np.asarray(draw, dtype=float)
         return out.tolist() if out.ndim else float(out)
 

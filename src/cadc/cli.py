@@ -346,7 +346,7 @@ def campaign(
         doc["wall_time_s"] = outcome.wall_s
         doc["where"] = outcome.where
         (out_dir / "summary.json").write_text(to_json(doc) + "\n", encoding="utf-8")
-        from cadc.campaign.report import write_figures, write_report
+        from cadc.report.campaign import write_figures, write_report
 
         write_figures(outcome.table, plan.controllers, out_dir)
         write_report(

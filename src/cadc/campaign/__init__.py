@@ -2,7 +2,7 @@
 
 :func:`load_campaign` reads and checks a campaign file, :func:`run_campaign` flies it (resumable,
 in batches written as they finish), :func:`summarize` computes ``summary.json``. Figures and the
-HTML report are in :mod:`cadc.campaign.report` (used by the command line only).
+HTML report are in :mod:`cadc.report.campaign` (used by the command line only).
 """
 
 from cadc.campaign.run import CampaignOutcome, collect, flight_rows, run_campaign

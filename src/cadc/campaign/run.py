@@ -335,7 +335,8 @@ def _prepare_out(plan: CampaignPlan, out: Path, resume: bool) -> set[int]:
     fp = json.loads(to_json(plan.fingerprint()))
     if manifest.exists():
         old = json.loads(manifest.read_text(encoding="utf-8"))
-        if not resume:
+        started = any((out / PARTS).glob("part-*.parquet"))
+        if not resume and not (old == fp and not started):  # nothing flown yet: start afresh
             raise ConfigError(
                 f"--out {out}: holds a campaign already; pass --resume to complete it, "
                 "or choose another --out"

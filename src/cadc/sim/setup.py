@@ -57,9 +57,19 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
 
 
 def build_inner_controller(
-    inner: InnerSettings, params: QuadrotorParams, dt: float
+    inner: InnerSettings,
+    params: QuadrotorParams,
+    dt: float,
+    gains: ChadcGains | IntegralHinfGains | None = None,
 ) -> InnerController:
-    gains = resolve_gains(inner, params)
+    """The inner controller of ``inner``, with ``gains`` if given, else :func:`resolve_gains`."""
+    if gains is None:
+        gains = resolve_gains(inner, params)
+    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
+    if not isinstance(gains, wanted):
+        raise ConfigError(
+            f"gains: got {type(gains).__name__} for inner.controller = {inner.controller!r}"
+        )
     if isinstance(gains, ChadcGains):
         return CompositeController(gains.K, gains.L, params, dt, observer=inner.observer_enabled)
     return IntegralHinfController(gains.K, params, dt)

@@ -22,6 +22,7 @@ import numpy as np
 
 from cadc.disturbances import sample_disturbances
 from cadc.errors import ConfigError
+from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
 from cadc.outer.mpc import FlatnessMPC
 from cadc.scenario import Scenario
 from cadc.sim.engine_numpy import run_numpy
@@ -40,6 +41,7 @@ def simulate(
     engine: Engine = "compiled",
     progress: Callable[[float], None] | None = None,
     solver: str | None = None,
+    gains: ChadcGains | IntegralHinfGains | None = None,
 ) -> SimulationResult:
     """Run a scenario in closed loop and compute its metrics (SPEC §7, §8).
 
@@ -50,6 +52,8 @@ def simulate(
     engine : "compiled" (default, numba) or "numpy" (the Python blocks; "python" is an alias)
     progress : callable, optional — called with the fraction done after each re-plan
     solver : str, optional — QP backend, overriding ``mpc.solver``
+    gains : ChadcGains or IntegralHinfGains, optional — gains resolved beforehand (a campaign
+        synthesises them once and ships them to its workers) instead of from ``inner.gains``
 
     Returns
     -------
@@ -66,7 +70,7 @@ def simulate(
     times = np.arange(n_steps) * dt
     force, torque = sample_disturbances(scenario.disturbances, times)
     mpc = FlatnessMPC(scenario.mpc, params, scenario.reference, solver=solver)
-    inner = build_inner_controller(scenario.inner, params, dt)
+    inner = build_inner_controller(scenario.inner, params, dt, gains)
     y_ref = scenario.reference.evaluate_many(times)
     log = StepLog.empty(n_steps)
 

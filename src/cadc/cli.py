@@ -42,6 +42,17 @@ class Controller(StrEnum):
     hinf_integral = "hinf-integral"
 
 
+class LogFormat(StrEnum):
+    parquet = "parquet"
+    csv = "csv"
+    none = "none"
+
+
+class AnimationFormat(StrEnum):
+    mp4 = "mp4"
+    gif = "gif"
+
+
 class Engine(StrEnum):
     compiled = "compiled"
     numpy = "numpy"
@@ -156,9 +167,28 @@ def run(
     out_dir: Path = typer.Option(Path("cadc-out"), "--out", "-o", help="Output folder."),
     engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write PNG figures."),
-    csv: bool = typer.Option(True, "--csv/--no-csv", help="Write log.csv."),
+    log: LogFormat = typer.Option(
+        LogFormat.parquet, "--log", help="Log file: log.parquet, log.csv, or none."
+    ),
+    log_every: int = typer.Option(
+        1, "--log-every", min=1, help="Log every N-th inner step (1: every step)."
+    ),
+    no_csv: bool = typer.Option(
+        False, "--no-csv", help="Write no log (same as --log none; kept for old scripts)."
+    ),
+    report: bool = typer.Option(
+        False, "--report", help="Write report.html: metrics, interactive plots, the scenario."
+    ),
+    animate: bool = typer.Option(False, "--animate", help="Write an animation of the flight."),
+    animate_format: AnimationFormat = typer.Option(
+        AnimationFormat.mp4, "--animate-format", help="flight.mp4 or flight.gif."
+    ),
+    animate_seconds: float | None = typer.Option(
+        None, "--animate-seconds", min=0.05, help="Video length [s] (default: flight, ≤ 20 s)."
+    ),
+    animate_fps: float = typer.Option(20.0, "--animate-fps", min=1.0, help="Frames per second."),
 ) -> None:
-    """Run a scenario: writes metrics.json, log.csv and figures to --out."""
+    """Run a scenario: write metrics.json, the log, figures (a report, an animation) to --out."""
     from cadc.scenario import load_scenario
     from cadc.sim.simulator import simulate
 
@@ -176,12 +206,32 @@ def run(
             bar.close()
         with _staging(out_dir) as stage:
             result.write_metrics(stage / "metrics.json")
-            if csv:
-                result.write_csv(stage / "log.csv")
+            if log is not LogFormat.none and not no_csv:
+                result.write_log(stage / f"log.{log.value}", log.value, every=log_every)
             if figures:
                 from cadc.report.plots import run_figures
 
-                run_figures(result, stage, sc.mpc.max_tilt_deg)
+                # a PNG is ~800 px wide: 20000 samples per line are plenty (views, no copies)
+                view = result.decimated(max(1, len(result.t) // 20000))
+                run_figures(view, stage, sc.mpc.max_tilt_deg)
+            if report:
+                from cadc.report.html import scenario_to_toml, write_flight_report
+
+                write_flight_report(
+                    result, stage / "report.html", scenario_to_toml(sc), sc.mpc.max_tilt_deg
+                )
+            if animate:
+                from cadc.report.animate import write_animation
+
+                plant = sc.plant_params()
+                write_animation(
+                    result,
+                    stage / f"flight.{animate_format.value}",
+                    fps=animate_fps,
+                    seconds=animate_seconds,
+                    mass=plant.mass,
+                    arm_length=plant.arm_length,
+                )
     m = result.metrics
     out.print(
         f"{m['scenario']} ({m['controller']}): {m['status']}; position RMSE "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import json
 import math
@@ -97,31 +98,41 @@ class SimulationResult:
     def ok(self) -> bool:
         return self.status is SimStatus.COMPLETED
 
-    def log_array(self) -> FloatArray:
-        """(k, 46) the rows of ``log.csv``."""
-        return np.column_stack(
-            [
-                self.t,
-                self.x,
-                self.x_ref,
-                self.u_cmd,
-                self.u_applied,
-                self.d_true,
-                self.d_hat,
-                self.flags.astype(float),
-            ]
-        )
+    def decimated(self, every: int) -> SimulationResult:
+        """This result at every ``every``-th inner step: the arrays are views, not copies."""
+        if every <= 1:
+            return self
+        n = len(self.t)
+        per_step: dict[str, Any] = {
+            f.name: v[::every]
+            for f in dataclasses.fields(self)
+            if f.name != "mpc_solve_times_s"
+            and isinstance(v := getattr(self, f.name), np.ndarray)
+            and v.ndim >= 1
+            and len(v) == n
+        }
+        return dataclasses.replace(self, **per_step)
 
-    def write_csv(self, path: str | Path) -> None:
-        """Write ``log.csv``: one row per inner step (SPEC §7)."""
-        np.savetxt(
-            path,
-            self.log_array(),
-            delimiter=",",
-            header=",".join(log_columns()),
-            comments="",
-            fmt="%.9g",
-        )
+    def log_blocks(self) -> list[np.ndarray]:
+        """The arrays behind the log's columns, in :func:`log_columns` order (no copies)."""
+        return [self.t, self.x, self.x_ref, self.u_cmd, self.u_applied, self.d_true, self.d_hat,
+                self.flags]  # fmt: skip
+
+    def log_array(self) -> FloatArray:
+        """(k, 46) the rows of ``log.csv`` (a copy; the writers use :meth:`log_blocks`)."""
+        return np.column_stack([b.astype(float, copy=False) for b in self.log_blocks()])
+
+    def write_csv(self, path: str | Path, every: int = 1) -> None:
+        """Write ``log.csv``: one row per inner step (SPEC §7), or per ``every``-th step."""
+        from cadc.sim.logfile import write_csv
+
+        write_csv(self, path, every)
+
+    def write_log(self, path: str | Path, fmt: str | None = None, every: int = 1) -> Path:
+        """Write ``log.parquet`` or ``log.csv`` (``fmt`` None: from the suffix of ``path``)."""
+        from cadc.sim.logfile import write_log
+
+        return write_log(self, path, fmt, every)
 
     def write_metrics(self, path: str | Path) -> None:
         """Write ``metrics.json`` (strict JSON: a non-finite value is written as null)."""

@@ -1,0 +1,156 @@
+"""The flight log on disk: ``log.parquet`` (default) or ``log.csv`` (SPEC §7).
+
+Both files hold the same named columns (:func:`cadc.sim.result.log_columns`), one row per inner
+step, or per ``every``-th step when decimated. They are written from the arrays the engine filled:
+each column is a strided view into them, and only one slice of rows at a time is copied (a Parquet
+row group, or a block of CSV lines), so writing a log needs a few megabytes on top of the flight,
+whatever its length.
+
+The CSV file is byte for byte what ``numpy.savetxt(..., fmt="%.9g")`` of the whole log wrote
+before (9 significant digits); the Parquet file keeps every float64 exactly and ``flags`` as int64.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from cadc.errors import ConfigError
+
+if TYPE_CHECKING:
+    from cadc.sim.result import SimulationResult
+
+LogFormat = Literal["parquet", "csv"]
+LOG_FORMATS: tuple[str, ...] = ("parquet", "csv")
+#: rows per Parquet row group and per block of CSV lines
+ROWS_PER_CHUNK = 65536
+_CSV_ROWS_PER_BLOCK = 8192
+
+
+def _check_every(every: int) -> int:
+    if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
+        raise ConfigError(
+            f"log every: expected a whole number >= 1 (1 keeps every step), got {every!r}"
+        )
+    return int(every)
+
+
+def log_fields(result: SimulationResult, every: int = 1) -> list[tuple[str, np.ndarray]]:
+    """(name, (k,) view) for every log column, in file order; views share the result's memory.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    every : int
+        Keep every ``every``-th inner step (1: all of them), starting with the first.
+    """
+    from cadc.sim.result import log_columns
+
+    every = _check_every(every)
+    names = log_columns()
+    views: list[np.ndarray] = []
+    for block in result.log_blocks():
+        if block.ndim == 1:
+            views.append(block[::every])
+        else:
+            views.extend(block[::every, j] for j in range(block.shape[1]))
+    if len(views) != len(names):  # a block added without its column names, or the reverse
+        raise RuntimeError(f"log has {len(views)} columns but {len(names)} names")
+    return list(zip(names, views, strict=True))
+
+
+def _chunks(n: int, size: int) -> Iterator[slice]:
+    for start in range(0, n, size):
+        yield slice(start, min(start + size, n))
+
+
+def write_parquet(result: SimulationResult, path: str | os.PathLike[str], every: int = 1) -> Path:
+    """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows.
+
+    Float columns are written without dictionary encoding (it costs more than the whole rest of
+    the write on float data and saves little); ``flags`` is int64 with a dictionary. Snappy.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    fields = log_fields(result, every)
+    schema = pa.schema(
+        [(name, pa.int64() if view.dtype.kind in "iu" else pa.float64()) for name, view in fields]
+    )
+    n = len(fields[0][1])
+    path = Path(path)
+    with pq.ParquetWriter(
+        path, schema, compression="snappy", use_dictionary=["flags"], write_statistics=False
+    ) as writer:
+        for rows in _chunks(n, ROWS_PER_CHUNK) if n else [slice(0, 0)]:
+            arrays = [
+                pa.array(view[rows], type=schema.field(i).type)
+                for i, (_, view) in enumerate(fields)
+            ]
+            writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
+    return path
+
+
+def write_csv(result: SimulationResult, path: str | os.PathLike[str], every: int = 1) -> Path:
+    """Write ``log.csv``: a header line, then one line per row, every value as ``%.9g``."""
+    fields = log_fields(result, every)
+    n = len(fields[0][1])
+    row_format = ",".join(["%.9g"] * len(fields))
+    block = np.empty((min(n, _CSV_ROWS_PER_BLOCK), len(fields)))
+    path = Path(path)
+    with path.open("w", encoding="utf-8", newline="\n") as f:
+        f.write(",".join(name for name, _ in fields) + "\n")
+        for rows in _chunks(n, _CSV_ROWS_PER_BLOCK):
+            m = rows.stop - rows.start
+            for j, (_, view) in enumerate(fields):
+                block[:m, j] = view[rows]
+            lines = [row_format % tuple(r) for r in block[:m].tolist()]
+            f.write("\n".join(lines))
+            f.write("\n")
+    return path
+
+
+def write_log(
+    result: SimulationResult,
+    path: str | os.PathLike[str],
+    fmt: str | None = None,
+    every: int = 1,
+) -> Path:
+    """Write the log as Parquet or CSV; ``fmt`` None takes it from the suffix of ``path``."""
+    path = Path(path)
+    if fmt is None:
+        fmt = path.suffix.lstrip(".").lower()
+    if fmt == "parquet":
+        return write_parquet(result, path, every)
+    if fmt == "csv":
+        return write_csv(result, path, every)
+    raise ConfigError(f"log format: expected one of {', '.join(LOG_FORMATS)}, got {fmt!r}")
+
+
+def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read ``log.parquet`` or ``log.csv`` back: column name -> (k,) array (flags as int64)."""
+    path = Path(path)
+    if path.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path)
+        return {name: table.column(name).to_numpy() for name in table.column_names}
+    if path.suffix.lower() == ".csv":
+        with path.open(encoding="utf-8") as f:
+            names = f.readline().strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        out: dict[str, np.ndarray] = {name: data[:, j] for j, name in enumerate(names)}
+        if "flags" in out:
+            out["flags"] = out["flags"].astype(np.int64)
+        return out
+    raise ConfigError(f"{path}: expected a .parquet or .csv log")
+
+
+def decimation(n: int, max_points: int) -> int:
+    """The smallest step that keeps at most ``max_points`` of ``n`` samples (at least 1)."""
+    return max(1, math.ceil(n / max(1, max_points)))

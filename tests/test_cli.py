@@ -45,7 +45,7 @@ def test_scenarios_lists_the_builtins():
 
 def test_run_writes_metrics_log_and_figures(tmp_path):
     out = tmp_path / "o"
-    res = runner.invoke(app, ["run", "paper-step20", "--out", str(out)])
+    res = runner.invoke(app, ["run", "paper-step20", "--out", str(out), "--log", "csv"])
     assert res.exit_code == 0, res.output
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["scenario"] == "paper-step20" and metrics["status"] == "completed"
@@ -135,7 +135,7 @@ def test_synth_prints_and_writes_gains(tmp_path):
 
 def test_reproduce_writes_the_figures_and_summary(tmp_path):
     out = tmp_path / "r"
-    res = runner.invoke(app, ["reproduce", "--out", str(out)])
+    res = runner.invoke(app, ["reproduce", "--out", str(out), "--report"])
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     keys = {"step20", "step25", "smooth-step20", "smooth-step25", "square-chadc", "square-hinf"}
@@ -143,3 +143,5 @@ def test_reproduce_writes_the_figures_and_summary(tmp_path):
     for n in range(3, 11):
         assert (out / f"fig{n:02d}.png").stat().st_size > 10_000
     assert (out / "fig11.png").exists()  # the observer figure
+    page = (out / "report.html").read_text()
+    assert page.count('src="data:image/png;base64,') == 11 and "square-hinf" in page

@@ -248,6 +248,9 @@ def run(
 def reproduce(
     out_dir: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
     engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
+    report: bool = typer.Option(
+        False, "--report", help="Also write report.html: every figure and the summary, one page."
+    ),
 ) -> None:
     """Run the paper's section 6 and the smooth steps; write fig03..fig11 and summary.json."""
     from cadc.report import plots
@@ -264,24 +267,76 @@ def reproduce(
         with _staging(out_dir) as stage:
             s20, s25 = res["step20"], res["step25"]
             sq = [res["square-chadc"], res["square-hinf"]]
-            plots.save(plots.plot_attitude(s20, "pitch"), stage / "fig03.png")
-            plots.save(plots.plot_attitude(s25, "pitch"), stage / "fig04.png")
-            plots.save(plots.plot_positions([s20, s25]), stage / "fig05.png")
-            plots.save(plots.plot_trajectory_3d(sq), stage / "fig06.png")
-            plots.save(plots.plot_trajectory_xy(sq), stage / "fig07.png")
-            plots.save(plots.plot_components(sq, events), stage / "fig08.png")
-            plots.save(plots.plot_inputs(sq[0]), stage / "fig09.png")
-            plots.save(plots.plot_inputs(sq[1]), stage / "fig10.png")
-            plots.save(plots.plot_disturbance_estimate(sq[0]), stage / "fig11.png")
-            plots.save(plots.plot_attitude(res["smooth-step20"], "pitch"), stage / "fig12.png")
-            plots.save(plots.plot_attitude(res["smooth-step25"], "pitch"), stage / "fig13.png")
+            # (file, figure drawn on demand — one open at a time, caption)
+            figs: list[tuple[str, Callable[[], Any], str]] = [
+                (
+                    "fig03.png",
+                    lambda: plots.plot_attitude(s20, "pitch"),
+                    "paper fig. 3: pitch, 20 m step",
+                ),
+                (
+                    "fig04.png",
+                    lambda: plots.plot_attitude(s25, "pitch"),
+                    "paper fig. 4: pitch, 25 m step",
+                ),
+                (
+                    "fig05.png",
+                    lambda: plots.plot_positions([s20, s25]),
+                    "paper fig. 5: x, both steps",
+                ),
+                ("fig06.png", lambda: plots.plot_trajectory_3d(sq), "paper fig. 6: 3-D square"),
+                (
+                    "fig07.png",
+                    lambda: plots.plot_trajectory_xy(sq),
+                    "paper fig. 7: square from above",
+                ),
+                (
+                    "fig08.png",
+                    lambda: plots.plot_components(sq, events),
+                    "paper fig. 8: x, y, z, square",
+                ),
+                ("fig09.png", lambda: plots.plot_inputs(sq[0]), "paper fig. 9: inputs, CHADC"),
+                (
+                    "fig10.png",
+                    lambda: plots.plot_inputs(sq[1]),
+                    "paper fig. 10: inputs, integral H∞",
+                ),
+                (
+                    "fig11.png",
+                    lambda: plots.plot_disturbance_estimate(sq[0]),
+                    "observer vs true, square",
+                ),
+                (
+                    "fig12.png",
+                    lambda: plots.plot_attitude(res["smooth-step20"], "pitch"),
+                    "pitch, smooth 20 m step",
+                ),
+                (
+                    "fig13.png",
+                    lambda: plots.plot_attitude(res["smooth-step25"], "pitch"),
+                    "pitch, smooth 25 m step",
+                ),
+            ]
+            for name, draw, _ in figs:
+                plots.save(draw(), stage / name)
             doc = summary(res)
             doc["wall_time_s"] = time.perf_counter() - start
             from cadc.sim.result import to_json
 
             (stage / "summary.json").write_text(to_json(doc) + "\n", encoding="utf-8")
+            if report:
+                from cadc.report.html import write_summary_report
+
+                write_summary_report(
+                    [stage / name for name, _, _ in figs],
+                    doc,
+                    stage / "report.html",
+                    title="cadc reproduce: the paper's section 6 and the smooth steps",
+                    captions={name: cap for name, _, cap in figs},
+                )
     _print_summary(res)
-    out.print(f"wrote fig03..fig13 and summary.json to {out_dir} in {doc['wall_time_s']:.1f} s")
+    also = " and report.html" if report else ""
+    out.print(f"wrote fig03..fig13, summary.json{also} to {out_dir} in {doc['wall_time_s']:.1f} s")
     bad = [k for k, r in res.items() if not r.ok]
     if bad:
         raise _fail(f"runs that did not complete: {', '.join(bad)}", code=1)

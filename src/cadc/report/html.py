@@ -341,7 +341,7 @@ def flight_report_html(
         )
     if scenario_toml is not None:
         body.append("<h2>Scenario</h2>")
-        body.append(f"<pre>{html.escape(scenario_toml)}</pre>")
+        body.append(f"<pre>{html.escape(scenario_toml, quote=False)}</pre>")
     return _page(f"cadc: {result.scenario}", body)
 
 

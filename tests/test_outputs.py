@@ -1,0 +1,197 @@
+"""Outputs (issue 16): Parquet and CSV logs, report.html in a real browser, the animation.
+
+Short flights only; the 600 s circle's timings and memory are in benchmarks/outputs.py.
+"""
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import cadc
+from cadc.cli import app
+from cadc.errors import ConfigError
+from cadc.scenario import Scenario
+from cadc.sim.logfile import read_log, write_csv, write_log, write_parquet
+from cadc.sim.result import log_columns
+
+SHORT = """
+name = "short-square"
+duration = 6.0
+[reference]
+kind = "waypoints"
+times = [0.0, 2.0, 6.0]
+points = [[0.0, 0.0, 0.0], [0.0, 0.0, -2.0], [3.0, 1.0, -2.0]]
+[[disturbances]]
+kind = "step"
+start = 1.0
+force = [0.4, -0.2, 0.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def flight():
+    import tomllib
+
+    sc = Scenario.validate_raw(tomllib.loads(SHORT))
+    return sc, cadc.simulate(sc)
+
+
+def _same(a, b):
+    return np.array_equal(a, b, equal_nan=True)
+
+
+def test_csv_is_byte_for_byte_what_savetxt_wrote(flight, tmp_path):
+    # the format before issue 16: np.savetxt of the whole log with fmt %.9g
+    _, r = flight
+    for every in (1, 7):
+        old = tmp_path / f"old{every}.csv"
+        np.savetxt(old, r.log_array()[::every], delimiter=",", header=",".join(log_columns()),
+                   comments="", fmt="%.9g")  # fmt: skip
+        new = write_csv(r, tmp_path / f"new{every}.csv", every=every)
+        assert new.read_bytes() == old.read_bytes()
+
+
+def test_parquet_equals_csv_column_by_column(flight, tmp_path):
+    _, r = flight
+    pq = read_log(write_parquet(r, tmp_path / "log.parquet"))
+    csv = read_log(write_csv(r, tmp_path / "log.csv"))
+    assert list(pq) == list(csv) == log_columns()
+    for name in log_columns():
+        assert len(pq[name]) == len(csv[name]) == len(r.t), name
+        # CSV keeps 9 significant digits: the Parquet value rounded the same way is the CSV value
+        rounded = np.array([float(f"{v:.9g}") for v in pq[name].tolist()])
+        assert _same(rounded, csv[name]), name
+    assert pq["flags"].dtype == np.int64 and _same(pq["flags"], r.flags)
+    # Parquet is lossless: every column equals the engine's array bit for bit
+    assert _same(np.column_stack([pq[n] for n in log_columns()]), r.log_array())
+
+
+def test_log_every_keeps_every_nth_step(flight, tmp_path):
+    _, r = flight
+    log = read_log(write_log(r, tmp_path / "log.parquet", every=250))
+    assert len(log["time"]) == -(-len(r.t) // 250)
+    assert _same(log["time"], r.t[::250]) and _same(log["theta"], r.x[::250, 7])
+    assert _same(log["est_d_x"], r.d_hat[::250, 0])
+
+
+def test_bad_log_arguments_are_config_errors(flight, tmp_path):
+    _, r = flight
+    with pytest.raises(ConfigError, match="log format"):
+        write_log(r, tmp_path / "log.txt")
+    with pytest.raises(ConfigError, match="every"):
+        write_log(r, tmp_path / "log.csv", every=0)
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_default_log_is_parquet_and_options_work(tmp_path):
+    toml = tmp_path / "short.toml"
+    toml.write_text(SHORT.replace("duration = 6.0", "duration = 2.0"))
+    runner = CliRunner()
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", str(toml), "--out", str(out), "--no-figures",
+                              "--log-every", "10"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert not (out / "log.csv").exists()
+    log = read_log(out / "log.parquet")
+    assert list(log) == log_columns() and len(log["time"]) == 200
+    out2 = tmp_path / "o2"
+    res = runner.invoke(app, ["run", str(toml), "--out", str(out2), "--no-figures", "--no-csv"])
+    assert res.exit_code == 0, res.output
+    assert {p.name for p in out2.iterdir()} == {"metrics.json"}
+    res = runner.invoke(app, ["run", str(toml), "--out", str(out2), "--log", "xml"])
+    assert res.exit_code == 2
+
+
+# --- report.html in headless Chromium ------------------------------------------------------------
+
+_CATCH = """<script>
+window.__errors = [];
+window.addEventListener("error", e => window.__errors.push("error: " + e.message));
+const __ce = console.error; console.error = (...a) => { window.__errors.push(a.join(" ")); __ce(...a); };
+window.addEventListener("load", () => setTimeout(() => {
+  const p = document.createElement("pre"); p.id = "caught-errors";
+  p.textContent = JSON.stringify(window.__errors); document.body.appendChild(p);
+}, 500));
+</script>"""
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if path := shutil.which(name):
+            return path
+    return None
+
+
+def test_report_renders_in_headless_chromium_without_errors(flight, tmp_path):
+    from cadc.report.html import scenario_to_toml, write_flight_report
+
+    sc, r = flight
+    page = write_flight_report(r, tmp_path / "report.html", scenario_to_toml(sc), 45.0)
+    text = page.read_text()
+    assert "<script src=" not in text  # everything inlined: opens offline
+    assert 'name = "short-square"' in text and "position_rmse_m" in text
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no Chromium on this machine (Debian: apt-get install chromium)")
+    probe = tmp_path / "probe.html"  # the report with an error catcher in front of everything
+    probe.write_text(text.replace("<head>", "<head>\n" + _CATCH, 1))
+    proc = subprocess.run(
+        [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+         "--no-first-run", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", "--enable-unsafe-swiftshader", f"--user-data-dir={tmp_path / 'ud'}",
+         "--enable-logging=stderr", "--v=0", "--virtual-time-budget=15000", "--dump-dom",
+         probe.as_uri()],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    dom = proc.stdout
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    caught = dom.split('<pre id="caught-errors">', 1)
+    assert len(caught) == 2, "the page's load event never fired"
+    assert json.loads(caught[1].split("</pre>", 1)[0]) == []
+    console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln]
+    assert not [ln for ln in console if "Uncaught" in ln or "Error" in ln], console
+    # every plot drew: five figures (position, attitude, inputs, disturbance, 3-D path)
+    assert dom.count('class="plot-container plotly"') == 5
+    assert dom.count('class="main-svg"') >= 10
+    assert dom.count('class="scatterlayer') >= 4  # the 2-D figures' traces
+    assert "gl-container" in dom  # the 3-D scene
+
+
+# --- the animation -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("suffix", ["mp4", "gif"])
+def test_animation_has_the_frames_and_shows_the_vehicle(flight, tmp_path, suffix):
+    import imageio.v3 as iio
+
+    from cadc.report.animate import ROTOR_COLOR, write_animation
+
+    _, r = flight
+    anim = write_animation(r, tmp_path / f"flight.{suffix}", fps=8, seconds=1.5)
+    assert anim.frames == 12 and anim.path.stat().st_size > 1000
+    frames = iio.imread(anim.path, index=None)
+    assert frames.shape == (12, anim.size[1], anim.size[0], 3)
+    rotor = np.array([int(ROTOR_COLOR[i : i + 2], 16) for i in (1, 3, 5)])
+    for k in (0, 6, 11):
+        col, row = np.round(anim.vehicle_px[k]).astype(int)
+        box = frames[k, max(row - 40, 0) : row + 40, max(col - 40, 0) : col + 40].astype(int)
+        near = np.abs(box - rotor).max(axis=2) < 40
+        assert near.sum() > 30, f"frame {k}: no rotor pixels around the vehicle at {col, row}"
+        corner = frames[k, -60:, -60:].astype(int)  # bottom right: axes and background only
+        assert (np.abs(corner - rotor).max(axis=2) < 40).sum() == 0
+
+
+def test_animation_bad_arguments(flight, tmp_path):
+    from cadc.report.animate import write_animation
+
+    _, r = flight
+    with pytest.raises(ConfigError, match="animation format"):
+        write_animation(r, tmp_path / "flight.avi")
+    with pytest.raises(ConfigError, match="fps"):
+        write_animation(r, tmp_path / "flight.gif", fps=0.0)
+    assert not list(Path(tmp_path).iterdir())

@@ -112,7 +112,8 @@ def test_cli_default_log_is_parquet_and_options_work(tmp_path):
 _CATCH = """<script>
 window.__errors = [];
 window.addEventListener("error", e => window.__errors.push("error: " + e.message));
-const __ce = console.error; console.error = (...a) => { window.__errors.push(a.join(" ")); __ce(...a); };
+const __ce = console.error;
+console.error = (...a) => { window.__errors.push(a.join(" ")); __ce(...a); };
 window.addEventListener("load", () => setTimeout(() => {
   const p = document.createElement("pre"); p.id = "caught-errors";
   p.textContent = JSON.stringify(window.__errors); document.body.appendChild(p);

@@ -137,18 +137,30 @@ def main() -> None:
         toml = out / "circle.toml"
         toml.write_text(text)
         start = time.perf_counter()
+        # the child reports its own peak (VmHWM): RUSAGE_CHILDREN would count this process's
+        # pages, which a forked child starts with
+        child = (
+            "import atexit, sys\n"
+            "def hwm():\n"
+            "    for line in open('/proc/self/status'):\n"
+            "        if line.startswith('VmHWM'):\n"
+            "            sys.stderr.write('\\nVmHWM_kB ' + line.split()[1] + '\\n')\n"
+            "atexit.register(hwm)\n"
+            "from cadc.cli import main\n"
+            "main()\n"
+        )
         proc = subprocess.run(
-            [sys.executable, "-c", "from cadc.cli import main; main()", "run", str(toml),
-             "--out", str(out / "cli")],
+            [sys.executable, "-c", child, "run", str(toml), "--out", str(out / "cli")],
             capture_output=True, text=True, check=False, env={**os.environ, "MPLBACKEND": "Agg"},
         )  # fmt: skip
+        wall = time.perf_counter() - start
+        hwm = [ln.split()[1] for ln in proc.stderr.splitlines() if ln.startswith("VmHWM_kB")]
+        metrics = out / "cli" / "metrics.json"
         res["cadc_run_end_to_end"] = {
-            "s": time.perf_counter() - start,
+            "s": wall,
             "exit": proc.returncode,
-            "child_peak_rss_mb": _maxrss_mb(resource.RUSAGE_CHILDREN),
-            "metrics_wall_time_s": json.loads((out / "cli" / "metrics.json").read_text())[
-                "wall_time_s"
-            ]
+            "peak_rss_mb": int(hwm[0]) / 1024 if hwm else None,
+            "simulate_s": json.loads(metrics.read_text())["wall_time_s"]
             if proc.returncode == 0
             else None,
         }

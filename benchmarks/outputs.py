@@ -73,7 +73,11 @@ def main() -> None:
     import tomllib
 
     import cadc
-    from cadc.plots import run_figures
+
+    try:  # the figures module moves into cadc.report (issue 10)
+        from cadc.report.plots import run_figures
+    except ImportError:
+        from cadc.plots import run_figures
     from cadc.report.animate import write_animation
     from cadc.report.html import scenario_to_toml, write_flight_report
     from cadc.scenario import Scenario

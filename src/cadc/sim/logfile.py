@@ -16,20 +16,37 @@ import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
 from cadc.errors import ConfigError
-
-if TYPE_CHECKING:
-    from cadc.sim.result import SimulationResult
+from cadc.indices import DIST_NAMES, INPUT_NAMES, STATE_NAMES
 
 LogFormat = Literal["parquet", "csv"]
 LOG_FORMATS: tuple[str, ...] = ("parquet", "csv")
 #: rows per Parquet row group and per block of CSV lines
 ROWS_PER_CHUNK = 65536
 _CSV_ROWS_PER_BLOCK = 8192
+
+
+class LogSource(Protocol):
+    """What the writers need of a result (:class:`cadc.sim.result.SimulationResult` has it)."""
+
+    def log_blocks(self) -> list[np.ndarray]: ...
+
+
+def log_columns() -> list[str]:
+    """Column names of ``log.csv`` / ``log.parquet`` (SPEC §7), plus the ``flags`` bitmask."""
+    cols = ["time"]
+    cols += list(STATE_NAMES)
+    cols += [f"ref_{n}" for n in STATE_NAMES]
+    cols += [f"cmd_{n}" for n in INPUT_NAMES]
+    cols += [f"applied_{n}" for n in INPUT_NAMES]
+    cols += [f"true_{n}" for n in DIST_NAMES]
+    cols += [f"est_{n}" for n in DIST_NAMES]
+    cols += ["flags"]
+    return cols
 
 
 def _check_every(every: int) -> int:
@@ -40,17 +57,15 @@ def _check_every(every: int) -> int:
     return int(every)
 
 
-def log_fields(result: SimulationResult, every: int = 1) -> list[tuple[str, np.ndarray]]:
+def log_fields(result: LogSource, every: int = 1) -> list[tuple[str, np.ndarray]]:
     """(name, (k,) view) for every log column, in file order; views share the result's memory.
 
     Parameters
     ----------
-    result : SimulationResult
+    result : SimulationResult (anything with ``log_blocks()``)
     every : int
         Keep every ``every``-th inner step (1: all of them), starting with the first.
     """
-    from cadc.sim.result import log_columns
-
     every = _check_every(every)
     names = log_columns()
     views: list[np.ndarray] = []
@@ -69,7 +84,7 @@ def _chunks(n: int, size: int) -> Iterator[slice]:
         yield slice(start, min(start + size, n))
 
 
-def write_parquet(result: SimulationResult, path: str | os.PathLike[str], every: int = 1) -> Path:
+def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:
     """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows.
 
     Float columns are written without dictionary encoding (it costs more than the whole rest of
@@ -96,7 +111,7 @@ def write_parquet(result: SimulationResult, path: str | os.PathLike[str], every:
     return path
 
 
-def write_csv(result: SimulationResult, path: str | os.PathLike[str], every: int = 1) -> Path:
+def write_csv(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:
     """Write ``log.csv``: a header line, then one line per row, every value as ``%.9g``."""
     fields = log_fields(result, every)
     n = len(fields[0][1])
@@ -116,7 +131,7 @@ def write_csv(result: SimulationResult, path: str | os.PathLike[str], every: int
 
 
 def write_log(
-    result: SimulationResult,
+    result: LogSource,
     path: str | os.PathLike[str],
     fmt: str | None = None,
     every: int = 1,

@@ -13,27 +13,17 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cadc._typing import FloatArray, IntArray
-from cadc.indices import DIST_NAMES, INPUT_NAMES, PHI, PSI, STATE_NAMES, THETA
+from cadc.indices import DIST_NAMES, PHI, PSI, THETA
+from cadc.sim.logfile import log_columns, write_csv, write_log
 from cadc.sim.metrics import Metrics
+
+__all__ = ["SimStatus", "SimulationResult", "StepLog", "log_columns", "to_json"]
 
 
 class SimStatus(enum.Enum):
     COMPLETED = "completed"
     DIVERGED = "diverged"
     NON_FINITE = "non_finite_state"
-
-
-def log_columns() -> list[str]:
-    """Column names of ``log.csv`` (SPEC §7), plus the per-step ``flags`` bitmask."""
-    cols = ["time"]
-    cols += list(STATE_NAMES)
-    cols += [f"ref_{n}" for n in STATE_NAMES]
-    cols += [f"cmd_{n}" for n in INPUT_NAMES]
-    cols += [f"applied_{n}" for n in INPUT_NAMES]
-    cols += [f"true_{n}" for n in DIST_NAMES]
-    cols += [f"est_{n}" for n in DIST_NAMES]
-    cols += ["flags"]
-    return cols
 
 
 class StepLog(NamedTuple):
@@ -124,14 +114,10 @@ class SimulationResult:
 
     def write_csv(self, path: str | Path, every: int = 1) -> None:
         """Write ``log.csv``: one row per inner step (SPEC §7), or per ``every``-th step."""
-        from cadc.sim.logfile import write_csv
-
         write_csv(self, path, every)
 
     def write_log(self, path: str | Path, fmt: str | None = None, every: int = 1) -> Path:
         """Write ``log.parquet`` or ``log.csv`` (``fmt`` None: from the suffix of ``path``)."""
-        from cadc.sim.logfile import write_log
-
         return write_log(self, path, fmt, every)
 
     def write_metrics(self, path: str | Path) -> None:

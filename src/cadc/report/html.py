@@ -60,6 +60,8 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
 def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return "null" if not math.isfinite(value) else f"{value:.6g}"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items()) + "}"
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
     return str(value)
@@ -324,11 +326,11 @@ def flight_report_html(
     ]
     status = str(metrics.get("status", result.status.value))
     cls = "" if result.ok else ' class="status-bad"'
-    msg = f": {html.escape(result.message)}" if result.message else ""
+    msg = f": {html.escape(result.message)}" if result.message not in ("", status) else ""
     body.append(
         f"<p>Status: <span{cls}>{html.escape(status)}</span>{msg}. {len(result.t)} inner steps "
-        f"over {result.duration_s:g} s; plots show every {decimation(len(result.t), max_points)}"
-        "-th step.</p>"
+        f"over {result.duration_s:g} s; the plots show one step in "
+        f"{decimation(len(result.t), max_points)}.</p>"
     )
     body.append("<h2>Metrics</h2>")
     body.append(metrics_table(metrics))

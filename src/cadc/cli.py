@@ -42,6 +42,17 @@ class Controller(StrEnum):
     hinf_integral = "hinf-integral"
 
 
+class LogFormat(StrEnum):
+    parquet = "parquet"
+    csv = "csv"
+    none = "none"
+
+
+class AnimationFormat(StrEnum):
+    mp4 = "mp4"
+    gif = "gif"
+
+
 class Engine(StrEnum):
     compiled = "compiled"
     numpy = "numpy"
@@ -156,9 +167,28 @@ def run(
     out_dir: Path = typer.Option(Path("cadc-out"), "--out", "-o", help="Output folder."),
     engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write PNG figures."),
-    csv: bool = typer.Option(True, "--csv/--no-csv", help="Write log.csv."),
+    log: LogFormat = typer.Option(
+        LogFormat.parquet, "--log", help="Log file: log.parquet, log.csv, or none."
+    ),
+    log_every: int = typer.Option(
+        1, "--log-every", min=1, help="Log every N-th inner step (1: every step)."
+    ),
+    no_csv: bool = typer.Option(
+        False, "--no-csv", help="Write no log (same as --log none; kept for old scripts)."
+    ),
+    report: bool = typer.Option(
+        False, "--report", help="Write report.html: metrics, interactive plots, the scenario."
+    ),
+    animate: bool = typer.Option(False, "--animate", help="Write an animation of the flight."),
+    animate_format: AnimationFormat = typer.Option(
+        AnimationFormat.mp4, "--animate-format", help="flight.mp4 or flight.gif."
+    ),
+    animate_seconds: float | None = typer.Option(
+        None, "--animate-seconds", min=0.05, help="Video length [s] (default: flight, ≤ 20 s)."
+    ),
+    animate_fps: float = typer.Option(20.0, "--animate-fps", min=1.0, help="Frames per second."),
 ) -> None:
-    """Run a scenario: writes metrics.json, log.csv and figures to --out."""
+    """Run a scenario: write metrics.json, the log, figures (a report, an animation) to --out."""
     from cadc.scenario import load_scenario
     from cadc.sim.simulator import simulate
 
@@ -176,12 +206,32 @@ def run(
             bar.close()
         with _staging(out_dir) as stage:
             result.write_metrics(stage / "metrics.json")
-            if csv:
-                result.write_csv(stage / "log.csv")
+            if log is not LogFormat.none and not no_csv:
+                result.write_log(stage / f"log.{log.value}", log.value, every=log_every)
             if figures:
                 from cadc.report.plots import run_figures
 
-                run_figures(result, stage, sc.mpc.max_tilt_deg)
+                # a PNG is ~800 px wide: 20000 samples per line are plenty (views, no copies)
+                view = result.decimated(max(1, len(result.t) // 20000))
+                run_figures(view, stage, sc.mpc.max_tilt_deg)
+            if report:
+                from cadc.report.html import scenario_to_toml, write_flight_report
+
+                write_flight_report(
+                    result, stage / "report.html", scenario_to_toml(sc), sc.mpc.max_tilt_deg
+                )
+            if animate:
+                from cadc.report.animate import write_animation
+
+                plant = sc.plant_params()
+                write_animation(
+                    result,
+                    stage / f"flight.{animate_format.value}",
+                    fps=animate_fps,
+                    seconds=animate_seconds,
+                    mass=plant.mass,
+                    arm_length=plant.arm_length,
+                )
     m = result.metrics
     out.print(
         f"{m['scenario']} ({m['controller']}): {m['status']}; position RMSE "
@@ -198,6 +248,9 @@ def run(
 def reproduce(
     out_dir: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
     engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
+    report: bool = typer.Option(
+        False, "--report", help="Also write report.html: every figure and the summary, one page."
+    ),
 ) -> None:
     """Run the paper's section 6 and the smooth steps; write fig03..fig11 and summary.json."""
     from cadc.report import plots
@@ -214,50 +267,81 @@ def reproduce(
         with _staging(out_dir) as stage:
             s20, s25 = res["step20"], res["step25"]
             sq = [res["square-chadc"], res["square-hinf"]]
-            plots.save(plots.plot_attitude(s20, "pitch"), stage / "fig03.png")
-            plots.save(plots.plot_attitude(s25, "pitch"), stage / "fig04.png")
-            plots.save(plots.plot_positions([s20, s25]), stage / "fig05.png")
-            plots.save(plots.plot_trajectory_3d(sq), stage / "fig06.png")
-            plots.save(plots.plot_trajectory_xy(sq), stage / "fig07.png")
-            plots.save(plots.plot_components(sq, events), stage / "fig08.png")
-            plots.save(plots.plot_inputs(sq[0]), stage / "fig09.png")
-            plots.save(plots.plot_inputs(sq[1]), stage / "fig10.png")
-            plots.save(plots.plot_disturbance_estimate(sq[0]), stage / "fig11.png")
-            plots.save(plots.plot_attitude(res["smooth-step20"], "pitch"), stage / "fig12.png")
-            plots.save(plots.plot_attitude(res["smooth-step25"], "pitch"), stage / "fig13.png")
+            # (file, figure drawn on demand — one open at a time, caption)
+            figs: list[tuple[str, Callable[[], Any], str]] = [
+                (
+                    "fig03.png",
+                    lambda: plots.plot_attitude(s20, "pitch"),
+                    "paper fig. 3: pitch, 20 m step",
+                ),
+                (
+                    "fig04.png",
+                    lambda: plots.plot_attitude(s25, "pitch"),
+                    "paper fig. 4: pitch, 25 m step",
+                ),
+                (
+                    "fig05.png",
+                    lambda: plots.plot_positions([s20, s25]),
+                    "paper fig. 5: x, both steps",
+                ),
+                ("fig06.png", lambda: plots.plot_trajectory_3d(sq), "paper fig. 6: 3-D square"),
+                (
+                    "fig07.png",
+                    lambda: plots.plot_trajectory_xy(sq),
+                    "paper fig. 7: square from above",
+                ),
+                (
+                    "fig08.png",
+                    lambda: plots.plot_components(sq, events),
+                    "paper fig. 8: x, y, z, square",
+                ),
+                ("fig09.png", lambda: plots.plot_inputs(sq[0]), "paper fig. 9: inputs, CHADC"),
+                (
+                    "fig10.png",
+                    lambda: plots.plot_inputs(sq[1]),
+                    "paper fig. 10: inputs, integral H∞",
+                ),
+                (
+                    "fig11.png",
+                    lambda: plots.plot_disturbance_estimate(sq[0]),
+                    "observer vs true, square",
+                ),
+                (
+                    "fig12.png",
+                    lambda: plots.plot_attitude(res["smooth-step20"], "pitch"),
+                    "pitch, smooth 20 m step",
+                ),
+                (
+                    "fig13.png",
+                    lambda: plots.plot_attitude(res["smooth-step25"], "pitch"),
+                    "pitch, smooth 25 m step",
+                ),
+            ]
+            for name, draw, _ in figs:
+                plots.save(draw(), stage / name)
             doc = summary(res)
             doc["wall_time_s"] = time.perf_counter() - start
             from cadc.sim.result import to_json
 
             (stage / "summary.json").write_text(to_json(doc) + "\n", encoding="utf-8")
-    _print_summary(res)
-    out.print(f"wrote fig03..fig13 and summary.json to {out_dir} in {doc['wall_time_s']:.1f} s")
+            if report:
+                from cadc.report.html import write_summary_report
+
+                write_summary_report(
+                    [stage / name for name, _, _ in figs],
+                    doc,
+                    stage / "report.html",
+                    title="cadc reproduce: the paper's section 6 and the smooth steps",
+                    captions={name: cap for name, _, cap in figs},
+                )
+    from cadc.report.console import print_summary
+
+    print_summary(out, res)
+    also = " and report.html" if report else ""
+    out.print(f"wrote fig03..fig13, summary.json{also} to {out_dir} in {doc['wall_time_s']:.1f} s")
     bad = [k for k, r in res.items() if not r.ok]
     if bad:
         raise _fail(f"runs that did not complete: {', '.join(bad)}", code=1)
-
-
-def _print_summary(res: dict[str, Any]) -> None:
-    from rich.table import Table
-
-    table = Table(title="cadc reproduce")
-    for col in ("run", "status", "pos RMSE m", "track RMSE m", "track max m", "ref pitch min°",
-                "pitch max°", "viol", "MPC fail"):  # fmt: skip
-        table.add_column(col)
-    for key, r in res.items():
-        m = r.metrics
-        table.add_row(
-            key,
-            m["status"],
-            f"{m['position_rmse_m']:.3f}",
-            f"{m['tracking_rmse_m']:.3f}",
-            f"{m['tracking_error_max_m']:.3f}",
-            f"{m['reference_attitude_min_deg']['pitch']:.2f}",
-            f"{m['attitude_max_deg']['pitch']:.2f}",
-            f"{m['reference_constraint_violation']:.1e}",
-            str(m["mpc"]["failures"]),
-        )
-    out.print(table)
 
 
 @app.command()
@@ -405,57 +489,14 @@ def bench(
 
     with _errors():
         res = run_all(quick=quick, progress=lambda msg: err.print(f"[dim]bench:[/] {escape(msg)}"))
-    _print_bench(res)
+    from cadc.report.console import print_bench
+
+    print_bench(out, res)
     if json_file is not None:
         with _errors():
             json_file.parent.mkdir(parents=True, exist_ok=True)
             json_file.write_text(to_json(res) + "\n", encoding="utf-8")
         out.print(f"wrote {json_file}")
-
-
-def _print_bench(res: dict[str, Any]) -> None:
-    from rich.table import Table
-
-    m = res["machine"]
-    out.print(f"machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}", highlight=False)
-    for key, title in (("mpc_replan_us", "paper configuration"),
-                       ("mpc_replan_default_us", "cadc default configuration")):  # fmt: skip
-        table = Table(title=f"MPC re-plan, {title} [µs]")
-        for col in ("backend", "median", "p99", "vs daqp", "plan diff m"):
-            table.add_column(col)
-        base = res[key]["daqp"]["median"]
-        for name, st in res[key].items():
-            table.add_row(
-                name, f"{st['median']:.1f}", f"{st['p99']:.1f}", f"{st['median'] / base:.1f}x",
-                f"{st['max_plan_difference_m']:.1e}",
-            )  # fmt: skip
-        out.print(table)
-    if "nmpc_ipopt_replan_us" in res:
-        n = res["nmpc_ipopt_replan_us"]
-        out.print(
-            f"NMPC (CasADi multiple shooting + IPOPT) re-plan: median {n['median']:.0f} µs, "
-            f"p99 {n['p99']:.0f} µs; position RMSE {n['position_rmse_m']:.3f} m vs cadc "
-            f"{n['cadc_position_rmse_m']:.3f} m over {n['duration_s']:g} s; NMPC max pitch "
-            f"{n['max_pitch_deg']:.1f}° (bound at the nodes only)",
-            highlight=False,
-        )
-    i = res["inner_step_us"]
-    out.print(
-        f"inner-loop step: {i['median']:.2f} µs median, {i['p99']:.2f} µs p99 (compiled); "
-        f"{i['python']['median']:.0f} µs (Python blocks)",
-        highlight=False,
-    )
-    out.print(f"closed loop paper-square: {res['closed_loop_realtime_factor']:.0f}x real time")
-    for row in res["scaling"]:
-        out.print(
-            f"scaling: {row['control_points']} control points, {row['constraint_rows']} rows: "
-            f"{row['median_us']:.1f} µs median",
-            highlight=False,
-        )
-    for name, ratio in res.get("ratios", {}).items():
-        out.print(f"ratio {name}: {ratio:.1f}")
-    for name, note in res.get("notes", {}).items():
-        out.print(f"note: {name}: {note}", highlight=False)
 
 
 def main() -> None:

@@ -7,7 +7,8 @@ from typing import Any
 
 from cadc.scenario import load_scenario
 from cadc.sim.result import SimulationResult
-from cadc.sim.simulator import disturbance_event_times, simulate
+from cadc.sim.setup import disturbance_event_times
+from cadc.sim.simulator import simulate
 
 #: summary key -> (built-in scenario, controller)
 RUNS: dict[str, tuple[str, str]] = {

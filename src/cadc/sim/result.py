@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import json
 import math
@@ -12,27 +13,17 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cadc._typing import FloatArray, IntArray
-from cadc.indices import DIST_NAMES, INPUT_NAMES, PHI, PSI, STATE_NAMES, THETA
+from cadc.indices import DIST_NAMES, PHI, PSI, THETA
+from cadc.sim.logfile import log_columns, write_csv, write_log
 from cadc.sim.metrics import Metrics
+
+__all__ = ["SimStatus", "SimulationResult", "StepLog", "log_columns", "to_json"]
 
 
 class SimStatus(enum.Enum):
     COMPLETED = "completed"
     DIVERGED = "diverged"
     NON_FINITE = "non_finite_state"
-
-
-def log_columns() -> list[str]:
-    """Column names of ``log.csv`` (SPEC §7), plus the per-step ``flags`` bitmask."""
-    cols = ["time"]
-    cols += list(STATE_NAMES)
-    cols += [f"ref_{n}" for n in STATE_NAMES]
-    cols += [f"cmd_{n}" for n in INPUT_NAMES]
-    cols += [f"applied_{n}" for n in INPUT_NAMES]
-    cols += [f"true_{n}" for n in DIST_NAMES]
-    cols += [f"est_{n}" for n in DIST_NAMES]
-    cols += ["flags"]
-    return cols
 
 
 class StepLog(NamedTuple):
@@ -97,31 +88,37 @@ class SimulationResult:
     def ok(self) -> bool:
         return self.status is SimStatus.COMPLETED
 
-    def log_array(self) -> FloatArray:
-        """(k, 46) the rows of ``log.csv``."""
-        return np.column_stack(
-            [
-                self.t,
-                self.x,
-                self.x_ref,
-                self.u_cmd,
-                self.u_applied,
-                self.d_true,
-                self.d_hat,
-                self.flags.astype(float),
-            ]
-        )
+    def decimated(self, every: int) -> SimulationResult:
+        """This result at every ``every``-th inner step: the arrays are views, not copies."""
+        if every <= 1:
+            return self
+        n = len(self.t)
+        per_step: dict[str, Any] = {
+            f.name: v[::every]
+            for f in dataclasses.fields(self)
+            if f.name != "mpc_solve_times_s"
+            and isinstance(v := getattr(self, f.name), np.ndarray)
+            and v.ndim >= 1
+            and len(v) == n
+        }
+        return dataclasses.replace(self, **per_step)
 
-    def write_csv(self, path: str | Path) -> None:
-        """Write ``log.csv``: one row per inner step (SPEC §7)."""
-        np.savetxt(
-            path,
-            self.log_array(),
-            delimiter=",",
-            header=",".join(log_columns()),
-            comments="",
-            fmt="%.9g",
-        )
+    def log_blocks(self) -> list[np.ndarray]:
+        """The arrays behind the log's columns, in :func:`log_columns` order (no copies)."""
+        return [self.t, self.x, self.x_ref, self.u_cmd, self.u_applied, self.d_true, self.d_hat,
+                self.flags]  # fmt: skip
+
+    def log_array(self) -> FloatArray:
+        """(k, 46) the rows of ``log.csv`` (a copy; the writers use :meth:`log_blocks`)."""
+        return np.column_stack([b.astype(float, copy=False) for b in self.log_blocks()])
+
+    def write_csv(self, path: str | Path, every: int = 1) -> None:
+        """Write ``log.csv``: one row per inner step (SPEC §7), or per ``every``-th step."""
+        write_csv(self, path, every)
+
+    def write_log(self, path: str | Path, fmt: str | None = None, every: int = 1) -> Path:
+        """Write ``log.parquet`` or ``log.csv`` (``fmt`` None: from the suffix of ``path``)."""
+        return write_log(self, path, fmt, every)
 
     def write_metrics(self, path: str | Path) -> None:
         """Write ``metrics.json`` (strict JSON: a non-finite value is written as null)."""

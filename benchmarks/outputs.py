@@ -73,13 +73,9 @@ def main() -> None:
     import tomllib
 
     import cadc
-
-    try:  # the figures module moves into cadc.report (issue 10)
-        from cadc.report.plots import run_figures
-    except ImportError:
-        from cadc.report.plots import run_figures
     from cadc.report.animate import write_animation
     from cadc.report.html import scenario_to_toml, write_flight_report
+    from cadc.report.plots import run_figures
     from cadc.scenario import Scenario
 
     header(f"outputs of a {args.seconds:g} s circle")

@@ -196,3 +196,23 @@ def test_animation_bad_arguments(flight, tmp_path):
     with pytest.raises(ConfigError, match="fps"):
         write_animation(r, tmp_path / "flight.gif", fps=0.0)
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_wind_is_drawn_where_the_result_has_it(flight, tmp_path):
+    # the wind columns arrive with the real-world tables (SPEC §9); until the result carries
+    # them, a result with a ``wind`` attribute stands in (not thinned: ``decimated`` carries
+    # dataclass fields, which the real one will be)
+    import dataclasses
+
+    import imageio.v3 as iio
+
+    from cadc.report.animate import write_animation
+    from cadc.report.html import flight_report_html
+
+    _, r = flight
+    windy = dataclasses.replace(r)
+    windy.wind = np.tile([3.0, -1.0, 0.0], (len(r.t), 1))
+    assert "<h2>Wind</h2>" in flight_report_html(windy, max_points=len(r.t))
+    assert "<h2>Wind</h2>" not in flight_report_html(r, max_points=500)
+    anim = write_animation(windy, tmp_path / "w.gif", fps=4, seconds=1.0)
+    assert iio.imread(anim.path, index=None).shape[0] == 4

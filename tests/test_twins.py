@@ -121,7 +121,7 @@ def test_actuate_twin_including_saturation(x, u):
     u[0] = abs(u[0]) / 2.0
     ref = actuate(x, u, P)
     u_app, r_cmd, r_app = np.empty(4), np.empty(4), np.empty(4)
-    sat = actuate_nb(x, u, P.packed, u_app, r_cmd, r_app, np.empty(11))
+    sat = actuate_nb(x, u, P.packed, u_app, r_cmd, r_app, np.empty(4), np.empty(4), np.empty(3))
     assert sat == ref.saturated
     np.testing.assert_allclose(r_cmd, ref.rotor_sq_commanded, rtol=1e-12, atol=1e-6)
     np.testing.assert_allclose(r_app, ref.rotor_sq_applied, rtol=1e-12, atol=1e-6)
@@ -159,10 +159,12 @@ def test_plant_step_and_felt_disturbance_twins(x, rotor_sq, F, M):
     k1 = np.empty(12)
     rigid_body_dynamics_nb(s, w, F, M, pp, k1, np.empty(3))
     d = np.empty(6)
-    true_lumped_disturbance_nb(x, k1, True, u_app, P.packed, d, np.empty(18))
+    true_lumped_disturbance_nb(
+        x, k1, True, u_app, P.packed, d, np.empty(12), np.empty(3), np.empty(3)
+    )
     ref = true_lumped_disturbance(x, rotor_sq, u_app, F, M, PLANT, P, True)
     np.testing.assert_allclose(d, ref, rtol=1e-10, atol=1e-10)
-    rigid_body_step_nb(s, w, F, M, pp, dt, k1, np.empty(51))
+    rigid_body_step_nb(s, w, F, M, pp, dt, k1, *(np.empty(12) for _ in range(4)), np.empty(3))
     np.testing.assert_allclose(to_flat_state(s), plant.step(rotor_sq, F, M, dt), **TOL)
     # eq. (6) as the plant
     nplant = NominalPlant(PLANT, x)
@@ -171,10 +173,12 @@ def test_plant_step_and_felt_disturbance_twins(x, rotor_sq, F, M):
     lumped_disturbance_nb(x, F, M, pp, d_pl, np.empty(3))
     xs = x.copy()
     nominal_dynamics_nb(xs, u_pl, d_pl, PLANT.mass, PLANT.gravity, k1)
-    true_lumped_disturbance_nb(x, k1, False, u_app, P.packed, d, np.empty(18))
+    true_lumped_disturbance_nb(
+        x, k1, False, u_app, P.packed, d, np.empty(12), np.empty(3), np.empty(3)
+    )
     ref = true_lumped_disturbance(x, rotor_sq, u_app, F, M, PLANT, P, False)
     np.testing.assert_allclose(d, ref, rtol=1e-10, atol=1e-10)
-    nominal_step_nb(xs, u_pl, d_pl, pp, dt, k1, np.empty(48))
+    nominal_step_nb(xs, u_pl, d_pl, pp, dt, k1, *(np.empty(12) for _ in range(4)))
     np.testing.assert_allclose(xs, nplant.step(rotor_sq, F, M, dt), rtol=1e-10, atol=1e-10)
 
 

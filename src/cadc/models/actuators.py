@@ -174,14 +174,11 @@ def wrench_from_rotors_nb(rotor_sq, pp, out):  # pragma: no cover - compiled
 
 
 @twin
-def actuate_nb(x, u, pp, u_applied, rotor_cmd, rotor_applied, work):  # pragma: no cover
+def actuate_nb(x, u, pp, u_applied, rotor_cmd, rotor_applied, w, w_app, tmp):  # pragma: no cover
     """:func:`actuate`: fills the (4,) outputs; returns whether a rotor saturated.
 
-    ``work`` is a (11,) work array.
+    ``w``, ``w_app`` (4,) and ``tmp`` (3,) are work arrays (the wrenches commanded and applied).
     """
-    w = work[0:4]
-    tmp = work[4:7]
-    w_app = work[7:11]
     pseudo_to_wrench_nb(x, u, pp, w, tmp)
     rotor_speeds_squared_nb(w, pp, rotor_cmd)
     saturated = False

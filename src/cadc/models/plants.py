@@ -145,6 +145,10 @@ def true_lumped_disturbance(
 # ---------------------------------------------------------------------------------------------
 
 
+#: the zero lumped disturbance (read-only; numba freezes it into the kernels)
+ZERO6 = np.zeros(6)
+
+
 @twin
 def rk4_combine_nb(s, k1, k2, k3, k4, dt):  # pragma: no cover - compiled
     """``s += dt/6 (k1 + 2 k2 + 2 k3 + k4)`` in place: :func:`rk4_step`'s last line."""
@@ -153,13 +157,12 @@ def rk4_combine_nb(s, k1, k2, k3, k4, dt):  # pragma: no cover - compiled
 
 
 @twin
-def rigid_body_step_nb(s, w, F, M, pp, dt, k1, work):  # pragma: no cover - compiled
+def rigid_body_step_nb(s, w, F, M, pp, dt, k1, k2, k3, k4, st, tmp):  # pragma: no cover
     """:meth:`RigidBodyPlant.step` on the rigid-body state ``s`` (12,), in place.
 
     ``w`` (4,) wrench from the rotors, ``F``, ``M`` (3,) body-frame disturbance, ``k1`` (12,) the
-    derivative at ``s``; ``work`` (51,).
+    derivative at ``s``; ``k2``, ``k3``, ``k4``, ``st`` (12,) and ``tmp`` (3,) work arrays.
     """
-    k2, k3, k4, st, tmp = work[0:12], work[12:24], work[24:36], work[36:48], work[48:51]
     for i in range(12):
         st[i] = s[i] + 0.5 * dt * k1[i]
     rigid_body_dynamics_nb(st, w, F, M, pp, k2, tmp)
@@ -173,13 +176,12 @@ def rigid_body_step_nb(s, w, F, M, pp, dt, k1, work):  # pragma: no cover - comp
 
 
 @twin
-def nominal_step_nb(x, u, d, pp, dt, k1, work):  # pragma: no cover - compiled
+def nominal_step_nb(x, u, d, pp, dt, k1, k2, k3, k4, st):  # pragma: no cover - compiled
     """:meth:`NominalPlant.step` with the pseudo-controls ``u`` (4,) and lumped ``d`` (6,) held.
 
-    ``k1`` (12,) the derivative at ``x``; ``work`` (48,).
+    ``k1`` (12,) the derivative at ``x``; ``k2``, ``k3``, ``k4``, ``st`` (12,) work arrays.
     """
     m, g = pp[P_MASS], pp[P_GRAVITY]
-    k2, k3, k4, st = work[0:12], work[12:24], work[24:36], work[36:48]
     for i in range(12):
         st[i] = x[i] + 0.5 * dt * k1[i]
     nominal_dynamics_nb(st, u, d, m, g, k2)
@@ -193,16 +195,13 @@ def nominal_step_nb(x, u, d, pp, dt, k1, work):  # pragma: no cover - compiled
 
 
 @twin
-def true_lumped_disturbance_nb(x, k1, rigid, u_applied, cp, out, work):  # pragma: no cover
+def true_lumped_disturbance_nb(x, k1, rigid, u_applied, cp, out, dn, tmp, tmp2):  # pragma: no cover
     """:func:`true_lumped_disturbance` into ``out`` (6,) from the plant's derivative ``k1`` (12,).
 
-    ``cp``: the controller model's packed parameters; ``work`` (18,).
+    ``cp``: the controller model's packed parameters; ``dn`` (12,), ``tmp``, ``tmp2`` (3,) work
+    arrays.
     """
-    dn, tmp, tmp2 = work[0:12], work[12:15], work[15:18]
-    zero = work[12:18]  # as the zero disturbance, before tmp is used
-    for i in range(6):
-        zero[i] = 0.0
-    nominal_dynamics_nb(x, u_applied, zero, cp[P_MASS], cp[P_GRAVITY], dn)
+    nominal_dynamics_nb(x, u_applied, ZERO6, cp[P_MASS], cp[P_GRAVITY], dn)
     out[0], out[1], out[2] = k1[VX] - dn[VX], k1[VY] - dn[VY], k1[VZ] - dn[VZ]
     if rigid:
         euler_rate_matrix_dot_times_nb(x, tmp)

@@ -126,7 +126,12 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: 
     k1v = np.empty(12)
     dtrue = np.empty(6)
     tmp = np.empty(3)
-    work = np.empty(64)
+    work = np.empty(12)
+    w_cmd = np.empty(4)
+    w_app = np.empty(4)
+    k2v, k3v, k4v, st = np.empty(12), np.empty(12), np.empty(12), np.empty(12)
+    dn = np.empty(12)
+    tmp2 = np.empty(3)
     for k in range(k0, k1):
         t = k * data.dt
         # -- measurement: the eq. (6) state of the plant
@@ -160,7 +165,7 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: 
             ucmd[0], ucmd[1], ucmd[2], ucmd[3] = m * g, 0.0, 0.0, 0.0
             flags |= FLAG_COMMAND_REJECTED
         # -- actuator chain (controller's model; a rejected measurement acts as level hover)
-        if actuate_nb(x if finite else x_zero, ucmd, cp, uapp, rc, ra, work):
+        if actuate_nb(x if finite else x_zero, ucmd, cp, uapp, rc, ra, w_cmd, w_app, tmp):
             flags |= FLAG_SATURATED
         # -- the law's own state, advanced with the applied input
         if finite:
@@ -180,14 +185,14 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: 
         Mk = data.torque[k]
         if data.rigid:
             rigid_body_dynamics_nb(s, wpl, Fk, Mk, pp, k1v, tmp)
-            true_lumped_disturbance_nb(x, k1v, True, uapp, cp, dtrue, work)
-            rigid_body_step_nb(s, wpl, Fk, Mk, pp, data.dt, k1v, work)
+            true_lumped_disturbance_nb(x, k1v, True, uapp, cp, dtrue, dn, tmp, tmp2)
+            rigid_body_step_nb(s, wpl, Fk, Mk, pp, data.dt, k1v, k2v, k3v, k4v, st, tmp)
         else:
             wrench_to_pseudo_nb(x, wpl, pp, upl, tmp)
             lumped_disturbance_nb(x, Fk, Mk, pp, dpl, tmp)
             nominal_dynamics_nb(s, upl, dpl, pp[P_MASS], pp[P_GRAVITY], k1v)
-            true_lumped_disturbance_nb(x, k1v, False, uapp, cp, dtrue, work)
-            nominal_step_nb(s, upl, dpl, pp, data.dt, k1v, work)
+            true_lumped_disturbance_nb(x, k1v, False, uapp, cp, dtrue, dn, tmp, tmp2)
+            nominal_step_nb(s, upl, dpl, pp, data.dt, k1v, k2v, k3v, k4v, st)
         # -- log
         log.x[k, :] = x
         log.x_ref[k, :] = xr

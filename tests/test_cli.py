@@ -35,11 +35,13 @@ def test_scenarios_lists_the_builtins():
     res = runner.invoke(app, ["scenarios"])
     names = [line.split()[0] for line in res.output.strip().splitlines()]
     assert names == [
+        "gusty-hover",
         "paper-square",
         "paper-step20",
         "paper-step25",
         "smooth-step20",
         "smooth-step25",
+        "windy-square",
     ]
 
 

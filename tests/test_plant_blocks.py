@@ -55,14 +55,14 @@ def test_airspeed_is_body_frame_relative_velocity(eta, v, w):
     R = rotation_matrix(eta)
     va = airspeed_body(R, v, w)
     np.testing.assert_allclose(R @ va, v - w, atol=1e-12)
-    np.testing.assert_allclose(airspeed_body_nb(R, v, w), va, rtol=TOL, atol=TOL)
+    np.testing.assert_allclose(airspeed_body_nb(R, v, w, np.empty(3)), va, rtol=TOL, atol=TOL)
 
 
 @settings(deadline=None)
 @given(va=vec(3), om=vec(3, st.floats(-10, 10)), speeds=rotor_speeds)
 def test_drag_twin(va, om, speeds):
     np.testing.assert_allclose(
-        drag_wrench_nb(va, om, speeds, C, K, POS),
+        drag_wrench_nb(va, om, speeds, C, K, POS, np.empty(6)),
         drag_wrench(va, om, speeds, C, K, POS),
         rtol=TOL,
         atol=TOL,
@@ -146,7 +146,7 @@ def test_ideal_motor_and_limits():
 )
 def test_motor_twin(w, c, tau, dt):
     np.testing.assert_allclose(
-        motor_step_nb(w, c, tau, dt, 5.0, 1100.0),
+        motor_step_nb(w, c, tau, dt, 5.0, 1100.0, np.empty(4)),
         motor_step(w, c, tau, dt, 5.0, 1100.0),
         rtol=TOL,
         atol=TOL,
@@ -165,7 +165,9 @@ def test_thrust_scales_and_twin(t):
     if t >= 10.0:
         want[3] = 0.45
     np.testing.assert_allclose(got, want, rtol=1e-15)
-    np.testing.assert_allclose(thrust_scales_at_nb(t, base, rot, at, sc), got, rtol=TOL)
+    np.testing.assert_allclose(
+        thrust_scales_at_nb(t, base, rot, at, sc, np.empty(4)), got, rtol=TOL
+    )
 
 
 # -- sensors ---------------------------------------------------------------------------------------
@@ -179,7 +181,7 @@ state = st.tuples(vec(6), vec(3, angles), vec(3, st.floats(-3, 3))).map(np.conca
 )
 def test_measure_twin(x, n, b, dropped):
     np.testing.assert_allclose(
-        measure_nb(x, n, b, dropped), measure(x, n, b, dropped), rtol=1e-11, atol=TOL
+        measure_nb(x, n, b, dropped, np.empty(12)), measure(x, n, b, dropped), rtol=1e-11, atol=TOL
     )
 
 

@@ -21,7 +21,15 @@ from cadc.scenario import (
 )
 from cadc.settings import InnerSettings, MpcSettings
 
-BUILTINS = ["paper-step20", "paper-step25", "paper-square", "smooth-step20", "smooth-step25"]
+BUILTINS = [
+    "paper-step20",
+    "paper-step25",
+    "paper-square",
+    "smooth-step20",
+    "smooth-step25",
+    "windy-square",
+    "gusty-hover",
+]
 
 MINIMAL = """\
 name = "t"

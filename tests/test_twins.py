@@ -37,11 +37,17 @@ from cadc.models.actuators import (
     wrench_to_pseudo,
     wrench_to_pseudo_nb,
 )
+from cadc.models.drag import DragModel, body_drag, body_drag_nb, rotor_positions
 from cadc.models.nominal import nominal_dynamics, nominal_dynamics_nb
 from cadc.models.plants import (
     NominalPlant,
     RigidBodyPlant,
+    held_drag,
+    held_drag_nb,
     nominal_step_nb,
+    plant_derivative,
+    plant_derivative_nb,
+    plant_work,
     rigid_body_step_nb,
     true_lumped_disturbance,
     true_lumped_disturbance_nb,
@@ -64,11 +70,17 @@ from cadc.models.rotation import (
     euler_rate_matrix_dot_times_nb,
     rotate_nb,
     rotation_matrix,
+    rotation_matrix_nb,
 )
+from cadc.models.sensors import sensor_reading, sensor_reading_nb
 
 P = QuadrotorParams()
 PLANT = QuadrotorParams(mass=0.6, inertia=(6e-3, 4e-3, 1e-2))
 TOL = dict(rtol=1e-12, atol=1e-12)
+DRAG = DragModel(
+    np.array([5e-3, 5e-3, 1e-2]), np.array([1.19e-4, 1.19e-4, 2.32e-4]), rotor_positions(0.22)
+)
+NO_DRAG = DragModel(np.zeros(3), np.zeros(3), np.zeros((4, 3)))
 
 angle = st.floats(-1.2, 1.2)
 small = st.floats(-3.0, 3.0)
@@ -164,7 +176,9 @@ def test_plant_step_and_felt_disturbance_twins(x, rotor_sq, F, M):
     )
     ref = true_lumped_disturbance(x, rotor_sq, u_app, F, M, PLANT, P, True)
     np.testing.assert_allclose(d, ref, rtol=1e-10, atol=1e-10)
-    rigid_body_step_nb(s, w, F, M, pp, dt, k1, *(np.empty(12) for _ in range(4)), np.empty(3))
+    rigid_body_step_nb(
+        s, w, F, M, pp, dt, k1, False, NO_DRAG, np.zeros(3), np.zeros(4), plant_work()
+    )
     np.testing.assert_allclose(to_flat_state(s), plant.step(rotor_sq, F, M, dt), **TOL)
     # eq. (6) as the plant
     nplant = NominalPlant(PLANT, x)
@@ -285,3 +299,49 @@ def test_law_update_of_the_other_kinds_leaves_their_state(law):
                   integ if law == LAW_INTEGRAL else np.ones(4), np.eye(6), np.ones((6, 16)),
                   1e-3, np.empty(6))  # fmt: skip
     assert np.all(xi == 1.0) and np.all(integ == 1.0)
+
+
+@settings(deadline=None, max_examples=50)
+@given(states(), vec(3), vec(4, st.floats(0.0, 1200.0)), vec(4), vec(3), vec(3))
+def test_drag_twins_and_the_plant_with_drag(x, wind, speeds, w, F, M):
+    w[0] = 4.0 + w[0]
+    M = 0.05 * M
+    s = from_flat_state(x)
+    R = np.empty((3, 3))
+    rotation_matrix_nb(x[6], x[7], x[8], R)
+    np.testing.assert_allclose(R, rotation_matrix(x[6:9]), **TOL)
+    fd = np.empty(6)
+    body_drag_nb(s, wind, speeds, DRAG.parasitic, DRAG.rotor, DRAG.positions, fd, R, np.empty(3))
+    np.testing.assert_allclose(fd, body_drag(s, wind, speeds, DRAG), **TOL)
+    pw, out = plant_work(), np.empty(12)
+    plant_derivative_nb(s, w, F, M, PLANT.packed, True, DRAG, wind, speeds, out, pw)
+    ref = plant_derivative(s, w, F, M, PLANT, DRAG, wind, speeds)
+    np.testing.assert_allclose(out, ref, **TOL)
+    held_drag_nb(x, F, M, True, DRAG, wind, speeds, pw)
+    f_ref, m_ref = held_drag(x, F, M, DRAG, wind, speeds)
+    np.testing.assert_allclose(pw.fm, np.concatenate([f_ref, m_ref]), **TOL)
+    # one RK4 step of the rigid body with drag, against the numpy plant
+    rotor_sq = np.full(4, 3.0e5)
+    wrench = wrench_from_rotors(rotor_sq, PLANT)
+    plant = RigidBodyPlant(PLANT, x, DRAG)
+    k1 = np.empty(12)
+    plant_derivative_nb(s, wrench, F, M, PLANT.packed, True, DRAG, wind, speeds, k1, pw)
+    rigid_body_step_nb(s, wrench, F, M, PLANT.packed, 1e-3, k1, True, DRAG, wind, speeds, pw)
+    np.testing.assert_allclose(
+        to_flat_state(s), plant.step(rotor_sq, F, M, 1e-3, wind, speeds), **TOL
+    )
+
+
+@settings(deadline=None, max_examples=30)
+@given(st.integers(0, 9), st.integers(0, 4), states())
+def test_sensor_reading_twin(k, delay, x):
+    rng = np.random.default_rng(k)
+    history = rng.normal(size=(10, 12)) * 0.1
+    noise = rng.normal(size=(10, 12)) * 0.01
+    dropped = rng.random(10) < 0.2
+    faults = np.where(rng.random((10, 12)) < 0.1, np.nan, 0.0)
+    bias = rng.normal(size=12) * 0.01
+    out = np.empty(12)
+    sensor_reading_nb(k, x, history, noise, bias, dropped, faults, delay, out)
+    ref = sensor_reading(k, x, history, noise, bias, dropped, faults, delay)
+    np.testing.assert_allclose(out, ref, rtol=1e-11, atol=1e-12)

@@ -115,7 +115,10 @@ def test_step_is_the_exact_zero_order_discretisation(x):
 @given(h=heights, w20=st.floats(0.0, 30.0))
 def test_parameters_twin(h, w20):
     np.testing.assert_allclose(
-        wm.dryden_parameters_nb(h, w20), wm.dryden_parameters(h, w20), rtol=TOL, atol=TOL
+        wm.dryden_parameters_nb(h, w20, np.empty(6)),
+        wm.dryden_parameters(h, w20),
+        rtol=TOL,
+        atol=TOL,
     )
 
 
@@ -123,7 +126,10 @@ def test_parameters_twin(h, w20):
 @given(m=vec(3), h=heights, shear=st.booleans(), v=vec(3), floor=st.floats(0.1, 3.0))
 def test_mean_wind_and_airspeed_twins(m, h, shear, v, floor):
     np.testing.assert_allclose(
-        wm.mean_wind_at_nb(m, h, shear), wm.mean_wind_at(m, h, shear), rtol=TOL, atol=TOL
+        wm.mean_wind_at_nb(m, h, shear, np.empty(3)),
+        wm.mean_wind_at(m, h, shear),
+        rtol=TOL,
+        atol=TOL,
     )
     assert wm.wind_airspeed_nb(v, m, floor) == pytest.approx(
         wm.wind_airspeed(v, m, floor), rel=TOL, abs=TOL
@@ -135,7 +141,10 @@ def test_mean_wind_and_airspeed_twins(m, h, shear, v, floor):
 def test_step_twin(z, xi, L, V, dt):
     L = np.array(L)
     np.testing.assert_allclose(
-        wm.dryden_step_nb(z, xi, L, V, dt), wm.dryden_step(z, xi, L, V, dt), rtol=TOL, atol=TOL
+        wm.dryden_step_nb(z, xi, L, V, dt, np.empty(5)),
+        wm.dryden_step(z, xi, L, V, dt),
+        rtol=TOL,
+        atol=TOL,
     )
 
 
@@ -144,7 +153,7 @@ def test_step_twin(z, xi, L, V, dt):
 def test_output_twin(z, s, m):
     s = np.array(s)
     np.testing.assert_allclose(
-        wm.turbulence_ned_nb(z, s, m), wm.turbulence_ned(z, s, m), rtol=TOL, atol=TOL
+        wm.turbulence_ned_nb(z, s, m, np.empty(3)), wm.turbulence_ned(z, s, m), rtol=TOL, atol=TOL
     )
 
 

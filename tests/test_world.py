@@ -21,7 +21,6 @@ from cadc.world import (
     world_streams,
 )
 
-PENDING = Path(__file__).parents[1] / "src" / "cadc" / "scenarios" / "pending"
 HEAD = 'name = "w"\nduration = 1.0\n'
 REF = '\n[reference]\nkind = "step"\nposition = [1.0, 0.0, 0.0]\n'
 FULL = (
@@ -235,18 +234,18 @@ def test_stream_order_is_the_documented_contract():
     )
 
 
-# -- staged built-ins ------------------------------------------------------------------------------
+# -- the real-world built-ins -------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", ["windy-square", "gusty-hover"])
-def test_staged_builtins_validate(name):
-    s = load_scenario(PENDING / f"{name}.toml")
+def test_real_world_builtins_validate(name):
+    s = load_scenario(name)
     assert s.name == name and s.wind is not None and s.plant.drag is not None
     assert s.plant.motors is not None and s.plant.motors.time_constant == 0.03
 
 
 def test_windy_square_is_the_issue_s_configuration():
-    s = load_scenario(PENDING / "windy-square.toml")
+    s = load_scenario("windy-square")
     square = load_scenario("paper-square")
     assert s.wind is not None and s.wind.mean == (4.0, 0.0, 0.0) and s.wind.turbulence == "moderate"
     assert s.sensors is not None and s.sensors.position_noise > 0

@@ -178,9 +178,10 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     """One inner-loop step (plan evaluation, flatness maps, observer, control law, actuator chain,
     RK4 of the rigid body, logging) in the compiled kernel, and in the Python blocks."""
     from cadc.flat.plan import reference_at
+    from cadc.models.plants import plant_work
     from cadc.sim.engine_numba import loop_data, run_segment, warm_up
     from cadc.sim.result import StepLog
-    from cadc.sim.setup import build_inner_controller, build_plant
+    from cadc.sim.setup import build_inner_controller, build_plant, empty_world
 
     sc = load_scenario("paper-square")
     params = sc.vehicle
@@ -195,7 +196,9 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     torque = np.zeros((n, 3))
     force[:, :] = (1.0, 1.0, 1.0)
     log = StepLog.empty(n)
-    data, state = loop_data(sc, inner, force, torque)
+    world = empty_world(1)
+    data, state = loop_data(sc, inner, force, torque, world)
+    pw = plant_work()
     data = data._replace(diverged_m=1e9, diverged_tilt=10.0)
     s0, xi0 = state.s.copy(), inner.observer.xi.copy()  # type: ignore[attr-defined]
     per_step: list[float] = []
@@ -204,7 +207,7 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
         state.s[:] = s0
         state.xi[:] = xi0
         start = time.perf_counter()
-        run_segment(k0, k0 + steps, plan.breaks, plan.coeffs, 0, data, state, log)
+        run_segment(k0, k0 + steps, plan.breaks, plan.coeffs, 0, data, world, state, log, pw)
         if b:
             per_step.append((time.perf_counter() - start) / steps)
     compiled = _stats(per_step)

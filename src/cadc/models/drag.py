@@ -21,17 +21,22 @@ behind, 2 right, 3 ahead, 4 left, each at the arm length l, in the rotor plane (
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from cadc._numba import twin
 from cadc._typing import FloatArray
+from cadc.models.rotation import rotation_matrix, rotation_matrix_nb
 
 __all__ = [
     "HUMMINGBIRD_PARASITIC",
     "HUMMINGBIRD_ROTOR",
+    "DragModel",
     "airspeed_body",
     "airspeed_body_nb",
+    "body_drag",
+    "body_drag_nb",
     "drag_wrench",
     "drag_wrench_nb",
     "rotor_positions",
@@ -62,10 +67,12 @@ def airspeed_body(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> Floa
 
 
 @twin
-def airspeed_body_nb(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> FloatArray:
-    """Twin of :func:`airspeed_body`."""
-    out = np.zeros(3)
+def airspeed_body_nb(
+    R: FloatArray, velocity: FloatArray, wind: FloatArray, out: FloatArray
+) -> FloatArray:
+    """Twin of :func:`airspeed_body`, into ``out`` (3,) (returned)."""
     for j in range(3):
+        out[j] = 0.0
         for i in range(3):
             out[j] += R[i, j] * (velocity[i] - wind[i])
     return out
@@ -116,12 +123,13 @@ def drag_wrench_nb(
     parasitic: FloatArray,
     rotor: FloatArray,
     positions: FloatArray,
+    out: FloatArray,
 ) -> FloatArray:
-    """Twin of :func:`drag_wrench`."""
-    out = np.zeros(6)
+    """Twin of :func:`drag_wrench`, into ``out`` (6,) (returned)."""
     speed = math.sqrt(v_air[0] ** 2 + v_air[1] ** 2 + v_air[2] ** 2)
     for j in range(3):
         out[j] = -speed * parasitic[j] * v_air[j]
+        out[3 + j] = 0.0
     for i in range(4):
         rx, ry, rz = positions[i, 0], positions[i, 1], positions[i, 2]
         vx = v_air[0] + omega[1] * rz - omega[2] * ry
@@ -137,3 +145,37 @@ def drag_wrench_nb(
         out[4] += rz * hx - rx * hz
         out[5] += rx * hy - ry * hx
     return out
+
+
+class DragModel(NamedTuple):
+    """The plant's drag coefficients (``[plant.drag]``) and hub positions, as arrays.
+
+    parasitic : (3,) c [N/(m/s)^2]; rotor : (3,) [k_d, k_d, k_z] [N/((m/s)(rad/s))];
+    positions : (4, 3) hub positions [m] (:func:`rotor_positions`)
+    """
+
+    parasitic: FloatArray
+    rotor: FloatArray
+    positions: FloatArray
+
+
+def body_drag(
+    s: FloatArray, wind: FloatArray, rotor_speeds: FloatArray, drag: DragModel
+) -> FloatArray:
+    """Drag force and moment (6,) [N, N m] in body axes on the rigid-body state ``s``.
+
+    ``s`` = [p, v, eta, Omega] (12,); ``wind`` (3,) NED [m/s] at the vehicle; ``rotor_speeds``
+    (4,) actual [rad/s]. The airspeed is ``R(eta)^T (v - w)`` (:func:`airspeed_body`).
+    """
+    va = airspeed_body(rotation_matrix(s[6:9]), s[3:6], wind)
+    return drag_wrench(va, s[9:12], rotor_speeds, drag.parasitic, drag.rotor, drag.positions)
+
+
+@twin
+def body_drag_nb(
+    s, wind, rotor_speeds, parasitic, rotor, positions, out, R, va
+):  # pragma: no cover
+    """:func:`body_drag` into ``out`` (6,); ``R`` (3, 3) and ``va`` (3,) work arrays."""
+    rotation_matrix_nb(s[6], s[7], s[8], R)
+    airspeed_body_nb(R, s[3:6], wind, va)
+    drag_wrench_nb(va, s[9:12], rotor_speeds, parasitic, rotor, positions, out)

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from cadc._numba import twin
-from cadc._typing import FloatArray
+from cadc._typing import FloatArray, IntArray
 
 __all__ = [
     "motor_step",
@@ -64,9 +64,9 @@ def motor_step_nb(
     dt: float,
     min_speed: float,
     max_speed: float,
+    out: FloatArray,
 ) -> FloatArray:
-    """Twin of :func:`motor_step`."""
-    out = np.empty(4)
+    """Twin of :func:`motor_step`, into ``out`` (4,) (returned; may be ``speeds``)."""
     a = math.exp(-dt / time_constant) if time_constant > 0.0 else 0.0
     for i in range(4):
         c = min(max(commanded[i], min_speed), max_speed)
@@ -77,7 +77,7 @@ def motor_step_nb(
 def thrust_scales_at(
     t: float,
     base: FloatArray,
-    fault_rotor: FloatArray,
+    fault_rotor: IntArray,
     fault_at: FloatArray,
     fault_scale: FloatArray,
 ) -> FloatArray:
@@ -109,9 +109,11 @@ def thrust_scales_at_nb(
     fault_rotor: FloatArray,
     fault_at: FloatArray,
     fault_scale: FloatArray,
+    out: FloatArray,
 ) -> FloatArray:
-    """Twin of :func:`thrust_scales_at`."""
-    out = base.copy()
+    """Twin of :func:`thrust_scales_at`, into ``out`` (4,) (returned)."""
+    for i in range(4):
+        out[i] = base[i]
     for j in range(fault_at.shape[0]):
         if t >= fault_at[j]:
             out[fault_rotor[j]] *= fault_scale[j]

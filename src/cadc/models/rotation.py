@@ -112,3 +112,14 @@ def euler_rate_matrix_dot_times_nb(x, out):  # pragma: no cover - compiled
     out[0] = -ss * dpsi * dphi + (-sf * ss * dphi + cf * cs * dpsi) * dth
     out[1] = -cs * dpsi * dphi + (-sf * cs * dphi - cf * ss * dpsi) * dth
     out[2] = -cf * dphi * dth
+
+
+@twin
+def rotation_matrix_nb(phi, theta, psi, out):  # pragma: no cover - compiled
+    """:func:`rotation_matrix` into ``out`` (3, 3)."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    ss, cs = math.sin(psi), math.cos(psi)
+    out[0, 0], out[0, 1], out[0, 2] = ct * cs + st * sf * ss, -ct * ss + sf * st * cs, st * cf
+    out[1, 0], out[1, 1], out[1, 2] = cf * ss, cf * cs, -sf
+    out[2, 0], out[2, 1], out[2, 2] = -st * cs + sf * ct * ss, st * ss + sf * ct * cs, ct * cf

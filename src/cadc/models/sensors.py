@@ -39,6 +39,8 @@ __all__ = [
     "measure_nb",
     "measure_series",
     "sensor_noise",
+    "sensor_reading",
+    "sensor_reading_nb",
 ]
 
 
@@ -112,9 +114,10 @@ def measure(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -
 
 
 @twin
-def measure_nb(x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool) -> FloatArray:
-    """Twin of :func:`measure` (Psi and its inverse written out, eq. 3)."""
-    out = np.empty(12)
+def measure_nb(
+    x: FloatArray, noise: FloatArray, bias: FloatArray, dropped: bool, out: FloatArray
+) -> FloatArray:
+    """Twin of :func:`measure` (Psi and its inverse written out, eq. 3), into ``out`` (12,)."""
     if dropped:
         out[:] = np.nan
         return out
@@ -169,3 +172,47 @@ def measure_series(
     for k in range(n):
         out[k] = measure(x_true[max(k - delay_steps, 0)], noise[k], bias, bool(dropped[k]))
     return out
+
+
+def sensor_reading(
+    k: int,
+    x_true: FloatArray,
+    history: FloatArray,
+    noise: FloatArray,
+    bias: FloatArray,
+    dropped: BoolArray,
+    faults: FloatArray,
+    delay_steps: int,
+) -> FloatArray:
+    """What the controllers see at step ``k``: :func:`measure` of the true state ``delay_steps``
+    earlier, with this step's noise, the bias, the dropout and the channel faults (SPEC §9).
+
+    Parameters
+    ----------
+    k : int — inner step
+    x_true : (12,) ndarray — true state of eq. (6) at step k
+    history : (n, 12) ndarray — the true states of the steps before k (rows 0 .. k-1 used)
+    noise : (n, 12) ndarray; bias : (12,); dropped : (n,) bool; faults : (n, 12) — 0, NaN or inf
+    delay_steps : int — d >= 0: row k measures the state of step max(k - d, 0)
+
+    Returns
+    -------
+    (12,) ndarray — NaN where missing
+    """
+    j = max(k - delay_steps, 0)
+    x = x_true if j == k else history[j]
+    return measure(x, noise[k], bias, bool(dropped[k])) + faults[k]
+
+
+@twin
+def sensor_reading_nb(
+    k, x_true, history, noise, bias, dropped, faults, delay_steps, out
+):  # pragma: no cover
+    """Twin of :func:`sensor_reading`, into ``out`` (12,)."""
+    j = max(k - delay_steps, 0)
+    if j == k:
+        measure_nb(x_true, noise[k], bias, dropped[k], out)
+    else:
+        measure_nb(history[j], noise[k], bias, dropped[k], out)
+    for i in range(12):
+        out[i] += faults[k, i]

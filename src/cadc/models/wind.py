@@ -131,14 +131,13 @@ def dryden_parameters(height_m: float, w20: float) -> FloatArray:
 
 
 @twin
-def dryden_parameters_nb(height_m: float, w20: float) -> FloatArray:
-    """Twin of :func:`dryden_parameters`."""
+def dryden_parameters_nb(height_m: float, w20: float, out: FloatArray) -> FloatArray:
+    """Twin of :func:`dryden_parameters`, into ``out`` (6,) (returned)."""
     h = min(max(height_m / FT, MIN_ALTITUDE_FT), MAX_ALTITUDE_FT)
     base = 0.177 + 0.000823 * h
     sigma_w = 0.1 * w20
     sigma_uv = sigma_w / base**0.4
     L_uv = h / base**1.2 * FT
-    out = np.empty(6)
     out[0] = sigma_uv
     out[1] = sigma_uv
     out[2] = sigma_w
@@ -207,12 +206,17 @@ def mean_wind_at(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray
 
 
 @twin
-def mean_wind_at_nb(mean20: FloatArray, height_m: float, shear: bool) -> FloatArray:
-    """Twin of :func:`mean_wind_at`."""
-    if not shear:
-        return mean20.copy()
-    h = min(max(height_m / FT, MIN_ALTITUDE_FT), MAX_ALTITUDE_FT)
-    return mean20 * (math.log(h / SHEAR_Z0_FT) / math.log(20.0 / SHEAR_Z0_FT))
+def mean_wind_at_nb(
+    mean20: FloatArray, height_m: float, shear: bool, out: FloatArray
+) -> FloatArray:
+    """Twin of :func:`mean_wind_at`, into ``out`` (3,) (returned)."""
+    f = 1.0
+    if shear:
+        h = min(max(height_m / FT, MIN_ALTITUDE_FT), MAX_ALTITUDE_FT)
+        f = math.log(h / SHEAR_Z0_FT) / math.log(20.0 / SHEAR_Z0_FT)
+    for i in range(3):
+        out[i] = mean20[i] * f
+    return out
 
 
 def wind_airspeed(velocity: FloatArray, mean_wind: FloatArray, min_airspeed: float) -> float:
@@ -296,10 +300,9 @@ def dryden_step(
 
 @twin
 def dryden_step_nb(
-    z: FloatArray, xi: FloatArray, lengths: FloatArray, airspeed: float, dt: float
+    z: FloatArray, xi: FloatArray, lengths: FloatArray, airspeed: float, dt: float, out: FloatArray
 ) -> FloatArray:
-    """Twin of :func:`dryden_step`."""
-    out = np.empty(N_STATE)
+    """Twin of :func:`dryden_step`, into ``out`` (5,) (returned; may not be ``z``)."""
     x = airspeed * dt / lengths[0]
     out[0] = math.exp(-x) * z[0] + math.sqrt(-math.expm1(-2.0 * x)) * xi[0]
     for axis in range(1, 3):
@@ -345,8 +348,10 @@ def turbulence_ned(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> 
 
 
 @twin
-def turbulence_ned_nb(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) -> FloatArray:
-    """Twin of :func:`turbulence_ned`."""
+def turbulence_ned_nb(
+    z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray, out: FloatArray
+) -> FloatArray:
+    """Twin of :func:`turbulence_ned`, into ``out`` (3,) (returned)."""
     u = sigmas[0] * z[0]
     v = sigmas[1] * (0.5 * z[1] + _SQRT3_2 * z[2])
     w = sigmas[2] * (0.5 * z[3] + _SQRT3_2 * z[4])
@@ -356,7 +361,6 @@ def turbulence_ned_nb(z: FloatArray, sigmas: FloatArray, mean_wind: FloatArray) 
     if hn > 0.0:
         c = mean_wind[0] / hn
         s = mean_wind[1] / hn
-    out = np.empty(3)
     out[0] = c * u - s * v
     out[1] = s * u + c * v
     out[2] = w
@@ -446,10 +450,13 @@ def _dryden_series_kernel(
     n = noise.shape[0] - 1
     out = np.empty((n, 3))
     z = noise[0].copy()
+    z_next = np.empty(N_STATE)
+    par = np.empty(6)
     for k in range(n):
-        par = dryden_parameters_nb(heights[k], w20)
-        out[k] = turbulence_ned_nb(z, par[0:3], mean_wind)
-        z = dryden_step_nb(z, noise[k + 1], par[3:6], airspeeds[k], dt)
+        dryden_parameters_nb(heights[k], w20, par)
+        turbulence_ned_nb(z, par[0:3], mean_wind, out[k])
+        dryden_step_nb(z, noise[k + 1], par[3:6], airspeeds[k], dt, z_next)
+        z[:] = z_next
     return out
 
 

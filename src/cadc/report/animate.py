@@ -155,7 +155,7 @@ def write_animation(
     fmax = float(np.nanmax(np.linalg.norm(force, axis=1))) if np.any(np.isfinite(force)) else 0.0
     f_scale = 0.25 * span / fmax if fmax > 0 else 0.0
     wind = getattr(r, "wind", None)
-    has_wind = isinstance(wind, np.ndarray) and wind.ndim == 2 and bool(np.any(np.isfinite(wind)))
+    has_wind = isinstance(wind, np.ndarray) and wind.ndim == 2 and bool(np.any(np.nan_to_num(wind)))
     w_scale = 0.0
     if has_wind:
         assert isinstance(wind, np.ndarray)

@@ -251,7 +251,7 @@ def _figures(result: SimulationResult, bound_deg: float | None) -> list[tuple[st
     figs.append(("Disturbance", fig))
 
     wind = getattr(r, "wind", None)
-    if isinstance(wind, np.ndarray) and wind.ndim == 2 and np.any(np.isfinite(wind)):
+    if isinstance(wind, np.ndarray) and wind.ndim == 2 and np.any(np.nan_to_num(wind) != 0.0):
         fig = go.Figure()
         for i, name in enumerate(("wind_n", "wind_e", "wind_d")):
             fig.add_trace(go.Scatter(x=_f32(t), y=_f32(wind[:, i]), name=name, mode="lines"))

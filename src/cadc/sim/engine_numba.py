@@ -40,24 +40,41 @@ from cadc.inner.control import (
     law_update_nb,
 )
 from cadc.models.actuators import actuate_nb, wrench_from_rotors_nb, wrench_to_pseudo_nb
+from cadc.models.motors import motor_step_nb, thrust_scales_at_nb
 from cadc.models.nominal import nominal_dynamics_nb
 from cadc.models.plants import (
+    held_drag_nb,
     nominal_step_nb,
+    plant_derivative_nb,
+    plant_work,
     rigid_body_step_nb,
     true_lumped_disturbance_nb,
 )
 from cadc.models.rigid_body import (
     from_flat_state,
     lumped_disturbance_nb,
-    rigid_body_dynamics_nb,
     to_flat_state,
     to_flat_state_nb,
+)
+from cadc.models.sensors import sensor_reading_nb
+from cadc.models.wind import (
+    dryden_parameters_nb,
+    dryden_step_nb,
+    mean_wind_at_nb,
+    turbulence_ned_nb,
+    wind_airspeed_nb,
 )
 from cadc.outer.mpc import FlatnessMPC
 from cadc.params import P_GRAVITY, P_MASS, P_WMAX2
 from cadc.scenario import Scenario
 from cadc.sim.result import SimStatus, StepLog
-from cadc.sim.setup import DIVERGED_TILT_RAD, DIVERGED_TRACKING_M
+from cadc.sim.setup import (
+    DIVERGED_TILT_RAD,
+    DIVERGED_TRACKING_M,
+    World,
+    empty_world,
+    hover_rotor_speeds,
+)
 
 STATUS_RUNNING, STATUS_DIVERGED, STATUS_NON_FINITE = 0, 1, 2
 
@@ -88,27 +105,51 @@ class LoopData(NamedTuple):
 
 class LoopState(NamedTuple):
     """What the kernel advances in place: plant state ``s`` (12,) (rigid body: [p, v, eta,
-    Omega]; nominal: eq. 6), observer state ``xi`` (6,), the baseline's integrals (4,), and the
-    last disturbance estimate (6,), held while measurements are rejected."""
+    Omega]; nominal: eq. 6), observer state ``xi`` (6,), the baseline's integrals (4,), the
+    last disturbance estimate (6,), held while measurements are rejected, the actual rotor
+    speeds ``omega`` (4,) [rad/s] and the normalised Dryden filter state ``z`` (5,)."""
 
     s: FloatArray
     xi: FloatArray
     integral: FloatArray
     d_hat: FloatArray
+    omega: FloatArray
+    z: FloatArray
 
 
 @twin
-def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: no cover
+def measurement_nb(k, xt, log, world, y):  # pragma: no cover - compiled
+    """What the controllers see at step ``k`` (12,) into ``y``: the true state ``xt`` as it is,
+    or the sensors' reading of it (:func:`~cadc.models.sensors.sensor_reading_nb`)."""
+    if world.sensing:
+        sensor_reading_nb(k, xt, log.x, world.noise, world.bias, world.dropped, world.faults,
+                          world.delay, y)  # fmt: skip
+    else:
+        for i in range(12):
+            y[i] = xt[i]
+
+
+@twin
+def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw):  # pragma: no cover
     """Run inner steps ``k0 .. k1-1`` on the plan (``breaks``, ``coeffs``).
 
-    Returns (status, steps done). Per step: measurement, reference pair from the plan, the
-    law, the actuator chain of the controller's model, the law's update with the applied input,
-    the plant's own rotor limits, the felt disturbance, RK4 of the plant, the log row.
+    Returns (status, steps done). Per step: the true state and the measurement, the reference
+    pair from the plan, the law, the actuator chain of the controller's model, the law's update
+    with the applied input, the rotors (the plant's limits, motor lag, thrust scales), the wind,
+    the felt disturbance, RK4 of the plant (with drag), the log row.
     """
     cp, pp, s = data.cp, data.pp, state.s
     m, g = cp[P_MASS], cp[P_GRAVITY]
     sig = np.empty((4, 5))
     x = np.empty(12)
+    xt = np.empty(12)
+    wc = np.empty(4)
+    scales = np.empty(4)
+    wind = np.zeros(3)
+    wbar = np.empty(3)
+    wt = np.empty(3)
+    par = np.empty(6)
+    znext = np.empty(5)
     x_zero = np.zeros(12)
     xr = np.empty(12)
     ur = np.empty(4)
@@ -129,17 +170,19 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: 
     work = np.empty(12)
     w_cmd = np.empty(4)
     w_app = np.empty(4)
-    k2v, k3v, k4v, st = np.empty(12), np.empty(12), np.empty(12), np.empty(12)
+    k2v, k3v, k4v, st = pw.k2, pw.k3, pw.k4, pw.st
     dn = np.empty(12)
     tmp2 = np.empty(3)
     for k in range(k0, k1):
         t = k * data.dt
-        # -- measurement: the eq. (6) state of the plant
+        # -- the true eq. (6) state of the plant, and what the controllers measure of it
         if data.rigid:
-            to_flat_state_nb(s, x, tmp)
+            to_flat_state_nb(s, xt, tmp)
         else:
             for i in range(12):
-                x[i] = s[i]
+                xt[i] = s[i]
+        log.x[k, :] = xt
+        measurement_nb(k, xt, log, world, x)
         flags = mpc_flag
         # -- reference pair from the plan (hover hold where the flat map is singular)
         flags |= reference_at_nb(breaks, coeffs, t, m, g, sig, xr, ur)
@@ -173,28 +216,62 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: 
                 ufb[i] = uapp[i] - ur[i]
             law_update_nb(data.law, xe, ufb, state.xi, state.integral, data.Phi, data.Gamma,
                           data.dt, work)  # fmt: skip
-        # -- plant: wrench from the rotors (plant's own limits and coefficients)
-        for i in range(4):
-            v = ra[i]
-            if v > pp[P_WMAX2]:
-                v = pp[P_WMAX2]
-                flags |= FLAG_SATURATED
-            rpl[i] = v
+        # -- rotors: the plant's own limits, motor lag and thrust scales
+        if world.motors:
+            for i in range(4):
+                wc[i] = math.sqrt(ra[i])
+                if wc[i] > world.max_speed:
+                    flags |= FLAG_SATURATED
+            motor_step_nb(state.omega, wc, world.tau, data.dt, world.min_speed, world.max_speed,
+                          state.omega)  # fmt: skip
+            thrust_scales_at_nb(t, world.base_scale, world.fault_rotor, world.fault_at,
+                                world.fault_scale, scales)  # fmt: skip
+            for i in range(4):
+                rpl[i] = scales[i] * state.omega[i] * state.omega[i]
+        else:
+            for i in range(4):
+                v = ra[i]
+                if v > pp[P_WMAX2]:
+                    v = pp[P_WMAX2]
+                    flags |= FLAG_SATURATED
+                rpl[i] = v
+                state.omega[i] = math.sqrt(v)
         wrench_from_rotors_nb(rpl, pp, wpl)
+        # -- wind at the vehicle (it acts only through the drag)
+        if world.windy:
+            h = -xt[2]
+            mean_wind_at_nb(world.mean20, h, world.shear, wbar)
+            for i in range(3):
+                wind[i] = wbar[i]
+            if world.turbulent:
+                airspeed = wind_airspeed_nb(xt[3:6], wbar, world.min_airspeed)
+                dryden_parameters_nb(h, world.w20, par)
+                turbulence_ned_nb(state.z, par[0:3], wbar, wt)
+                for i in range(3):
+                    wind[i] += wt[i]
+                dryden_step_nb(state.z, world.turbulence[k + 1], par[3:6], airspeed, data.dt,
+                               znext)  # fmt: skip
+                for i in range(5):
+                    state.z[i] = znext[i]
         Fk = data.force[k]
         Mk = data.torque[k]
         if data.rigid:
-            rigid_body_dynamics_nb(s, wpl, Fk, Mk, pp, k1v, tmp)
-            true_lumped_disturbance_nb(x, k1v, True, uapp, cp, dtrue, dn, tmp, tmp2)
-            rigid_body_step_nb(s, wpl, Fk, Mk, pp, data.dt, k1v, k2v, k3v, k4v, st, tmp)
+            plant_derivative_nb(s, wpl, Fk, Mk, pp, world.drag_on, world.drag, wind, state.omega,
+                                k1v, pw)  # fmt: skip
+            true_lumped_disturbance_nb(xt, k1v, True, uapp, cp, dtrue, dn, tmp, tmp2)
+            rigid_body_step_nb(s, wpl, Fk, Mk, pp, data.dt, k1v, world.drag_on, world.drag, wind,
+                               state.omega, pw)  # fmt: skip
         else:
-            wrench_to_pseudo_nb(x, wpl, pp, upl, tmp)
-            lumped_disturbance_nb(x, Fk, Mk, pp, dpl, tmp)
+            held_drag_nb(xt, Fk, Mk, world.drag_on, world.drag, wind, state.omega, pw)
+            wrench_to_pseudo_nb(xt, wpl, pp, upl, tmp)
+            lumped_disturbance_nb(xt, pw.fm[0:3], pw.fm[3:6], pp, dpl, tmp)
             nominal_dynamics_nb(s, upl, dpl, pp[P_MASS], pp[P_GRAVITY], k1v)
-            true_lumped_disturbance_nb(x, k1v, False, uapp, cp, dtrue, dn, tmp, tmp2)
+            true_lumped_disturbance_nb(xt, k1v, False, uapp, cp, dtrue, dn, tmp, tmp2)
             nominal_step_nb(s, upl, dpl, pp, data.dt, k1v, k2v, k3v, k4v, st)
         # -- log
-        log.x[k, :] = x
+        log.meas[k, :] = x
+        log.wind[k, :] = wind
+        log.rotor_speed[k, :] = state.omega
         log.x_ref[k, :] = xr
         log.u_cmd[k, :] = ucmd
         log.u_applied[k, :] = uapp
@@ -219,7 +296,11 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, state, log):  # pragma: 
 
 
 def loop_data(
-    scenario: Scenario, inner: InnerController, force: FloatArray, torque: FloatArray
+    scenario: Scenario,
+    inner: InnerController,
+    force: FloatArray,
+    torque: FloatArray,
+    world: World,
 ) -> tuple[LoopData, LoopState]:
     """The kernel's inputs for a scenario and a built inner controller (state not yet reset)."""
     rigid = scenario.plant.model == "rigid-body"
@@ -251,7 +332,15 @@ def loop_data(
         diverged_m=DIVERGED_TRACKING_M,
         diverged_tilt=DIVERGED_TILT_RAD,
     )
-    return data, LoopState(s=s, xi=np.zeros(6), integral=np.zeros(4), d_hat=d_hat)
+    state = LoopState(
+        s=s,
+        xi=np.zeros(6),
+        integral=np.zeros(4),
+        d_hat=d_hat,
+        omega=hover_rotor_speeds(scenario.vehicle),
+        z=world.turbulence[0].copy() if world.turbulent else np.zeros(5),
+    )
+    return data, state
 
 
 _warm = False
@@ -268,9 +357,9 @@ def warm_up() -> None:
             np.zeros((6, 12)), np.zeros((6, 6)), np.zeros((6, 16)), np.zeros((1, 3)),
             np.zeros((1, 3)), 1.0, 1.0,
         )  # fmt: skip
-        state = LoopState(np.zeros(12), np.zeros(6), np.zeros(4), np.zeros(6))
-        run_segment(0, 0, np.array([0.0, 1.0]), np.zeros((1, 8, 4)), 0, data, state,
-                    StepLog.empty(1))  # fmt: skip
+        state = LoopState(*(np.zeros(n) for n in (12, 6, 4, 6, 4, 5)))
+        run_segment(0, 0, np.array([0.0, 1.0]), np.zeros((1, 8, 4)), 0, data, empty_world(1),
+                    state, StepLog.empty(1), plant_work())  # fmt: skip
     _warm = True
 
 
@@ -282,32 +371,35 @@ def run_numba(
     torque: FloatArray,
     log: StepLog,
     progress: Callable[[float], None] | None,
+    world: World,
 ) -> tuple[SimStatus, str, int]:
     """The closed loop with the compiled inner loop; same contract as the numpy engine."""
     params = scenario.vehicle
-    data, state = loop_data(scenario, inner, force, torque)
-    x_meas = scenario.initial_state()
+    data, state = loop_data(scenario, inner, force, torque, world)
+    pw = plant_work()
+    x_meas = np.empty(12)
     dt, n_steps, per_replan = scenario.dt, scenario.n_steps, scenario.steps_per_replan
     thrust = params.hover_thrust
     k = 0
     while k < n_steps:
         t = k * dt
+        x_true = to_flat_state(state.s) if data.rigid else state.s.copy()
+        measurement_nb(k, x_true, log, world, x_meas)
         res = mpc.step(t, x_meas, thrust)
         plan = res.plan
         if k == 0:
             x_ref = np.empty(12)
             reference_at_nb(plan.breaks, plan.coeffs, t, params.mass, params.gravity,
                             np.empty((4, 5)), x_ref, np.empty(4))  # fmt: skip
-            inner.reset(x_meas, x_ref)
+            inner.reset(x_meas if np.isfinite(x_meas).all() else x_ref, x_ref)
             if isinstance(inner, CompositeController):
                 state.xi[:] = inner.observer.xi
         k_end = min(k + per_replan, n_steps)
         status, k = run_segment(
             k, k_end, np.ascontiguousarray(plan.breaks), np.ascontiguousarray(plan.coeffs),
-            FLAG_MPC_FALLBACK if res.fallback else 0, data, state, log,
+            FLAG_MPC_FALLBACK if res.fallback else 0, data, world, state, log, pw,
         )  # fmt: skip
         thrust = float(log.u_applied[k - 1, 0])
-        x_meas = to_flat_state(state.s) if data.rigid else state.s.copy()
         if status == STATUS_NON_FINITE:
             return SimStatus.NON_FINITE, f"state became non-finite at t = {k * dt:.3f} s", k
         if status == STATUS_DIVERGED:

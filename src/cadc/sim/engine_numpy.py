@@ -14,13 +14,28 @@ import numpy as np
 from cadc._typing import FloatArray
 from cadc.flags import FLAG_MPC_FALLBACK, FLAG_SATURATED
 from cadc.flat.plan import Plan, reference_at
-from cadc.indices import PHI, POS, THETA
+from cadc.indices import PHI, POS, THETA, VEL, Z
 from cadc.inner.control import InnerController
+from cadc.models.motors import motor_step, thrust_scales_at
 from cadc.models.plants import true_lumped_disturbance
+from cadc.models.sensors import sensor_reading
+from cadc.models.wind import (
+    dryden_parameters,
+    dryden_step,
+    mean_wind_at,
+    turbulence_ned,
+    wind_airspeed,
+)
 from cadc.outer.mpc import FlatnessMPC
 from cadc.scenario import Scenario
 from cadc.sim.result import SimStatus, StepLog
-from cadc.sim.setup import DIVERGED_TILT_RAD, DIVERGED_TRACKING_M, build_plant
+from cadc.sim.setup import (
+    DIVERGED_TILT_RAD,
+    DIVERGED_TRACKING_M,
+    World,
+    build_plant,
+    hover_rotor_speeds,
+)
 
 
 def run_numpy(
@@ -31,45 +46,85 @@ def run_numpy(
     torque: FloatArray,
     log: StepLog,
     progress: Callable[[float], None] | None,
+    world: World,
 ) -> tuple[SimStatus, str, int]:
     """The closed loop on the Python blocks of cadc (the numpy originals of every equation)."""
     params = scenario.vehicle
     plant_params = scenario.plant_params()
     rigid = scenario.plant.model == "rigid-body"
-    plant = build_plant(scenario)
+    drag = world.drag if world.drag_on else None
+    plant = build_plant(scenario, drag)
     dt, n_steps, per_replan = scenario.dt, scenario.n_steps, scenario.steps_per_replan
     x = plant.x
     thrust = params.hover_thrust
     plan: Plan | None = None
     mpc_flag = 0
+    omega = hover_rotor_speeds(params)
+    z_turb = world.turbulence[0].copy()
+    wmax2 = plant_params.max_rotor_speed**2
     for k in range(n_steps):
         t = k * dt
+        log.x[k] = x
+        y = (
+            sensor_reading(k, x, log.x, world.noise, world.bias, world.dropped, world.faults,
+                           world.delay)
+            if world.sensing
+            else x
+        )  # fmt: skip
         if k % per_replan == 0:
-            res = mpc.step(t, x, thrust)
+            res = mpc.step(t, y, thrust)
             plan = res.plan
             mpc_flag = FLAG_MPC_FALLBACK if res.fallback else 0
             if k == 0:
-                inner.reset(x, reference_at(plan, t, params)[0])
+                x_ref0 = reference_at(plan, t, params)[0]
+                inner.reset(y if np.all(np.isfinite(y)) else x_ref0, x_ref0)
             if progress is not None:
                 progress(k / n_steps)
         assert plan is not None
         x_ref, u_ref, acc, ref_flag = reference_at(plan, t, params)
-        out = inner.step(x, x_ref, u_ref)
-        log.x[k] = x
+        out = inner.step(y, x_ref, u_ref)
+        flags = out.flags | mpc_flag | ref_flag
+        # the rotors: the plant's own limits, motor lag, thrust scales
+        if world.motors:
+            commanded = np.sqrt(out.rotor_sq_applied)
+            if np.any(commanded > world.max_speed):
+                flags |= FLAG_SATURATED
+            omega = motor_step(omega, commanded, world.tau, dt, world.min_speed, world.max_speed)
+            scales = thrust_scales_at(
+                t, world.base_scale, world.fault_rotor, world.fault_at, world.fault_scale
+            )
+            rotor_plant = scales * omega * omega
+        else:
+            rotor_plant = np.minimum(out.rotor_sq_applied, wmax2)
+            if np.any(rotor_plant != out.rotor_sq_applied):
+                flags |= FLAG_SATURATED  # the plant's rotors are weaker than the model's
+            omega = np.sqrt(rotor_plant)
+        # the wind at the vehicle (it acts only through the drag)
+        wind: FloatArray = np.zeros(3)
+        if world.windy:
+            h = -x[Z]
+            wind = mean_wind_at(world.mean20, h, world.shear)
+            if world.turbulent:
+                airspeed = wind_airspeed(x[VEL], wind, world.min_airspeed)
+                par = dryden_parameters(h, world.w20)
+                turbulence = turbulence_ned(z_turb, par[0:3], wind)
+                z_turb = dryden_step(z_turb, world.turbulence[k + 1], par[3:6], airspeed, dt)
+                wind = wind + turbulence
         log.x_ref[k] = x_ref
         log.u_cmd[k] = out.u_commanded
         log.u_applied[k] = out.u_applied
         log.d_hat[k] = out.d_hat
         log.ref_accel[k] = acc
-        log.flags[k] = out.flags | mpc_flag | ref_flag
-        rotor_plant = np.minimum(out.rotor_sq_applied, plant_params.max_rotor_speed**2)
-        if np.any(rotor_plant != out.rotor_sq_applied):
-            log.flags[k] |= FLAG_SATURATED  # the plant's rotors are weaker than the model's
+        log.flags[k] = flags
+        log.meas[k] = y
+        log.wind[k] = wind
+        log.rotor_speed[k] = omega
         log.d_true[k] = true_lumped_disturbance(
-            x, rotor_plant, out.u_applied, force[k], torque[k], plant_params, params, rigid
-        )
+            x, rotor_plant, out.u_applied, force[k], torque[k], plant_params, params, rigid,
+            drag, wind, omega,
+        )  # fmt: skip
         thrust = float(out.u_applied[0])
-        x = plant.step(rotor_plant, force[k], torque[k], dt)
+        x = plant.step(rotor_plant, force[k], torque[k], dt, wind, omega)
         if not np.all(np.isfinite(x)):
             return SimStatus.NON_FINITE, f"state became non-finite at t = {t + dt:.3f} s", k + 1
         err = float(np.linalg.norm(x[POS] - x_ref[POS]))

@@ -45,6 +45,9 @@ def log_columns() -> list[str]:
     cols += [f"applied_{n}" for n in INPUT_NAMES]
     cols += [f"true_{n}" for n in DIST_NAMES]
     cols += [f"est_{n}" for n in DIST_NAMES]
+    cols += ["wind_n", "wind_e", "wind_d"]  # SPEC §9: the wind at the vehicle [m/s]
+    cols += [f"meas_{n}" for n in STATE_NAMES]  # what the controllers measured (NaN: missing)
+    cols += [f"rotor_speed_{i}" for i in range(1, 5)]  # actual [rad/s]
     cols += ["flags"]
     return cols
 

@@ -40,13 +40,16 @@ class StepLog(NamedTuple):
     d_hat: FloatArray
     ref_accel: FloatArray
     flags: IntArray
+    wind: FloatArray
+    meas: FloatArray
+    rotor_speed: FloatArray
 
     @classmethod
     def empty(cls, n: int) -> StepLog:
         nan = lambda *shape: np.full(shape, np.nan)  # noqa: E731
         return cls(
             nan(n, 12), nan(n, 12), nan(n, 4), nan(n, 4), nan(n, 6), nan(n, 6), nan(n, 3),
-            np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int64), np.zeros((n, 3)), nan(n, 12), nan(n, 4),
         )  # fmt: skip
 
 
@@ -59,7 +62,9 @@ class SimulationResult:
     t : (k,) [s]; x, x_ref : (k, 12) state and reference state; u_cmd, u_applied : (k, 4);
     d_true, d_hat : (k, 6) lumped disturbance and its estimate (NaN without an observer);
     y_ref : (k, 4) the user's reference [m, rad]; ref_accel : (k, 3) plan acceleration [m/s^2];
-    flags : (k,) int bitmask (:class:`cadc.flags.StepFlag`);
+    flags : (k,) int bitmask (:class:`cadc.flags.StepFlag`); wind : (k, 3) NED wind at the
+    vehicle [m/s]; x_meas : (k, 12) what the controllers measured (NaN where missing);
+    rotor_speeds : (k, 4) actual rotor speeds [rad/s];
     metrics : :class:`~cadc.sim.metrics.Metrics`.
     """
 
@@ -77,6 +82,9 @@ class SimulationResult:
     y_ref: FloatArray
     ref_accel: FloatArray
     flags: IntArray
+    wind: FloatArray
+    x_meas: FloatArray
+    rotor_speeds: FloatArray
     mpc_solve_times_s: FloatArray
     mpc_failures: int
     mpc_events: list[tuple[float, str, str]]
@@ -106,10 +114,10 @@ class SimulationResult:
     def log_blocks(self) -> list[np.ndarray]:
         """The arrays behind the log's columns, in :func:`log_columns` order (no copies)."""
         return [self.t, self.x, self.x_ref, self.u_cmd, self.u_applied, self.d_true, self.d_hat,
-                self.flags]  # fmt: skip
+                self.wind, self.x_meas, self.rotor_speeds, self.flags]  # fmt: skip
 
     def log_array(self) -> FloatArray:
-        """(k, 46) the rows of ``log.csv`` (a copy; the writers use :meth:`log_blocks`)."""
+        """(k, 65) the rows of ``log.csv`` (a copy; the writers use :meth:`log_blocks`)."""
         return np.column_stack([b.astype(float, copy=False) for b in self.log_blocks()])
 
     def write_csv(self, path: str | Path, every: int = 1) -> None:

@@ -28,7 +28,7 @@ from cadc.scenario import Scenario
 from cadc.sim.engine_numpy import run_numpy
 from cadc.sim.metrics import compute_metrics
 from cadc.sim.result import SimulationResult, StepLog
-from cadc.sim.setup import build_inner_controller, disturbance_event_times
+from cadc.sim.setup import build_inner_controller, build_world, disturbance_event_times
 
 Engine = Literal["compiled", "numpy", "python"]
 ENGINES = ("compiled", "numpy", "python")
@@ -73,6 +73,7 @@ def simulate(
     inner = build_inner_controller(scenario.inner, params, dt, gains)
     y_ref = scenario.reference.evaluate_many(times)
     log = StepLog.empty(n_steps)
+    world = build_world(scenario)  # every random number of the flight, drawn from its seed
 
     if engine_name == "compiled":
         from cadc.sim.engine_numba import run_numba, warm_up
@@ -82,7 +83,7 @@ def simulate(
     else:
         run = run_numpy
     start_wall = time.perf_counter()
-    status, message, k_done = run(scenario, mpc, inner, force, torque, log, progress)
+    status, message, k_done = run(scenario, mpc, inner, force, torque, log, progress, world)
     wall = time.perf_counter() - start_wall
 
     sl = slice(0, max(k_done, 1))
@@ -124,6 +125,9 @@ def simulate(
         y_ref=y_ref[sl],
         ref_accel=log.ref_accel[sl],
         flags=log.flags[sl],
+        wind=log.wind[sl],
+        x_meas=log.meas[sl],
+        rotor_speeds=log.rotor_speed[sl],
         mpc_solve_times_s=solve_times,
         mpc_failures=mpc.stats.failures,
         mpc_events=list(mpc.stats.events),

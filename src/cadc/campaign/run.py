@@ -390,6 +390,11 @@ def run_campaign(
     Returns
     -------
     CampaignOutcome — ``table`` set when every flight has been flown.
+
+    Notes
+    -----
+    Local workers are spawned processes: a script that calls this must guard its entry point
+    with ``if __name__ == "__main__":`` (as any ``multiprocessing`` program).
     """
     out = Path(out)
     scheduler = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
@@ -401,16 +406,15 @@ def run_campaign(
     if logs_dir is not None:
         logs_dir.mkdir(exist_ok=True)
     start = time.perf_counter()
-    gains = resolve_campaign_gains(plan, pending)
+    gains = resolve_campaign_gains(plan, pending) if pending else {}
     n_local = workers or os.cpu_count() or 1
     outcome = CampaignOutcome(out, plan.flights, 0, len(done), n_local, 0.0)
     total_done = len(done)
     if progress is not None:
         progress(total_done, plan.flights)
     batches = 0
-    for batch in _execute(
-        plan, pending, gains, logs_dir, engine, scheduler, n_local, target_batch_s, outcome
-    ):
+    args = (plan, pending, gains, logs_dir, engine, scheduler, n_local, target_batch_s, outcome)
+    for batch in _execute(*args) if pending else iter(()):
         _write_part(batch, plan, out)
         outcome.flight_times_s += batch["times"]
         outcome.flown += len(batch["flights"])

@@ -114,3 +114,16 @@ def test_motors_lag_the_command_and_a_degraded_rotor_is_felt():
     # the lost thrust shows in the lumped disturbance the plant feels from the onset on
     after = f.t >= 0.5
     assert np.abs(f.d_true[after, 3:6]).max() > 10 * np.abs(ideal.d_true[after, 3:6]).max()
+
+
+def test_the_run_figures_add_the_wind_felt_and_its_spectrum(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from cadc.report.plots import run_figures
+
+    sc = _short("gusty-hover", 2.0)
+    paths = run_figures(cadc.simulate(sc), tmp_path, sc.mpc.max_tilt_deg, sc.wind)
+    assert tmp_path / "wind.png" in paths and (tmp_path / "wind.png").stat().st_size > 10_000
+    calm = _short("paper-step20", 1.0)
+    assert not any(p.name == "wind.png" for p in run_figures(cadc.simulate(calm), tmp_path, 45.0))

@@ -213,7 +213,7 @@ def run(
 
                 # a PNG is ~800 px wide: 20000 samples per line are plenty (views, no copies)
                 view = result.decimated(max(1, len(result.t) // 20000))
-                run_figures(view, stage, sc.mpc.max_tilt_deg)
+                run_figures(view, stage, sc.mpc.max_tilt_deg, sc.wind)
             if report:
                 from cadc.report.html import scenario_to_toml, write_flight_report
 

@@ -245,6 +245,35 @@ def bench_closed_loop(name: str = "paper-square", repeats: int = 3) -> dict[str,
     }
 
 
+def bench_closed_loops(
+    names: tuple[str, ...] = ("paper-square", "windy-square"), repeats: int = 3
+) -> dict[str, dict[str, Any]]:
+    """:func:`bench_closed_loop` of several scenarios, their runs taking turns (same machine
+    state for all: the real world's cost is read against the ideal world's)."""
+    from cadc.sim import simulate
+
+    scenarios = {n: load_scenario(n) for n in names}
+    for sc in scenarios.values():
+        simulate(sc)  # warm
+    rtf: dict[str, list[float]] = {n: [] for n in names}
+    walls: dict[str, list[float]] = {n: [] for n in names}
+    for _ in range(repeats):
+        for n, sc in scenarios.items():
+            start = time.perf_counter()
+            r = simulate(sc)
+            walls[n].append(time.perf_counter() - start)
+            rtf[n].append(r.metrics["realtime_factor"])
+    return {
+        n: {
+            "scenario": n,
+            "duration_s": sc.duration,
+            "realtime_factor": float(np.median(rtf[n])),
+            "realtime_factor_including_setup": float(sc.duration / np.median(walls[n])),
+        }
+        for n, sc in scenarios.items()
+    }
+
+
 def bench_scaling(
     control_points: tuple[int, ...] = (10, 20, 40), repeats: int = 100
 ) -> list[dict[str, Any]]:
@@ -309,10 +338,12 @@ def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) 
     result["mpc_replan_default_us"], _ = bench_backends(load_scenario("smooth-step20"), repeats)
     say("inner-loop step")
     result["inner_step_us"] = bench_inner_step(blocks=30 if quick else 300)
-    say("closed loop, paper-square")
-    cl = bench_closed_loop(repeats=1 if quick else 9)
+    say("closed loop, paper-square and windy-square in turns")
+    loops = bench_closed_loops(repeats=1 if quick else 9)
+    cl, windy = loops["paper-square"], loops["windy-square"]
     result["closed_loop_realtime_factor"] = cl["realtime_factor"]
     result["closed_loop"] = cl
+    result["closed_loop_windy"] = windy
     say("scaling")
     result["scaling"] = bench_scaling(repeats=10 if quick else 100)
     say("nonlinear MPC peer (CasADi + IPOPT)")
@@ -326,5 +357,6 @@ def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) 
         ratios["qpoases_over_daqp"] = result["mpc_replan_us"]["qpoases"]["median"] / d
     if "nmpc_ipopt_replan_us" in result:
         ratios["nmpc_ipopt_over_daqp"] = result["nmpc_ipopt_replan_us"]["median"] / d
+    ratios["windy_over_paper_realtime"] = windy["realtime_factor"] / cl["realtime_factor"]
     result["ratios"] = ratios
     return result

@@ -65,6 +65,12 @@ def print_bench(out: Console, res: dict[str, Any]) -> None:
         highlight=False,
     )
     out.print(f"closed loop paper-square: {res['closed_loop_realtime_factor']:.0f}x real time")
+    if "closed_loop_windy" in res:
+        w = res["closed_loop_windy"]["realtime_factor"]
+        out.print(
+            f"closed loop windy-square: {w:.0f}x real time "
+            f"({res['ratios']['windy_over_paper_realtime']:.2f} of paper-square's)"
+        )
     for row in res["scaling"]:
         out.print(
             f"scaling: {row['control_points']} control points, {row['constraint_rows']} rows: "

@@ -19,6 +19,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from cadc.sim.result import SimulationResult
+from cadc.world import WindSettings
 
 _COLORS = {
     "reference": "0.35",
@@ -203,8 +204,11 @@ def save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
-def run_figures(r: SimulationResult, out: Path, bound_deg: float) -> list[Path]:
-    """The figures ``cadc run`` writes for one run."""
+def run_figures(
+    r: SimulationResult, out: Path, bound_deg: float, wind: WindSettings | None = None
+) -> list[Path]:
+    """The figures ``cadc run`` writes for one run; ``wind.png`` when the flight had wind
+    (``wind``: the scenario's ``[wind]``): the wind felt and its spectrum against Dryden's."""
     paths = [
         save(plot_attitude(r, "pitch", bound_deg), out / "pitch.png"),
         save(plot_attitude(r, "roll", bound_deg), out / "roll.png"),
@@ -213,4 +217,18 @@ def run_figures(r: SimulationResult, out: Path, bound_deg: float) -> list[Path]:
     ]
     if np.any(np.isfinite(r.d_hat)):
         paths.append(save(plot_disturbance_estimate(r), out / "disturbance.png"))
+    if wind is not None and np.any(r.wind != 0.0) and r.t.size >= 16:
+        from cadc.models.wind import mean_wind_at, wind_airspeed
+        from cadc.report.wind import plot_wind_series, wind_figure
+
+        h = max(float(np.median(-r.x[:, 2])), 0.0)  # a typical height of the flight [m]
+        mean = mean_wind_at(np.asarray(wind.mean, float), h, wind.shear == "log")
+        if wind.turbulent:
+            v = float(np.median(np.linalg.norm(r.x[:, 3:6] - mean, axis=1)))
+            airspeed = wind_airspeed(np.array([v, 0.0, 0.0]), np.zeros(3), wind.min_airspeed)
+            fig = wind_figure(r.t, r.wind, mean, wind.w20_mps, h, airspeed)
+        else:
+            fig, ax = plt.subplots()
+            plot_wind_series(r.t, r.wind, ax=ax)
+        paths.append(save(fig, out / "wind.png"))
     return paths

@@ -184,7 +184,7 @@ def test_builtin_campaign_loads():
     plan = load_campaign("robustness-square")
     assert plan.flights == 1000 and plan.controllers == ["chadc", "hinf-integral"]
     sc = plan.scenario(plan.draw(0))
-    assert sc.disturbances[2].kind == "gust"
+    assert sc.disturbances[0].kind == "gust" and sc.wind is not None and sc.sensors is not None
 
 
 def _free_port() -> int:

@@ -65,7 +65,10 @@ def test_every_builtin_loads_and_validates(name):
     assert s.n_steps == round(s.duration / s.dt)
     assert s.vehicle == QuadrotorParams()
     assert s.plant_params() == QuadrotorParams()
-    np.testing.assert_array_equal(s.initial_state(), np.zeros(12))
+    start = np.zeros(12)
+    if name == "gusty-hover":  # hovers at 5 m from the start
+        start[2] = -5.0
+    np.testing.assert_array_equal(s.initial_state(), start)
     assert s.inner.controller == "chadc"
     # a round trip through the dict form keeps it the same
     assert Scenario.model_validate(s.model_dump()) == s

@@ -50,12 +50,16 @@ def test_derivatives_match_finite_differences():
 
 
 def test_gram_is_exact():
+    # the curve evaluated by scipy (independent of cadc's basis), integrated on a fine grid
+    from scipy.interpolate import BSpline
+
     rng = np.random.default_rng(0)
     fine = np.linspace(0, 1, 200001)
     for r in (0, 2):
         G = PAPER.gram(r)
         P = rng.normal(size=PAPER.n)
-        f = PAPER.evaluate(fine, r) @ P
+        spline = BSpline(PAPER.knots, P, PAPER.degree)
+        f = spline.derivative(r)(fine) if r else spline(fine)
         assert P @ G @ P == pytest.approx(np.trapezoid(f * f, fine), rel=1e-7)
 
 
@@ -80,3 +84,84 @@ def test_taylor_matrix_reproduces_the_spline_in_seconds():
         k = np.searchsorted(PAPER.spans * T, t, side="right") - 1
         tau = t - PAPER.spans[k] * T
         assert np.polyval(coef[k][::-1], tau) == pytest.approx(PAPER.evaluate(t / T) @ P)
+
+
+# ---------------------------------------------------------------- edges (mutation survivors)
+
+
+def test_construction_refuses_bad_degree_and_knots():
+    with pytest.raises(ValueError, match="degree must be >= 0, got -1"):
+        BSplineBasis(-1, [0, 1])
+    BSplineBasis(2, [0, 0, 0, 1, 1, 1])  # exactly 2 (p + 1) knots: one span, three functions
+    with pytest.raises(ValueError, match="expected at least 6 knots for degree 2, got 5"):
+        BSplineBasis(2, [0, 0, 0, 1, 1])
+    with pytest.raises(ValueError, match="expected at least 6 knots for degree 2, got 6"):
+        BSplineBasis(2, np.zeros((2, 3)))  # not a vector
+    with pytest.raises(ValueError, match="knots must be finite and non-decreasing"):
+        BSplineBasis(1, [0, 0, 0.6, 0.5, 1, 1])
+    with pytest.raises(ValueError, match="knots must be finite and non-decreasing"):
+        BSplineBasis(1, [0, 0, np.nan, 1, 1])
+    b = BSplineBasis(1, [0, 0, 1, 1])  # integers become floats
+    assert b.knots.dtype == np.float64 and b.n == 2
+
+
+def test_clamped_is_the_open_uniform_knot_vector():
+    b = BSplineBasis.clamped(3, [0.25, 0.5])
+    np.testing.assert_array_equal(b.knots, [0, 0, 0, 0, 0.25, 0.5, 1, 1, 1, 1])
+    assert b.degree == 3 and b.n == 6
+    c = BSplineBasis.clamped(2, (0,))  # integer interior knots are taken as floats
+    assert c.knots.dtype == np.float64
+
+
+def test_right_end_and_repeated_interior_knots_match_scipy():
+    # a double interior knot (a zero-length span) and the right end of the interval
+    knots = np.array([0, 0, 0, 0, 0.4, 0.4, 1, 1, 1, 1], dtype=float)
+    b = BSplineBasis(3, knots)
+    P = np.random.default_rng(4).normal(size=b.n)
+    s = BSpline(knots, P, 3)
+    for eps in (0.0, 0.2, 0.4, 0.7, 1.0 - 1e-12):
+        for r in range(3):  # the double knot leaves C1: scipy refuses the third derivative
+            assert b.evaluate(eps, r) @ P == pytest.approx(s.derivative(r)(eps) if r else s(eps),
+                                                           rel=1e-9, abs=1e-9)  # fmt: skip
+    end = b.evaluate(1.0)
+    np.testing.assert_allclose(end, np.eye(b.n)[-1], atol=1e-15)  # the last function only
+    for r in range(1, 3):
+        left = s.derivative(r)(1.0 - 1e-13)
+        assert b.evaluate(1.0, r) @ P == pytest.approx(left, rel=1e-6)
+
+
+def test_evaluate_keeps_the_shape_of_its_argument():
+    assert PAPER.evaluate(0.5).shape == (PAPER.n,)
+    assert PAPER.evaluate(np.array([0.5])).shape == (1, PAPER.n)
+    np.testing.assert_array_equal(PAPER.evaluate(1), PAPER.evaluate(1.0))  # an integer eps
+
+
+def test_derivative_matrix_orders():
+    np.testing.assert_array_equal(PAPER.derivative_matrix(0), np.eye(PAPER.n))
+    for bad in (-1, 8):
+        with pytest.raises(ValueError, match=rf"derivative order must be in 0\.\.7, got {bad}"):
+            PAPER.derivative_matrix(bad)
+
+
+def test_knot_insertion_at_an_existing_knot_and_twice():
+    P = np.random.default_rng(9).normal(size=PAPER.n)
+    for new in ([0.3], [0.3, 0.3], [0.45, 0.45, 0.45], [1, 0]):
+        M = PAPER.insert_knots_matrix(new)
+        refined = BSplineBasis(7, np.sort(np.concatenate([PAPER.knots, np.asarray(new, float)])))
+        eps = np.linspace(0, 1, 41)
+        np.testing.assert_allclose(refined.evaluate(eps) @ (M @ P), PAPER.evaluate(eps) @ P,
+                                   rtol=1e-10, atol=1e-10)  # fmt: skip
+
+
+def test_refined_knots_by_hand():
+    b = BSplineBasis.clamped(3, [0.5])
+    np.testing.assert_allclose(b.refined_knots(1), [0.25, 0.75])
+    np.testing.assert_allclose(b.refined_knots(3), [0.125, 0.25, 0.375, 0.625, 0.75, 0.875])
+    np.testing.assert_allclose(b.refined_knots(1, tail=0, split=0.5), [0.25])
+    np.testing.assert_allclose(b.refined_knots(1, tail=2, split=0.5), [0.25, 2 / 3, 5 / 6])
+    np.testing.assert_allclose(b.refined_knots(2, tail=0), [1 / 6, 2 / 6, 4 / 6, 5 / 6])
+    assert b.refined_knots(0).dtype == np.float64 and b.refined_knots(0).size == 0
+
+
+def test_taylor_matrix_shape():
+    assert PAPER.taylor_matrix(6.0).shape == (3, 8, PAPER.n)

@@ -45,6 +45,7 @@ def test_scenarios_lists_the_builtins():
     ]
 
 
+@pytest.mark.slow
 def test_run_writes_metrics_log_and_figures(tmp_path):
     out = tmp_path / "o"
     res = runner.invoke(app, ["run", "paper-step20", "--out", str(out), "--log", "csv"])
@@ -109,6 +110,7 @@ def test_error_text_is_printed_as_is(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_run_time_failure_exits_1_after_writing(tmp_path):
     path = tmp_path / "weak.toml"
     path.write_text(
@@ -135,6 +137,7 @@ def test_synth_prints_and_writes_gains(tmp_path):
     assert res.returncode == 2 and "gamma" in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_reproduce_writes_the_figures_and_summary(tmp_path):
     out = tmp_path / "r"
     res = runner.invoke(app, ["reproduce", "--out", str(out), "--report"])

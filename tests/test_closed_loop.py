@@ -8,6 +8,7 @@ import pytest
 from cadc import QuadrotorParams
 from cadc.scenario import Scenario, load_scenario
 from cadc.sim import SimStatus, simulate
+from cadc.sim.simulator import resolve_gains
 
 METRIC_KEYS = {
     "scenario", "controller", "duration_s", "position_rmse_m", "position_error_max_m",
@@ -71,9 +72,21 @@ def test_square_baseline_flies_the_same_plan_with_the_same_gain_budget():
     chadc = _run("paper-square", "chadc")
     base = _run("paper-square", "hinf-integral")
     assert base.status is SimStatus.COMPLETED
-    # both inner loops follow the same MPC plan (the plan depends only on the reference)
-    assert np.allclose(chadc.x_ref[:1000, 0:3], base.x_ref[:1000, 0:3], atol=1e-9)
+    # both inner loops follow the same MPC plan over the whole run (initial_condition = "plan":
+    # the plan depends only on the reference)
+    assert chadc.x_ref.shape == base.x_ref.shape
+    np.testing.assert_allclose(chadc.x_ref[:, 0:3], base.x_ref[:, 0:3], rtol=0, atol=1e-9)
     assert base.metrics["final_position_error_m"] < 0.1
+    # and with the same gain budget: the baseline's largest gain is CHADC's (the paper's 154)
+    # to within the search's tolerance, never above it
+    inner = load_scenario("paper-square").inner
+    chadc_gains = resolve_gains(inner, QuadrotorParams())
+    base_gains = resolve_gains(
+        inner.model_copy(update={"controller": "hinf-integral"}), QuadrotorParams()
+    )
+    budget = float(np.max(np.abs(chadc_gains.K)))
+    assert budget == 154.0
+    assert 0.97 * budget <= float(np.max(np.abs(base_gains.K))) <= budget
 
 
 def test_a_vehicle_that_cannot_hover_diverges_with_a_status():

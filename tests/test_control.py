@@ -86,6 +86,7 @@ def _settling_time(outputs, tol):
     return 0.0 if above.size == 0 else (above[-1] + 1) * DT
 
 
+@pytest.mark.slow
 def test_integral_baseline_also_reaches_zero_steady_state_error():
     """Both reach zero error. How fast depends on the baseline's gain budget (measured here:
     1 cm settling CHADC 3.98 s; the baseline with CHADC's largest gain 154, as the simulator
@@ -110,12 +111,25 @@ def test_bad_measurement_is_rejected_not_raised():
     ctrl.reset(np.zeros(12), x_ref)
     bad = np.zeros(12)
     bad[3] = np.nan
-    out = ctrl.step(bad, x_ref, u_ref)
-    assert out.flags & StepFlag.MEASUREMENT_REJECTED
-    assert np.allclose(out.u_commanded, u_ref)
+    x_ok = np.zeros(12)
+    x_ok[0] = 0.1
+    d_hat = ctrl.step(x_ok, x_ref, u_ref).d_hat  # one good step: the observer moves
+    xi = ctrl.observer.xi.copy()
+    for _ in range(3):
+        out = ctrl.step(bad, x_ref, u_ref)
+        assert out.flags & StepFlag.MEASUREMENT_REJECTED
+        assert np.allclose(out.u_commanded, u_ref)
+        np.testing.assert_array_equal(ctrl.observer.xi, xi)  # the observer is held
+        np.testing.assert_array_equal(out.d_hat, d_hat)  # and reports its last estimate
     base = IntegralHinfController(synthesize_integral_hinf(P).K, P, DT)
-    out = base.step(bad, x_ref, u_ref)
-    assert out.flags & StepFlag.MEASUREMENT_REJECTED
+    base.step(x_ok, x_ref, u_ref)
+    integral = base.integral.copy()
+    assert integral[0] != 0.0
+    for _ in range(3):
+        out = base.step(bad, x_ref, u_ref)
+        assert out.flags & StepFlag.MEASUREMENT_REJECTED
+        assert np.allclose(out.u_commanded, u_ref)
+        np.testing.assert_array_equal(base.integral, integral)  # the integral is held
 
 
 def test_saturated_input_is_what_the_observer_sees():

@@ -1,10 +1,13 @@
 """DAQP's C interface (cadc.outer.daqp_c) against its Python layer, and the fused re-plan kernel."""
 
 import gc
+import importlib.metadata
+import logging
 import os
 import subprocess
 import sys
 
+import numba
 import numpy as np
 import pytest
 
@@ -15,9 +18,41 @@ from cadc.outer.mpc import FlatnessMPC, MpcStatus
 from cadc.outer.qp import INFINITY, DaqpBackend, QpStatus
 from cadc.scenario import load_scenario
 
+# The C interface is part of the supported configuration (daqp is pinned to the checked
+# release): where it should work and does not, these tests fail rather than skip. They skip only
+# without compiled code (NUMBA_DISABLE_JIT, where the Python layer is the design) or off the
+# platforms DAQP's C library is loaded on (POSIX).
 pytestmark = pytest.mark.skipif(
-    not daqp_c.c_interface_available(), reason="the installed DAQP has no supported C interface"
+    bool(numba.config.DISABLE_JIT) or os.name != "posix",
+    reason="no compiled code (NUMBA_DISABLE_JIT) or not a POSIX platform",
 )
+
+
+def test_c_interface_is_in_use_on_a_supported_platform():
+    assert importlib.metadata.version("daqp") in daqp_c.SUPPORTED_VERSIONS, (
+        "pyproject pins the DAQP release the C interface was checked against"
+    )
+    assert daqp_c.c_interface_available(), daqp_c.unavailable_reason()
+    assert daqp_c.unavailable_reason() == ""
+
+
+def test_the_python_layer_is_never_chosen_silently(monkeypatch, caplog):
+    """If the C interface is unavailable, the first automatic choice of the Python layer logs
+    one warning that says why (and no more)."""
+    monkeypatch.setattr(daqp_c, "_LIB", None)
+    monkeypatch.setattr(daqp_c, "_REASON", "daqp 9.9 is installed")
+    monkeypatch.setattr(daqp_c, "_warned", False)
+    H, A = np.eye(2), np.eye(2)
+    with caplog.at_level(logging.WARNING, logger="cadc"):
+        assert DaqpBackend(H, A).interface == "python"
+        DaqpBackend(H, A)
+        DaqpBackend(H, A, interface="python")  # asked for: no warning
+    warnings = [r for r in caplog.records if "Python layer" in r.getMessage()]
+    assert len(warnings) == 1
+    assert "daqp 9.9 is installed" in warnings[0].getMessage()
+    assert daqp_c.unavailable_reason() == "daqp 9.9 is installed"
+    with pytest.raises(SolverUnavailableError, match=r"0\.11\.0"):
+        DaqpBackend(H, A, interface="c")
 
 
 def _random_qp(rng, n=6, m=14):

@@ -60,3 +60,53 @@ def test_measured_flat_state_reads_eq6_acceleration():
     acc = nominal_dynamics(x, np.array([6.0, 0, 0, 0]), np.zeros(6), P)[3:6]
     assert np.allclose(sig[0:3, 2], acc)
     assert sig.shape == (4, 5)
+
+
+def test_singularity_threshold_is_strict_at_one_millimetre_per_second_squared():
+    g = P.gravity
+    sigma = np.zeros((4, 5))
+    sigma[2, 2] = g  # z'' = g: free fall ...
+    sigma[0, 2] = 1e-3  # ... but |(x'', g - z'')| = 1e-3 exactly: still defined
+    flat_to_state_input(sigma, P)
+    sigma[0, 2] = 1e-2
+    flat_to_state_input(sigma, P)
+    sigma[0, 2] = 5e-4  # below the threshold
+    with pytest.raises(
+        SingularityError,
+        match=r"^flat map undefined: .*\(free fall: no thrust direction\); "
+        r"keep z'' <= g - epsilon in the plan$",
+    ):
+        flat_to_state_input(sigma, P)
+
+
+def test_flat_map_accepts_integer_input_and_names_the_shape():
+    sigma = np.zeros((4, 5), dtype=np.int64)
+    sigma[0, 2], sigma[2, 3] = 3, 1
+    x_int, u_int = flat_to_state_input(sigma, P)
+    x_f, u_f = flat_to_state_input(sigma.astype(float), P)
+    np.testing.assert_array_equal(x_int, x_f)
+    np.testing.assert_array_equal(u_int, u_f)
+    with pytest.raises(ValueError, match=r"sigma: expected \(4, 5\) .* got \(4, 4\)"):
+        flat_to_state_input(np.zeros((4, 4)), P)
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_measured_flat_state_reads_every_entry(order):
+    rng = np.random.default_rng(order)
+    x = rng.normal(size=12)
+    thrust = 6.0
+    out = measured_flat_state(x, thrust, P, order)
+    assert out.shape == (4, order + 1)
+    a = thrust / P.mass
+    phi, theta = x[6], x[7]
+    expected = np.zeros((4, order + 1))
+    expected[0:3, 0] = x[0:3]
+    expected[0:3, 1] = x[3:6]
+    # eq. (6) without disturbance, the thrust along the body's -z axis
+    expected[0:3, 2] = [
+        -a * np.cos(phi) * np.sin(theta),
+        a * np.sin(phi),
+        P.gravity - a * np.cos(phi) * np.cos(theta),
+    ]
+    expected[3, 0], expected[3, 1] = x[8], x[11]
+    np.testing.assert_allclose(out, expected, rtol=1e-14, atol=1e-15)

@@ -96,9 +96,10 @@ def test_paper_gains_poles_and_norm(mass):
     assert g.source == "paper" and g.certified_gamma is None
 
 
-def test_paper_gains_do_not_satisfy_lmi50():
+def test_paper_gains_dc_gain_from_delta_f_exceeds_one_over_lambda():
     """SPEC §4.6: (50) with lambda = 2 bounds the gain from Delta f to z by 1/lambda = 0.5; the
-    printed gains have DC gain 44.5/66.5 = 0.67 from Delta f on the x row to x, so no W works."""
+    printed gains have DC gain 44.5/66.5 = 0.67 from Delta f on the x row to x. The LMI itself
+    is solved for these gains in test_norms.py."""
     p = QuadrotorParams()
     A, B, _ = hover_linearisation(p)
     Acl = A + B @ PAPER_K
@@ -217,8 +218,9 @@ def test_synthesized_gains_are_readonly():
         g.K[0, 0] = 0.0
 
 
-def test_infeasible_gamma_raises():
-    with pytest.raises(SynthesisError, match="gamma"):
+def test_gamma_below_the_margin_is_refused_before_solving():
+    # the arithmetic pre-check; an infeasible gamma that reaches the solver: test_norms.py
+    with pytest.raises(SynthesisError, match="cannot hold"):
         synthesize_chadc(QuadrotorParams(), gamma=1e-4)
 
 

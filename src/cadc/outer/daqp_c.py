@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.metadata
+import logging
 import os
 import weakref
 from typing import Any
@@ -96,12 +97,18 @@ _solve = types.ExternalFunction("cadc_daqp_solve", types.void(types.intp, types.
 def _load() -> ctypes.CDLL | None:
     """DAQP's shared library with its functions bound for numba; None if unsupported or if
     a solve through it disagrees with DAQP's Python layer (never raises)."""
+    global _REASON
     if numba.config.DISABLE_JIT:  # type: ignore[attr-defined]  # no compiled code to call C
+        _REASON = "NUMBA_DISABLE_JIT is set (no compiled code to call C from)"
         return None
     try:
         import daqp
 
-        if importlib.metadata.version("daqp") not in SUPPORTED_VERSIONS:
+        version = importlib.metadata.version("daqp")
+        if version not in SUPPORTED_VERSIONS:
+            _REASON = f"daqp {version} is installed; the C interface was checked against daqp " + (
+                " or ".join(SUPPORTED_VERSIONS)
+            )
             return None
         lib = ctypes.CDLL(daqp.__file__)
         voidp, c_int = ctypes.c_void_p, ctypes.c_int
@@ -118,12 +125,14 @@ def _load() -> ctypes.CDLL | None:
             function = getattr(lib, name)
             function.argtypes, function.restype = argtypes, restype
         if not _self_test(lib):
+            _REASON = "a solve through the C interface disagreed with DAQP's Python layer"
             return None
         from llvmlite import binding
 
         for name in ("daqp_update_ldp", "daqp_solve"):
             binding.add_symbol("cadc_" + name, ctypes.cast(getattr(lib, name), voidp).value)
-    except Exception:  # any surprise here means: use DAQP's Python layer
+    except Exception as exc:  # any surprise here means: use DAQP's Python layer
+        _REASON = f"loading DAQP's C library failed ({type(exc).__name__}: {exc})"
         return None
     return lib
 
@@ -336,10 +345,32 @@ def _free(lib: ctypes.CDLL, work: np.ndarray[Any, Any]) -> None:
     lib.free_daqp_ldp(work.ctypes.data)
 
 
+#: why the C interface is not used ("" when it is)
+_REASON = ""
 _LIB = _load()
+_warned = False
 
 
 def c_interface_available() -> bool:
     """True when the installed DAQP's C structs are the ones this module mirrors (its version
     is a checked one, and a solve through them agrees with DAQP's Python layer)."""
     return _LIB is not None
+
+
+def unavailable_reason() -> str:
+    """Why :func:`c_interface_available` is False ("" when it is True)."""
+    return "" if _LIB is not None else _REASON
+
+
+def warn_python_layer() -> None:
+    """Log once per process that re-plans go through DAQP's slower Python layer, and why."""
+    global _warned
+    if _LIB is not None or _warned:
+        return
+    _warned = True
+    logging.getLogger("cadc").warning(
+        "DAQP's C interface is not used: %s; re-plans go through DAQP's Python layer (same "
+        "answers, about twice the time). pip install 'daqp==%s' restores it.",
+        _REASON,
+        SUPPORTED_VERSIONS[0],
+    )

@@ -80,6 +80,8 @@ class DaqpBackend:
             "c" if interface == "c" or (interface == "auto" and daqp_c.c_interface_available())
             else "python"
         )  # fmt: skip
+        if interface == "auto" and self.interface == "python":
+            _daqp.warn_python_layer()  # no silent slow path
         self._H = np.ascontiguousarray(H, dtype=float)
         self._A = np.ascontiguousarray(A, dtype=float)
         self._primal_tol = primal_tol

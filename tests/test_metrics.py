@@ -1,0 +1,334 @@
+"""Metrics recomputed independently: from the written ``log.csv`` with plain numpy, and
+``disturbance_events`` on hand-built error traces whose answers are known in closed form."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cadc import QuadrotorParams, load_scenario
+from cadc.scenario import Scenario
+from cadc.settings import MpcSettings
+from cadc.sim import simulate
+from cadc.sim.metrics import RECOVERY_THRESHOLD_M, compute_metrics, disturbance_events
+
+SATURATED = 4  # the documented flag bit (README: flags column of log.csv)
+
+
+def _as_dict(m):
+    return m.to_dict() if hasattr(m, "to_dict") else m
+
+
+def _run_and_write(out):
+    """A 10 s square: disturbance on at 1 s and off at 3 s (not recovered before 3 s: the
+    recovery takes about 4 s), then a recovery after the switch-off within the run."""
+    raw = load_scenario("paper-square").model_dump()
+    raw["duration"] = 10.0
+    raw["disturbances"] = [
+        {"kind": "step", "start": 1.0, "stop": 3.0, "force": [1.0, 1.0, 1.0],
+         "torque": [0.1, -0.1, 0.1]},
+    ]  # fmt: skip
+    sc = Scenario.model_validate(raw)
+    r = simulate(sc)
+    r.write_csv(out / "log.csv")
+    r.write_metrics(out / "metrics.json")
+    return sc, r
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    root = tmp_path_factory.mktemp("metrics")
+    sc, r = _run_and_write(root)
+    log = np.genfromtxt(root / "log.csv", delimiter=",", names=True)
+    metrics = json.loads((root / "metrics.json").read_text())
+    return sc, r, log, metrics
+
+
+def _cols(log, prefix, names):
+    return np.column_stack([log[prefix + n] for n in names])
+
+
+def test_rmse_and_maxima_from_the_log(written):
+    sc, r, log, m = written
+    assert r.ok and m == json.loads(json.dumps(m))
+    t = log["time"]
+    assert t.size == sc.n_steps
+    pos = _cols(log, "", ("x", "y", "z"))
+    ref = _cols(log, "ref_", ("x", "y", "z"))
+    trk = np.sqrt(((pos - ref) ** 2).sum(axis=1))
+    # the user's reference is not in the log: evaluate it at the logged times
+    user = np.asarray(sc.reference.evaluate_many(t))[:, 0:3]
+    perr = np.sqrt(((pos - user) ** 2).sum(axis=1))
+    rtol = 1e-6  # the log is written with 9 significant digits
+    assert m["tracking_rmse_m"] == pytest.approx(np.sqrt(np.mean(trk**2)), rel=rtol)
+    assert m["tracking_error_max_m"] == pytest.approx(trk.max(), rel=rtol)
+    assert m["position_rmse_m"] == pytest.approx(np.sqrt(np.mean(perr**2)), rel=rtol)
+    assert m["position_error_max_m"] == pytest.approx(perr.max(), rel=rtol)
+    assert m["final_position_error_m"] == pytest.approx(perr[-1], rel=1e-5)
+    # an RMSE is not a mean: on this run they differ by far more than the tolerance
+    assert abs(np.sqrt(np.mean(trk**2)) - trk.mean()) > 1e-3 * trk.mean()
+    assert m["simulated_s"] == pytest.approx(t[-1] + (t[1] - t[0]), rel=1e-12)
+
+
+def test_attitude_thrust_and_saturation_from_the_log(written):
+    _, _, log, m = written
+    att = np.degrees(_cols(log, "", ("phi", "theta")))
+    ref = np.degrees(_cols(log, "ref_", ("phi", "theta")))
+    for i, axis in enumerate(("roll", "pitch")):
+        assert m["attitude_max_deg"][axis] == pytest.approx(np.abs(att[:, i]).max(), rel=1e-6)
+        assert m["reference_attitude_max_deg"][axis] == pytest.approx(
+            np.abs(ref[:, i]).max(), rel=1e-6
+        )
+        assert m["reference_attitude_min_deg"][axis] == pytest.approx(ref[:, i].min(), rel=1e-6)
+        assert m["attitude_tracking_error_max_deg"][axis] == pytest.approx(
+            np.abs(att[:, i] - ref[:, i]).max(), rel=1e-5, abs=1e-9
+        )
+    excess = max(np.abs(att).max() - 45.0, 0.0)
+    assert m["attitude_envelope_excess_deg"] == pytest.approx(excess, abs=1e-9)
+    thrust = log["applied_thrust"]
+    assert m["thrust_range_n"] == pytest.approx([thrust.min(), thrust.max()], rel=1e-6)
+    sat = (log["flags"].astype(np.int64) & SATURATED) != 0
+    assert m["rotor_saturation_fraction"] == pytest.approx(sat.mean(), abs=1e-12)
+
+
+def _events_by_hand(t, err, event_times):
+    """A second implementation: walk each window backwards to the last sample above."""
+    dt = t[1] - t[0]
+    out = []
+    edges = sorted(set(event_times))
+    for i, start in enumerate(edges):
+        stop = edges[i + 1] if i + 1 < len(edges) else np.inf
+        idx = [k for k in range(t.size) if start <= t[k] < stop]
+        if not idx:
+            continue
+        peak = max(err[k] for k in idx)
+        last_above = None
+        for k in reversed(idx):
+            if err[k] > RECOVERY_THRESHOLD_M:
+                last_above = k
+                break
+        if last_above is None:
+            rec = 0.0
+        elif last_above == idx[-1]:
+            rec = None  # still above at the end of its window
+        else:
+            rec = t[last_above] + dt - start
+        out.append((start, peak, rec))
+    return out
+
+
+def test_disturbance_events_from_the_log(written):
+    _, _, log, m = written
+    t = log["time"]
+    trk = np.sqrt(
+        ((_cols(log, "", ("x", "y", "z")) - _cols(log, "ref_", ("x", "y", "z"))) ** 2).sum(axis=1)
+    )
+    expected = _events_by_hand(t, trk, [1.0, 3.0])
+    events = m["disturbance_events"]
+    assert [e["time_s"] for e in events] == [1.0, 3.0]
+    # the first window ends with the error still above 5 cm: not recovered
+    assert events[0]["recovery_time_s"] is None and expected[0][2] is None
+    assert events[1]["recovery_time_s"] is not None
+    for e, (start, peak, rec) in zip(events, expected, strict=True):
+        assert e["time_s"] == start
+        assert e["peak_tracking_error_m"] == pytest.approx(peak, rel=1e-6)
+        if rec is None:
+            assert e["recovery_time_s"] is None
+        else:
+            assert e["recovery_time_s"] == pytest.approx(rec, abs=1.5e-3)
+    assert 0.05 < events[0]["peak_tracking_error_m"] < 1.0
+
+
+# ------------------------------------------------------------- disturbance_events by hand
+
+DT = 0.01
+T = np.arange(100) * DT  # 0 .. 0.99 s
+
+
+def test_events_closed_form():
+    err = np.zeros(T.size)
+    err[20:30] = 0.2  # after the change at 0.2 s: above until 0.29 s, recovered at 0.30 s
+    err[25] = 0.4
+    err[60:] = 0.1  # after the change at 0.5 s: above from 0.6 s to the end: not recovered
+    ev = disturbance_events(T, err, [0.5, 0.2, 0.2, 5.0])  # unsorted, duplicate, beyond the run
+    assert len(ev) == 2
+    assert ev[0]["time_s"] == 0.2 and ev[1]["time_s"] == 0.5
+    assert ev[0]["peak_tracking_error_m"] == 0.4
+    assert ev[0]["recovery_time_s"] == pytest.approx(0.1, abs=1e-12)
+    assert ev[1]["peak_tracking_error_m"] == pytest.approx(0.1)
+    assert ev[1]["recovery_time_s"] is None
+
+
+def test_events_never_above_recover_at_once_and_only_the_last_excursion_counts():
+    err = np.zeros(T.size)
+    ev = disturbance_events(T, err, [0.3])
+    assert ev == [{"time_s": 0.3, "peak_tracking_error_m": 0.0, "recovery_time_s": 0.0}]
+    err[35] = 0.06
+    err[70] = RECOVERY_THRESHOLD_M  # at the threshold is recovered (strictly above is not)
+    err[50] = 0.07  # a second excursion: recovery counts from the last one
+    ev = disturbance_events(T, err, [0.3])
+    assert ev[0]["recovery_time_s"] == pytest.approx(0.51 - 0.3, abs=1e-12)
+    assert ev[0]["peak_tracking_error_m"] == 0.07
+
+
+def test_events_window_stops_at_the_next_change():
+    err = np.zeros(T.size)
+    err[40:60] = 0.3  # spans the change at 0.5 s
+    ev = disturbance_events(T, err, [0.3, 0.5])
+    assert ev[0]["recovery_time_s"] is None  # still above at 0.49 s, its window's last sample
+    assert ev[1]["recovery_time_s"] == pytest.approx(0.6 - 0.5, abs=1e-12)
+    assert disturbance_events(T, err, []) == []
+
+
+# ------------------------------------------------------------- compute_metrics on made-up data
+
+
+def _synthetic(k=6, t0=2.0, wall=0.25):
+    rng = np.random.default_rng(11)
+    t = t0 + np.arange(k) * 0.01
+    x = rng.normal(size=(k, 12))
+    x[:, 6:9] = np.radians(rng.uniform(-30, 30, size=(k, 3)))
+    x[:, 8] = np.radians(170.0)  # a large yaw, which no attitude metric may read
+    x[min(2, k - 1), 7] = np.radians(50.0)  # 5 deg beyond the 45 deg envelope
+    x_ref = rng.normal(size=(k, 12))
+    x_ref[:, 6:9] = np.radians(rng.uniform(-20, 20, size=(k, 3)))
+    x_ref[:, 8] = np.radians(-170.0)
+    y_ref = rng.normal(size=(k, 4))
+    acc = np.zeros((k, 3))
+    acc[min(1, k - 1), 0] = 30.0  # beyond tan(45 deg) g
+    u = rng.uniform(2.0, 8.0, size=(k, 4))
+    u[:, 1:] = 100.0 + rng.uniform(size=(k, 3))  # other columns far from the thrust's range
+    flags = np.array(([4, 0, 1, 5, 12, 2] + [0] * k)[:k], dtype=np.int64)
+    times = np.array([3e-6, 1e-6, 2e-6, 10e-6, 4e-6])
+    kwargs = dict(
+        scenario="s", controller="c", status="completed", t=t, x=x, x_ref=x_ref,
+        y_ref=y_ref, ref_accel=acc, u_applied=u, flags=flags, duration_s=9.0,
+        mpc_solve_times_s=times, mpc_failures=2, wall_time_s=wall,
+        mpc_settings=MpcSettings(), params=QuadrotorParams(), event_times=[t0 + 0.02],
+    )  # fmt: skip
+    return kwargs
+
+
+def test_compute_metrics_every_key_by_hand():
+    kw = _synthetic()
+    m = _as_dict(compute_metrics(**kw))
+    t, x, xr, yr, u = kw["t"], kw["x"], kw["x_ref"], kw["y_ref"], kw["u_applied"]
+    pe = np.sqrt(((x[:, :3] - yr[:, :3]) ** 2).sum(axis=1))
+    te = np.sqrt(((x[:, :3] - xr[:, :3]) ** 2).sum(axis=1))
+    d = np.degrees
+    us = kw["mpc_solve_times_s"] * 1e6
+    simulated = t[-1] + 0.01
+    expected = {
+        "scenario": "s",
+        "controller": "c",
+        "status": "completed",
+        "duration_s": 9.0,
+        "simulated_s": simulated,
+        "position_rmse_m": np.sqrt(np.mean(pe**2)),
+        "position_error_max_m": pe.max(),
+        "final_position_error_m": pe[-1],
+        "tracking_rmse_m": np.sqrt(np.mean(te**2)),
+        "tracking_error_max_m": te.max(),
+        "attitude_max_deg": {"roll": d(np.abs(x[:, 6])).max(), "pitch": d(np.abs(x[:, 7])).max()},
+        "reference_attitude_max_deg": {
+            "roll": d(np.abs(xr[:, 6])).max(),
+            "pitch": d(np.abs(xr[:, 7])).max(),
+        },
+        "reference_attitude_min_deg": {"roll": d(xr[:, 6]).min(), "pitch": d(xr[:, 7]).min()},
+        "attitude_tracking_error_max_deg": {
+            "roll": d(np.abs(x[:, 6] - xr[:, 6])).max(),
+            "pitch": d(np.abs(x[:, 7] - xr[:, 7])).max(),
+        },
+        "attitude_envelope_excess_deg": 5.0,
+        "reference_constraint_violation": 30.0 - QuadrotorParams().gravity,
+        "thrust_range_n": [u[:, 0].min(), u[:, 0].max()],
+        "rotor_saturation_fraction": 3 / 6,  # flags 4, 5 and 12 have the saturation bit
+        "mpc": {
+            "solves": 5,
+            "failures": 2,
+            "solve_time_us": {
+                "median": 3.0,
+                "p99": float(np.sort(us)[-2] + 0.96 * (np.sort(us)[-1] - np.sort(us)[-2])),
+                "max": 10.0,
+            },
+        },
+        "disturbance_events": [
+            {
+                "time_s": t[2],
+                "peak_tracking_error_m": te[2:].max(),
+                "recovery_time_s": None,  # still above the threshold at the end
+            }
+        ],
+        "wall_time_s": 0.25,
+        "realtime_factor": simulated / 0.25,
+    }
+    assert te[-1] > RECOVERY_THRESHOLD_M
+    assert set(m) == set(expected)
+    for key, value in expected.items():
+        if isinstance(value, str):
+            assert m[key] == value, key
+        elif key == "mpc":
+            assert m[key]["solves"] == 5 and m[key]["failures"] == 2
+            assert m[key]["solve_time_us"] == pytest.approx(value["solve_time_us"], rel=1e-12)
+            assert set(m[key]) == {"solves", "failures", "solve_time_us"}
+        elif key == "reference_constraint_violation":
+            assert m[key] == pytest.approx(value, abs=1e-5)  # bounds tightened by 1e-6
+        elif key == "disturbance_events":
+            assert m[key][0]["time_s"] == value[0]["time_s"]
+            assert m[key][0]["peak_tracking_error_m"] == pytest.approx(
+                value[0]["peak_tracking_error_m"], rel=1e-12
+            )
+            assert m[key][0]["recovery_time_s"] is None and len(m[key]) == 1
+        else:
+            assert m[key] == pytest.approx(value, rel=1e-12, abs=1e-12), key
+
+
+def test_compute_metrics_edge_cases():
+    # no wall time: no real-time factor; no solves: zero statistics
+    kw = _synthetic(wall=0.0)
+    kw["mpc_solve_times_s"] = np.zeros(0)
+    m = _as_dict(compute_metrics(**kw))
+    assert m["realtime_factor"] is None
+    assert m["mpc"]["solve_time_us"] == {"median": 0.0, "p99": 0.0, "max": 0.0}
+    # one solve
+    kw["mpc_solve_times_s"] = np.array([7e-6])
+    m = _as_dict(compute_metrics(**kw))
+    assert m["mpc"]["solve_time_us"] == pytest.approx({"median": 7.0, "p99": 7.0, "max": 7.0})
+    # a run that stopped after its first step has simulated nothing
+    one = _synthetic(k=1, wall=0.5)
+    m = _as_dict(compute_metrics(**one))
+    assert m["simulated_s"] == 0.0 and m["realtime_factor"] == 0.0
+    assert m["rotor_saturation_fraction"] == 1.0  # its one step saturated
+    two = _synthetic(k=2, wall=0.5)
+    assert _as_dict(compute_metrics(**two))["simulated_s"] == pytest.approx(2.02, rel=1e-12)
+    # inside the envelope: no excess
+    calm = _synthetic()
+    calm["x"][:, 6:8] = np.radians(10.0)
+    assert _as_dict(compute_metrics(**calm))["attitude_envelope_excess_deg"] == 0.0
+    # a sub-second wall time still gives a factor
+    m = _as_dict(compute_metrics(**_synthetic(wall=0.5)))
+    assert m["realtime_factor"] == pytest.approx((2.05 + 0.01) / 0.5, rel=1e-12)
+
+
+def test_events_off_zero_times_and_the_sample_at_the_change():
+    t = 7.0 + np.arange(50) * 0.02  # a log that does not start at t = 0
+    err = np.zeros(t.size)
+    err[10] = 0.9  # the sample at the change itself is the peak
+    err[18] = 0.1  # above on the window's second-to-last sample: recovered on the last
+    ev = disturbance_events(t, err, [float(t[10]), float(t[20])])
+    assert ev[0]["peak_tracking_error_m"] == 0.9
+    assert ev[0]["recovery_time_s"] == pytest.approx(t[18] + 0.02 - t[10], abs=1e-12)
+    assert ev[1]["recovery_time_s"] == 0.0
+
+
+def test_events_sample_at_the_next_change_and_empty_windows():
+    err = np.zeros(T.size)
+    err[50] = 0.3  # only the sample at the second change is above
+    ev = disturbance_events(T, err, [float(T[30]), float(T[50])])
+    assert ev[0] == {"time_s": T[30], "peak_tracking_error_m": 0.0, "recovery_time_s": 0.0}
+    assert ev[1]["peak_tracking_error_m"] == 0.3
+    # two changes with no sample between them: the empty window is skipped, not the rest
+    ev = disturbance_events(T, err, [0.301, 0.302, float(T[50])])
+    assert [e["time_s"] for e in ev] == [0.302, T[50]]

@@ -1,0 +1,201 @@
+"""Checks of the H-infinity norm and of the synthesis that would catch a wrong answer.
+
+The norm: systems with a feedthrough D whose peak is away from w = 0, against a dense sweep
+refined by a scalar optimiser (the Hamiltonian's B R^-1 D^T C coupling matters only there).
+The synthesis: LMI (50) itself solved for the paper's gains, an infeasible gamma that reaches the
+solver, the post-solve check, the SCS fallback and the gain-budget search giving up.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from cadc import QuadrotorParams, SynthesisError
+from cadc.synthesis import (
+    PAPER_K,
+    PAPER_L,
+    chadc_lmi,
+    hinf_norm,
+    synthesize_chadc,
+    synthesize_integral_hinf,
+)
+
+
+def _sigma(A, B, C, D, w):
+    G = C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
+    return np.linalg.svd(G, compute_uv=False)[0]
+
+
+def _peak(A, B, C, D):
+    """(peak gain, its frequency): dense log sweep, then Brent's method around the best point."""
+    w = np.concatenate([[0.0], np.logspace(-3, 3, 6000), np.abs(np.linalg.eigvals(A).imag)])
+    s = np.array([_sigma(A, B, C, D, wi) for wi in w])
+    i = int(np.argmax(s))
+    lo, hi = (w[i] * 0.98, w[i] * 1.02) if w[i] > 0 else (0.0, 1e-3)
+    res = minimize_scalar(
+        lambda x: -_sigma(A, B, C, D, x), bounds=(lo, hi), method="bounded",
+        options={"xatol": 1e-10},
+    )  # fmt: skip
+    return (max(s[i], -res.fun), res.x if -res.fun > s[i] else w[i])
+
+
+def test_feedthrough_with_a_resonant_peak():
+    # G = wn^2 / (s^2 + 2 zeta wn s + wn^2) + d: the peak is near wn, far from w = 0.
+    wn, zeta, d = 4.0, 0.1, 0.7
+    A = np.array([[0.0, 1.0], [-(wn**2), -2 * zeta * wn]])
+    B = np.array([[0.0], [wn**2]])
+    C = np.array([[1.0, 0.0]])
+    D = np.array([[d]])
+    peak, w_peak = _peak(A, B, C, D)
+    assert w_peak > 3.0
+    assert peak > 1.0 + d  # far above the DC gain 1 + d
+    h = hinf_norm(A, B, C, D, tol=1e-8)
+    assert peak <= h * (1 + 1e-9)
+    assert h == pytest.approx(peak, rel=1e-6)
+
+
+def test_feedthrough_mimo_peak_away_from_dc():
+    rng = np.random.default_rng(7)
+    A = np.array(
+        [[-0.2, 3.0, 0.0, 0.0], [-3.0, -0.2, 0.0, 0.0], [0.0, 0.0, -1.0, 0.5], [0, 0, 0, -2.0]]
+    )
+    B = rng.normal(size=(4, 2))
+    C = rng.normal(size=(3, 4))
+    D = rng.normal(size=(3, 2))
+    peak, w_peak = _peak(A, B, C, D)
+    assert w_peak > 1.0
+    h = hinf_norm(A, B, C, D, tol=1e-8)
+    assert h == pytest.approx(peak, rel=1e-6)
+
+
+def test_feedthrough_only_and_zero_input():
+    D = np.array([[3.0, 4.0]])
+    assert hinf_norm(np.array([[-1.0]]), np.zeros((1, 2)), np.array([[1.0]]), D) == 5.0
+    assert hinf_norm(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[2.0]]) == 2.0
+
+
+# ---------------------------------------------------------------- LMI (50) for the paper's gains
+
+
+def _lmi50_feasible(K, L, lam, params=None):
+    """Is there V1 > 0, W2 > 0 (and any gamma) with LMI (50) < 0 for these fixed K, L?"""
+    p = QuadrotorParams() if params is None else params
+    V1 = cp.Variable((12, 12), symmetric=True)
+    W2 = cp.Variable((6, 6), symmetric=True)
+    g2 = cp.Variable(nonneg=True)
+    M = chadc_lmi(V1, W2, K @ V1, W2 @ L, p, g2, lam)
+    eps = 1e-6
+    problem = cp.Problem(
+        cp.Minimize(g2), [M << -eps * np.eye(54), V1 >> eps * np.eye(12), W2 >> eps * np.eye(6)]
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "inaccurate" is read from the status
+        problem.solve(solver="CLARABEL")
+    return problem.status
+
+
+def test_paper_gains_have_no_lyapunov_certificate_for_lmi50_at_lam_2():
+    """With K, L fixed at the paper's, (50) is linear in V1, W2, gamma^2: no V1, W2 exist at
+    lambda = 2 for any gamma; at lambda = 1 they do (the test can tell the two apart), and the
+    synthesised gains pass at lambda = 2."""
+    assert _lmi50_feasible(PAPER_K, PAPER_L, 2.0) in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
+    assert _lmi50_feasible(PAPER_K, PAPER_L, 1.0) == cp.OPTIMAL
+    g = synthesize_chadc(QuadrotorParams())
+    assert _lmi50_feasible(g.K, g.L, 2.0) == cp.OPTIMAL
+
+
+# ---------------------------------------------------------------- synthesis failure paths
+
+
+def _patch_everywhere(monkeypatch, name, original, replacement):
+    """Replace ``name`` in every loaded cadc module that holds ``original`` (robust to moves)."""
+    hit = 0
+    for mod_name, mod in list(sys.modules.items()):
+        if mod_name.startswith("cadc") and getattr(mod, name, None) is original:
+            monkeypatch.setattr(mod, name, replacement)
+            hit += 1
+    assert hit, f"{name} is not used by any cadc module"
+
+
+@pytest.fixture
+def solver_calls(monkeypatch):
+    """cvxpy's solve with a switchboard: {solver: "error" | "ok" | "clarabel"}; records calls."""
+    calls: list[str] = []
+    plan: dict[str, str] = {}
+    original = cp.Problem.solve
+
+    def solve(self, *args, solver=None, **kwargs):
+        calls.append(solver)
+        what = plan.get(solver, "ok")
+        if what == "error":
+            raise cp.error.SolverError(f"{solver} disabled by the test")
+        if what == "clarabel":  # stand in for SCS, which needs its 30 s limit on these LMIs
+            return original(self, solver="CLARABEL")
+        return original(self, *args, solver=solver, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "solve", solve)
+    return calls, plan
+
+
+def test_infeasible_gamma_is_refused_by_the_solve_not_a_pre_check(solver_calls):
+    calls, plan = solver_calls
+    plan["SCS"] = "error"  # SCS would spend its 30 s time limit to say the same
+    with pytest.raises(SynthesisError, match=r"has no solution for gamma = 0\.02") as exc:
+        synthesize_chadc(QuadrotorParams(mass=0.501), gamma=0.02)
+    assert "cannot hold" not in str(exc.value)  # the arithmetic pre-check is not what refused
+    assert calls[0] == "CLARABEL"  # the LMI was handed to the solver
+    # and the same solve succeeds at a feasible gamma
+    synthesize_chadc(QuadrotorParams(mass=0.501), gamma=0.2)
+
+
+def test_scs_fallback_when_the_first_solver_errors(solver_calls):
+    calls, plan = solver_calls
+    plan["CLARABEL"] = "error"
+    plan["SCS"] = "clarabel"
+    g = synthesize_chadc(QuadrotorParams(mass=0.502), gamma=0.8)
+    assert calls == ["CLARABEL", "SCS"]
+    assert g.hinf_norm <= 0.8 and np.max(g.controller_poles.real) < 0
+
+
+def test_both_solvers_failing_is_a_synthesis_error(solver_calls):
+    calls, plan = solver_calls
+    plan["CLARABEL"] = plan["SCS"] = "error"
+    with pytest.raises(SynthesisError, match=r"CLARABEL/SCS returned status 'solver error'"):
+        synthesize_chadc(QuadrotorParams(mass=0.503), gamma=0.8)
+    with pytest.raises(SynthesisError, match="solver error"):
+        synthesize_integral_hinf(QuadrotorParams(mass=0.503))
+    assert calls.count("SCS") == 2
+
+
+def test_post_solve_check_rejects_a_norm_above_gamma(monkeypatch):
+    _patch_everywhere(monkeypatch, "hinf_norm", hinf_norm, lambda *a, **k: 10.0)
+    with pytest.raises(SynthesisError, match=r"H-infinity norm 10 exceeds gamma = 0\.8"):
+        synthesize_chadc(QuadrotorParams(mass=0.504), gamma=0.8)
+    with pytest.raises(SynthesisError, match=r"baseline H-infinity norm 10 exceeds"):
+        synthesize_integral_hinf(QuadrotorParams(mass=0.504))
+
+
+def test_post_solve_check_rejects_unstable_gains(monkeypatch):
+    """A solver answer whose poles are not in the left half-plane is refused (here the
+    eigenvalues the check reads are made unstable)."""
+    real_eigvals = np.linalg.eigvals
+
+    def shifted(M):
+        return real_eigvals(M) + (100.0 if M.shape[0] in (12, 16) else 0.0)
+
+    monkeypatch.setattr(np.linalg, "eigvals", shifted)
+    with pytest.raises(SynthesisError, match="not Hurwitz"):
+        synthesize_chadc(QuadrotorParams(mass=0.505), gamma=0.8)
+    with pytest.raises(SynthesisError, match="does not stabilise"):
+        synthesize_integral_hinf(QuadrotorParams(mass=0.505))
+
+
+def test_gain_budget_search_gives_up_below_the_smallest_region():
+    with pytest.raises(SynthesisError, match=r"max \|K\| <= 1 found.*raise max_gain"):
+        synthesize_integral_hinf(QuadrotorParams(), max_gain=1.0)

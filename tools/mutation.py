@@ -1,0 +1,194 @@
+"""Mutation testing of cadc's maths, one module at a time, each with its own fast unit tests.
+
+Usage (from the repository root, in an environment with ``pip install -e '.[test]'``)::
+
+    python tools/mutation.py                 # every module in MODULES, one after the other
+    python tools/mutation.py metrics bspline # some of them
+    python tools/mutation.py --list          # what would run
+    python tools/mutation.py --survivors metrics  # the last run's survivors, with diffs
+
+Each module runs mutmut in its own scratch copy of the repository (``.mutation/<name>/``,
+git-ignored) at the lowest CPU priority (``nice -n 19``), so runs of different modules never
+share state and the working tree is never touched. The score is
+``killed / (total - equivalent)``; mutants listed as equivalent in ``docs/mutation.md`` (a line
+``- `mutant_name`: reason``) are taken out of the total. A timeout counts as killed (the mutant
+made the tests hang), "no tests" and "suspicious" count as survivors.
+
+Edit MODULES when modules move: the paths are relative to ``src/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: name -> (files to mutate, relative to src/; the fast unit tests that cover them; mutant-name
+#: patterns to run, empty for all). mutmut names a mutant ``<module>.x_<function>__mutmut_<n>``
+#: (methods: ``<module>.xǁ<Class>ǁ<method>__mutmut_<n>``); a pattern picks the pure maths out of
+#: a large module whose other functions need slow tests (the LMI solves, the MPC's set-up).
+MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
+    "bspline": (["cadc/bspline.py"], ["tests/test_bspline.py"], []),
+    "flatness": (["cadc/flatness.py"], ["tests/test_flatness.py"], []),
+    "plan": (["cadc/plan.py"], ["tests/test_plan.py"], []),
+    "qp-rows": (
+        ["cadc/mpc.py"],
+        ["tests/test_mpc.py"],
+        ["cadc.mpc.x_constraint_rows__mutmut_*", "cadc.mpc.x_constraint_violation__mutmut_*"],
+    ),
+    "norms": (
+        ["cadc/synthesis.py"],
+        [
+            "tests/test_norms.py",
+            "tests/test_synthesis.py",
+            "tests/test_validation_paths.py",
+            "-k",
+            "hinf or feedthrough",
+        ],
+        ["cadc.synthesis.x_hinf_norm__mutmut_*", "cadc.synthesis.x__sigma_max__mutmut_*"],
+    ),
+    "models": (["cadc/models/*.py"], ["tests/test_models.py"], []),
+    "metrics": (["cadc/sim/metrics.py"], ["tests/test_metrics.py"], []),
+}
+
+KILLED = {"killed", "timeout", "caught by type check"}
+EQUIVALENT_LINE = re.compile(r"^\s*[-*]\s*`([^`]+)`\s*:")
+
+
+def equivalents() -> set[str]:
+    """Mutant names declared equivalent in docs/mutation.md."""
+    doc = ROOT / "docs" / "mutation.md"
+    if not doc.exists():
+        return set()
+    names = set()
+    for line in doc.read_text(encoding="utf-8").splitlines():
+        m = EQUIVALENT_LINE.match(line)
+        if m:
+            names.add(m.group(1))
+    return names
+
+
+def scratch(name: str) -> Path:
+    return ROOT / ".mutation" / name
+
+
+def prepare(name: str, files: list[str], tests: list[str]) -> Path:
+    work = scratch(name)
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    shutil.copytree(ROOT / "src", work / "src", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "tests", work / "tests", ignore=shutil.ignore_patterns("__pycache__"))
+    config = f"""
+        [tool.pytest.ini_options]
+        testpaths = ["tests"]
+        markers = ["slow: closed-loop runs that take more than a few seconds"]
+
+        [tool.mutmut]
+        source_paths = ["src"]
+        only_mutate = {json.dumps(["src/" + f for f in files])}
+        pytest_add_cli_args = ["-q", "-p", "no:cacheprovider", "-p", "no:cov"]
+        pytest_add_cli_args_test_selection = {json.dumps(tests)}
+    """
+    (work / "pyproject.toml").write_text(textwrap.dedent(config), encoding="utf-8")
+    return work
+
+
+def results(work: Path, patterns: list[str]) -> dict[str, str]:
+    out = subprocess.run(
+        ["mutmut", "results", "--all", "true"], cwd=work, capture_output=True, text=True
+    ).stdout
+    status = {}
+    for line in out.splitlines():
+        if ":" in line:
+            mutant, _, st = line.strip().rpartition(":")
+            mutant = mutant.strip()
+            if not patterns or any(fnmatch.fnmatchcase(mutant, p) for p in patterns):
+                status[mutant] = st.strip()
+    return status
+
+
+def summarise(name: str, status: dict[str, str], equiv: set[str]) -> dict[str, object]:
+    total = len(status)
+    killed = sum(1 for s in status.values() if s in KILLED)
+    eq = sorted(m for m, s in status.items() if m in equiv and s not in KILLED)
+    survivors = sorted(m for m, s in status.items() if s not in KILLED and m not in equiv)
+    denom = total - len(eq)
+    return {
+        "module": name,
+        "total": total,
+        "killed": killed,
+        "equivalent": len(eq),
+        "survived": len(survivors),
+        "score": killed / denom if denom else None,
+        "survivors": survivors,
+    }
+
+
+def run(name: str, max_children: int) -> dict[str, object]:
+    files, tests, patterns = MODULES[name]
+    missing = [f for f in files if not list((ROOT / "src").glob(f))]
+    missing += [t for t in tests if t.startswith("tests/") and not (ROOT / t).exists()]
+    if missing:
+        raise SystemExit(f"{name}: no such file(s) {missing}; edit MODULES in {__file__}")
+    work = prepare(name, files, tests)
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONDONTWRITEBYTECODE": "1"}
+    env["CADC_HYPOTHESIS_PROFILE"] = "mutation"
+    cmd = ["nice", "-n", "19", "mutmut", "run", "--max-children", str(max_children), *patterns]
+    print(f"== {name}: {' '.join(cmd)} in {work}", flush=True)
+    subprocess.run(cmd, cwd=work, env=env, check=False)
+    summary = summarise(name, results(work, patterns), equivalents())
+    (work / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    return summary
+
+
+def show_survivors(name: str) -> None:
+    work = scratch(name)
+    summary = json.loads((work / "summary.json").read_text(encoding="utf-8"))
+    for mutant in summary["survivors"]:
+        subprocess.run(["mutmut", "show", mutant], cwd=work, check=False)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("modules", nargs="*", help=f"some of {', '.join(MODULES)} (default: all)")
+    ap.add_argument("--list", action="store_true", help="print the modules and their tests")
+    ap.add_argument("--survivors", action="store_true", help="show the last run's survivors")
+    ap.add_argument("--max-children", type=int, default=1, help="parallel test processes")
+    args = ap.parse_args(argv)
+    names = args.modules or list(MODULES)
+    unknown = [n for n in names if n not in MODULES]
+    if unknown:
+        ap.error(f"unknown module(s) {unknown}; choose from {list(MODULES)}")
+    if args.list:
+        for n in names:
+            files, tests, patterns = MODULES[n]
+            only = f"  (only {' '.join(patterns)})" if patterns else ""
+            print(f"{n:10s} {' '.join(files)}  <-  {' '.join(tests)}{only}")
+        return 0
+    if args.survivors:
+        for n in names:
+            show_survivors(n)
+        return 0
+    rows = [run(n, args.max_children) for n in names]
+    print(f"\n{'module':10s} {'total':>6s} {'killed':>6s} {'equiv':>6s} {'surv':>6s} score")
+    for r in rows:
+        score = "n/a" if r["score"] is None else f"{100 * float(r['score']):.1f} %"  # type: ignore[arg-type]
+        print(
+            f"{r['module']!s:10s} {r['total']:>6} {r['killed']:>6} {r['equivalent']:>6} "
+            f"{r['survived']:>6} {score}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

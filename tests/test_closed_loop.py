@@ -8,7 +8,7 @@ import pytest
 from cadc import QuadrotorParams
 from cadc.scenario import Scenario, load_scenario
 from cadc.sim import SimStatus, simulate
-from cadc.sim.simulator import resolve_gains
+from cadc.sim.setup import resolve_gains
 
 METRIC_KEYS = {
     "scenario", "controller", "duration_s", "position_rmse_m", "position_error_max_m",

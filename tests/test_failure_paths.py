@@ -172,13 +172,15 @@ def test_mpc_solver_error_fused_path(monkeypatch):
         pytest.skip("the fused DAQP path is not in use (see test_daqp.py)")
     good = mpc.step(0.0, np.zeros(12), P.hover_thrust)
     mod = sys.modules[type(mpc).__module__]
-    real = mod._replan_fused
+    fused = "replan_fused" if hasattr(mod, "replan_fused") else "_replan_fused"
+    solved = mod.SOLVED if hasattr(mod, "SOLVED") else mod._SOLVED
+    real = getattr(mod, fused)
 
     def failing(*args):
         violation = real(*args)[3]
-        return mod._SOLVED, -3, 11, violation  # DAQP exit -3 (cycling): a solver error
+        return solved, -3, 11, violation  # DAQP exit -3 (cycling): a solver error
 
-    monkeypatch.setattr(mod, "_replan_fused", failing)
+    monkeypatch.setattr(mod, fused, failing)
     res = mpc.step(1.0, np.zeros(12), P.hover_thrust)
     assert res.status.value == "solver_error" and res.fallback and res.plan is good.plan
     assert "exitflag -3" in res.detail and res.iterations == 11
@@ -194,43 +196,38 @@ def _kernel():
 def test_kernel_rejects_a_non_finite_measurement_like_the_python_controller():
     """simulate() ends a run when the state turns non-finite, so it never feeds the kernel a
     NaN measurement: call the kernel directly, and compare with CompositeController."""
-    from cadc.sim.simulator import build_inner_controller
+    from cadc.sim.result import StepLog
+    from cadc.sim.setup import build_inner_controller
 
     kern = _kernel()
-    sc = _hover(0.1)
+    sc = _hover(0.1, plant={"model": "nominal"})  # the plant state is the eq. (6) state
     inner = build_inner_controller(sc.inner, P, sc.dt)
-    g = paper_gains(P)
     rng = np.random.default_rng(3)
-    xi0 = rng.normal(size=6)
-    inner.observer.xi = xi0.copy()
-    inner._d_hat = rng.normal(size=6)  # the estimate the previous step left
+    xi0, dh_prev = rng.normal(size=6), rng.normal(size=6)
     x_bad = np.zeros(12)
     x_bad[4] = np.nan
     plan_cls = _first_module("cadc.plan", "cadc.flat.plan").Plan
     hold = plan_cls.hold(0.0, 6.0, np.array([0.0, 0.0, 0.0]), 0.0)
     u_ref = np.array([P.hover_thrust, 0.0, 0.0, 0.0])
+
+    inner.observer.xi = xi0.copy()
+    inner._d_hat = dh_prev.copy()  # the estimate the previous step left
     py = inner.step(x_bad, np.zeros(12), u_ref)
 
-    xi = xi0.copy()
-    dh_prev = inner._d_hat.copy()
-    s = x_bad.copy()  # rigid = False: the plant state is the eq. (6) state
-    logs = [np.zeros((1, n)) for n in (12, 12, 4, 4, 6)]
-    log_dhat = dh_prev[None, :].copy()
-    log_acc, log_flags = np.zeros((1, 3)), np.zeros(1, dtype=np.int64)
-    cp = kern.pack_params(P)
-    obs = inner.observer
-    status, k, _ = kern.run_segment(
-        0, 1, sc.dt, False, s, kern.CTRL_CHADC, cp, cp, np.ascontiguousarray(g.K),
-        np.ascontiguousarray(g.L), obs.Phi, obs.Gamma, xi, np.zeros(4),
-        np.ascontiguousarray(hold.breaks), np.ascontiguousarray(hold.coeffs), 0,
-        np.zeros((1, 3)), np.zeros((1, 3)), *logs, log_dhat, log_acc, log_flags,
-        25.0, 1.5, P.hover_thrust,
-    )  # fmt: skip
-    assert log_flags[0] & MEASUREMENT_REJECTED and py.flags & MEASUREMENT_REJECTED
-    np.testing.assert_allclose(logs[2][0], u_ref)  # feed-forward only
-    np.testing.assert_allclose(logs[2][0], py.u_commanded)
-    np.testing.assert_allclose(logs[3][0], py.u_applied)
-    np.testing.assert_array_equal(xi, xi0)  # the observer is held
+    data, state = kern.loop_data(sc, inner, np.zeros((1, 3)), np.zeros((1, 3)))
+    state.s[:] = x_bad
+    state.xi[:] = xi0
+    state.d_hat[:] = dh_prev
+    log = StepLog.empty(1)
+    status, k = kern.run_segment(0, 1, np.ascontiguousarray(hold.breaks),
+                                 np.ascontiguousarray(hold.coeffs), 0, data, state, log)  # fmt: skip
+    assert log.flags[0] & MEASUREMENT_REJECTED and py.flags & MEASUREMENT_REJECTED
+    np.testing.assert_allclose(log.u_cmd[0], u_ref)  # feed-forward only
+    np.testing.assert_allclose(log.u_cmd[0], py.u_commanded)
+    np.testing.assert_allclose(log.u_applied[0], py.u_applied)
+    np.testing.assert_array_equal(state.xi, xi0)  # the observer is held
+    np.testing.assert_array_equal(log.d_hat[0], dh_prev)  # and reports its last estimate
+    np.testing.assert_array_equal(py.d_hat, dh_prev)
     assert status == kern.STATUS_NON_FINITE and k == 1  # and the NaN state ends the segment
 
 
@@ -245,7 +242,7 @@ def _square(**inner):
 
 
 def test_gains_file_for_chadc(tmp_path):
-    from cadc.sim.simulator import resolve_gains
+    from cadc.sim.setup import resolve_gains
 
     g = paper_gains(P)
     path = save_gains(tmp_path / "g.toml", g)
@@ -271,7 +268,7 @@ def test_gains_file_of_the_other_controller_is_an_error(tmp_path):
 
 @pytest.mark.slow
 def test_baseline_max_gain_sets_the_budget():
-    from cadc.sim.simulator import resolve_gains
+    from cadc.sim.setup import resolve_gains
 
     sc = _square(controller="hinf-integral", baseline_max_gain=60.0)
     g = resolve_gains(sc.inner, P)

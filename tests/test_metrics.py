@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import json
 
 import numpy as np
@@ -12,13 +14,22 @@ from cadc import QuadrotorParams, load_scenario
 from cadc.scenario import Scenario
 from cadc.settings import MpcSettings
 from cadc.sim import simulate
-from cadc.sim.metrics import RECOVERY_THRESHOLD_M, compute_metrics, disturbance_events
+from cadc.sim.metrics import RECOVERY_THRESHOLD_M, compute_metrics
+from cadc.sim.metrics import disturbance_events as _disturbance_events
 
 SATURATED = 4  # the documented flag bit (README: flags column of log.csv)
 
 
 def _as_dict(m):
     return m.to_dict() if hasattr(m, "to_dict") else m
+
+
+def disturbance_events(t, err, times):
+    """The events as the dicts of metrics.json (the function may return typed records)."""
+    out = []
+    for e in _disturbance_events(t, err, times):
+        out.append(dataclasses.asdict(e) if dataclasses.is_dataclass(e) else e)
+    return out
 
 
 def _run_and_write(out):
@@ -208,6 +219,11 @@ def _synthetic(k=6, t0=2.0, wall=0.25):
         mpc_solve_times_s=times, mpc_failures=2, wall_time_s=wall,
         mpc_settings=MpcSettings(), params=QuadrotorParams(), event_times=[t0 + 0.02],
     )  # fmt: skip
+    accepted = inspect.signature(compute_metrics).parameters
+    if "mpc_events" in accepted:
+        kwargs["mpc_events"] = [(3.0, "solver_error", "planted")]
+    if "engine" in accepted:
+        kwargs["engine"] = "compiled"
     return kwargs
 
 
@@ -265,6 +281,10 @@ def test_compute_metrics_every_key_by_hand():
         "realtime_factor": simulated / 0.25,
     }
     assert te[-1] > RECOVERY_THRESHOLD_M
+    if "engine" in kw:
+        expected["engine"] = "compiled"
+    if "mpc_events" in kw:
+        expected["mpc"]["events"] = [{"time_s": 3.0, "status": "solver_error", "detail": "planted"}]
     assert set(m) == set(expected)
     for key, value in expected.items():
         if isinstance(value, str):
@@ -272,7 +292,8 @@ def test_compute_metrics_every_key_by_hand():
         elif key == "mpc":
             assert m[key]["solves"] == 5 and m[key]["failures"] == 2
             assert m[key]["solve_time_us"] == pytest.approx(value["solve_time_us"], rel=1e-12)
-            assert set(m[key]) == {"solves", "failures", "solve_time_us"}
+            assert set(m[key]) == set(value)
+            assert m[key].get("events") == value.get("events")
         elif key == "reference_constraint_violation":
             assert m[key] == pytest.approx(value, abs=1e-5)  # bounds tightened by 1e-6
         elif key == "disturbance_events":

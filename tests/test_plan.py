@@ -52,7 +52,7 @@ def test_evaluate_matches_numpy_polynomials(t):
     plan = _plan()
     expected = _expected(t)
     np.testing.assert_allclose(plan.evaluate(t), expected, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(plan.evaluate_reference(t), expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(plan.evaluate_numpy(t), expected, rtol=1e-12, atol=1e-12)
 
 
 def test_sample_is_evaluate_at_each_time():
@@ -72,14 +72,14 @@ def test_properties_and_hold():
         sig = h.evaluate(t)
         np.testing.assert_array_equal(sig[:, 0], [1.0, -2.0, -3.0, 0.5])
         np.testing.assert_array_equal(sig[:, 1:], 0.0)
-        np.testing.assert_array_equal(h.evaluate_reference(t), sig)
+        np.testing.assert_array_equal(h.evaluate_numpy(t), sig)
 
 
 def test_low_degree_plan_has_zero_higher_derivatives():
     coeffs = np.zeros((1, 3, 4))  # degree 2: x = 1 + 2 tau + 3 tau^2
     coeffs[0, :, 0] = [1.0, 2.0, 3.0]
     p = Plan(0.0, 1.0, np.array([0.0, 1.0]), coeffs)
-    for f in (p.evaluate, p.evaluate_reference):
+    for f in (p.evaluate, p.evaluate_numpy):
         np.testing.assert_allclose(f(0.5)[0], [1 + 1 + 0.75, 2 + 3, 6, 0, 0], rtol=1e-14)
         np.testing.assert_allclose(f(2.0)[0], [6.0, 0, 0, 0, 0], rtol=1e-14)  # held at the end
 
@@ -91,7 +91,7 @@ def test_more_spans_than_coefficients():
     coeffs[:, 0, 0] = np.arange(5.0)
     coeffs[:, 1, 0] = 1.0
     p = Plan(0.0, 5.0, breaks, coeffs)
-    for f in (p.evaluate, p.evaluate_reference):
+    for f in (p.evaluate, p.evaluate_numpy):
         assert f(4.5)[0, 0] == pytest.approx(4.5, rel=1e-15)
         assert f(3.25)[0, 0] == pytest.approx(3.25, rel=1e-15)
 

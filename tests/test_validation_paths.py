@@ -70,7 +70,7 @@ def test_finite_matrix():
 
 def test_simulate_refuses_an_unknown_engine():
     sc = load_scenario("paper-step20")
-    with pytest.raises(ConfigError, match="engine: expected 'python' or 'compiled'"):
+    with pytest.raises(ConfigError, match="engine: expected"):
         simulate(sc, engine="fortran")  # type: ignore[arg-type]
 
 

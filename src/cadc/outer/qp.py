@@ -81,7 +81,7 @@ class DaqpBackend:
             else "python"
         )  # fmt: skip
         if interface == "auto" and self.interface == "python":
-            _daqp.warn_python_layer()  # no silent slow path
+            daqp_c.warn_python_layer()  # no silent slow path
         self._H = np.ascontiguousarray(H, dtype=float)
         self._A = np.ascontiguousarray(A, dtype=float)
         self._primal_tol = primal_tol

@@ -219,8 +219,8 @@ def test_kernel_rejects_a_non_finite_measurement_like_the_python_controller():
     state.xi[:] = xi0
     state.d_hat[:] = dh_prev
     log = StepLog.empty(1)
-    status, k = kern.run_segment(0, 1, np.ascontiguousarray(hold.breaks),
-                                 np.ascontiguousarray(hold.coeffs), 0, data, state, log)  # fmt: skip
+    breaks, coeffs = np.ascontiguousarray(hold.breaks), np.ascontiguousarray(hold.coeffs)
+    status, k = kern.run_segment(0, 1, breaks, coeffs, 0, data, state, log)
     assert log.flags[0] & MEASUREMENT_REJECTED and py.flags & MEASUREMENT_REJECTED
     np.testing.assert_allclose(log.u_cmd[0], u_ref)  # feed-forward only
     np.testing.assert_allclose(log.u_cmd[0], py.u_commanded)

@@ -37,16 +37,12 @@ ROOT = Path(__file__).resolve().parent.parent
 #: (methods: ``<module>.xǁ<Class>ǁ<method>__mutmut_<n>``); a pattern picks the pure maths out of
 #: a large module whose other functions need slow tests (the LMI solves, the MPC's set-up).
 MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
-    "bspline": (["cadc/bspline.py"], ["tests/test_bspline.py"], []),
-    "flatness": (["cadc/flatness.py"], ["tests/test_flatness.py"], []),
-    "plan": (["cadc/plan.py"], ["tests/test_plan.py"], []),
-    "qp-rows": (
-        ["cadc/mpc.py"],
-        ["tests/test_mpc.py"],
-        ["cadc.mpc.x_constraint_rows__mutmut_*", "cadc.mpc.x_constraint_violation__mutmut_*"],
-    ),
+    "bspline": (["cadc/flat/bspline.py"], ["tests/test_bspline.py"], []),
+    "flatness": (["cadc/flat/flatness.py"], ["tests/test_flatness.py"], []),
+    "plan": (["cadc/flat/plan.py"], ["tests/test_plan.py"], []),
+    "qp-rows": (["cadc/outer/rows.py"], ["tests/test_mpc.py"], []),
     "norms": (
-        ["cadc/synthesis.py"],
+        ["cadc/inner/synthesis/norms.py"],
         [
             "tests/test_norms.py",
             "tests/test_synthesis.py",
@@ -54,7 +50,7 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
             "-k",
             "hinf or feedthrough",
         ],
-        ["cadc.synthesis.x_hinf_norm__mutmut_*", "cadc.synthesis.x__sigma_max__mutmut_*"],
+        [],
     ),
     "models": (["cadc/models/*.py"], ["tests/test_models.py"], []),
     "metrics": (["cadc/sim/metrics.py"], ["tests/test_metrics.py"], []),

@@ -85,15 +85,15 @@ def test_low_degree_plan_has_zero_higher_derivatives():
 
 
 def test_more_spans_than_coefficients():
-    # 5 spans of a degree-1 plan: x = span index + tau in span k
+    # 5 spans of a degree-1 plan: x = 10 k + tau in span k (a jump at each break)
     breaks = np.arange(6.0)
     coeffs = np.zeros((5, 2, 4))
-    coeffs[:, 0, 0] = np.arange(5.0)
+    coeffs[:, 0, 0] = 10.0 * np.arange(5.0)
     coeffs[:, 1, 0] = 1.0
     p = Plan(0.0, 5.0, breaks, coeffs)
     for f in (p.evaluate, p.evaluate_numpy):
-        assert f(4.5)[0, 0] == pytest.approx(4.5, rel=1e-15)
-        assert f(3.25)[0, 0] == pytest.approx(3.25, rel=1e-15)
+        assert f(4.5)[0, 0] == pytest.approx(40.5, rel=1e-15)
+        assert f(3.25)[0, 0] == pytest.approx(30.25, rel=1e-15)
 
 
 def test_hold_hands_float_arrays_to_the_kernels():

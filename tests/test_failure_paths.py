@@ -214,13 +214,17 @@ def test_kernel_rejects_a_non_finite_measurement_like_the_python_controller():
     inner._d_hat = dh_prev.copy()  # the estimate the previous step left
     py = inner.step(x_bad, np.zeros(12), u_ref)
 
-    data, state = kern.loop_data(sc, inner, np.zeros((1, 3)), np.zeros((1, 3)))
+    from cadc.models.plants import plant_work
+    from cadc.sim.setup import build_world
+
+    world = build_world(sc)  # the scenario's (ideal) sensors, wind and motors
+    data, state = kern.loop_data(sc, inner, np.zeros((1, 3)), np.zeros((1, 3)), world)
     state.s[:] = x_bad
     state.xi[:] = xi0
     state.d_hat[:] = dh_prev
     log = StepLog.empty(1)
     breaks, coeffs = np.ascontiguousarray(hold.breaks), np.ascontiguousarray(hold.coeffs)
-    status, k = kern.run_segment(0, 1, breaks, coeffs, 0, data, state, log)
+    status, k = kern.run_segment(0, 1, breaks, coeffs, 0, data, world, state, log, plant_work())
     assert log.flags[0] & MEASUREMENT_REJECTED and py.flags & MEASUREMENT_REJECTED
     np.testing.assert_allclose(log.u_cmd[0], u_ref)  # feed-forward only
     np.testing.assert_allclose(log.u_cmd[0], py.u_commanded)

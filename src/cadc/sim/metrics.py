@@ -21,6 +21,9 @@ from cadc.outer.rows import constraint_violation
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
 
+#: rows per block where the metrics reduce a long log
+_BLOCK = 65536
+
 #: [m] a disturbance event has recovered when the tracking error is back below this
 RECOVERY_THRESHOLD_M = 0.05
 
@@ -192,17 +195,20 @@ def compute_metrics(
     pos_err = np.linalg.norm(x[:, POS] - y_ref[:, 0:3], axis=1)
     trk_err = np.linalg.norm(x[:, POS] - x_ref[:, POS], axis=1)
     deg = np.degrees
-    tilt_cols = [PHI, THETA]
-    att = np.abs(deg(x[:, tilt_cols]))
-    ref_att = np.abs(deg(x_ref[:, tilt_cols]))
-    att_trk = np.abs(deg(x[:, tilt_cols] - x_ref[:, tilt_cols]))
-    violation = constraint_violation(ref_accel, mpc_settings, params)
+
+    # per column and per block of rows: a long flight's metrics allocate a few (k,) arrays, not
+    # copies of its log (the same numbers as whole-array expressions)
+    def roll_pitch(f: Any, reduce: Any = np.max) -> RollPitch:
+        return RollPitch(roll=float(reduce(f(PHI))), pitch=float(reduce(f(THETA))))
+
+    att = roll_pitch(lambda i: np.abs(deg(x[:, i])))
+    violation = max(
+        float(constraint_violation(ref_accel[i : i + _BLOCK], mpc_settings, params).max())
+        for i in range(0, max(len(ref_accel), 1), _BLOCK)
+    )
     sat = (flags & FLAG_SATURATED) != 0
     n = max(t.size, 1)
     simulated = float(t[-1] + (t[1] - t[0])) if t.size > 1 else 0.0
-
-    def roll_pitch(a: FloatArray, reduce: Any = np.max) -> RollPitch:
-        return RollPitch(roll=float(reduce(a[:, 0])), pitch=float(reduce(a[:, 1])))
 
     return Metrics(
         scenario=scenario,
@@ -215,12 +221,14 @@ def compute_metrics(
         final_position_error_m=float(pos_err[-1]),
         tracking_rmse_m=float(np.sqrt(np.mean(trk_err**2))),
         tracking_error_max_m=float(trk_err.max()),
-        attitude_max_deg=roll_pitch(att),
-        reference_attitude_max_deg=roll_pitch(ref_att),
-        reference_attitude_min_deg=roll_pitch(deg(x_ref[:, tilt_cols]), np.min),
-        attitude_tracking_error_max_deg=roll_pitch(att_trk),
-        attitude_envelope_excess_deg=float(max(att.max() - mpc_settings.max_tilt_deg, 0.0)),
-        reference_constraint_violation=float(violation.max()),
+        attitude_max_deg=att,
+        reference_attitude_max_deg=roll_pitch(lambda i: np.abs(deg(x_ref[:, i]))),
+        reference_attitude_min_deg=roll_pitch(lambda i: deg(x_ref[:, i]), np.min),
+        attitude_tracking_error_max_deg=roll_pitch(lambda i: np.abs(deg(x[:, i] - x_ref[:, i]))),
+        attitude_envelope_excess_deg=float(
+            max(max(att.roll, att.pitch) - mpc_settings.max_tilt_deg, 0.0)
+        ),
+        reference_constraint_violation=violation,
         thrust_range_n=(float(u_applied[:, THRUST].min()), float(u_applied[:, THRUST].max())),
         rotor_saturation_fraction=float(np.count_nonzero(sat) / n),
         mpc=MpcMetrics(

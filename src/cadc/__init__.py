@@ -13,6 +13,7 @@ The public API (SPEC §8)::
     cadc.inner.synthesis.synthesize_chadc(params, gamma=0.8, lam=2.0)
     cadc.load_scenario(name_or_path)
     cadc.simulate(scenario)
+    cadc.Controller.from_scenario(scenario)   # SPEC §12: the controller in your own loop
 
 The simulator and the synthesis (numba, cvxpy) are imported on first use.
 """
@@ -36,13 +37,16 @@ from cadc.scenario import Scenario, load_scenario
 
 if TYPE_CHECKING:
     from cadc import flat, inner, outer, sim, synthesis  # noqa: F401
+    from cadc.controller import Command, Controller
     from cadc.sim import SimulationResult, simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CadcError",
+    "Command",
     "ConfigError",
+    "Controller",
     "QuadrotorParams",
     "Scenario",
     "ShapeError",
@@ -63,6 +67,8 @@ _LAZY_MODULES = {"flat", "outer", "inner", "sim", "synthesis", "bench"}
 
 
 def __getattr__(name: str) -> Any:
+    if name in ("Controller", "Command"):
+        return getattr(importlib.import_module("cadc.controller"), name)
     if name in ("simulate", "SimulationResult"):
         return getattr(importlib.import_module("cadc.sim"), name)
     if name in _LAZY_MODULES:

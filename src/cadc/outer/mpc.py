@@ -160,13 +160,9 @@ class FlatnessMPC:
         self._assemble_args = (
             self._H_free_inv, self._T_sigma, self._T_free, self._span_ends, np.empty(nv)
         )  # fmt: skip
-        # a piecewise-linear reference (step, waypoints) is sampled inside the compiled kernel
-        table = getattr(reference, "table", None)
-        tab = table() if callable(table) else None
+        self._vector_base = self._vector_args
         self._ref_buffer: FloatArray = np.empty((self._node_times.size, 4))
-        empty = (np.zeros(0), np.zeros((0, 4)))
-        self._table = (np.ascontiguousarray(tab[0]), np.ascontiguousarray(tab[1])) if tab else empty
-        self._vector_args = (*self._vector_args, *self._table, self._node_times)
+        self._bind_reference(reference)
         self._free = np.empty(4 * nv)
         self._start_violation = 0.0
 
@@ -178,6 +174,7 @@ class FlatnessMPC:
             if ws is not None:
                 self._workspace = ws
                 daqp_args = self.backend.compiled_handle()
+                self._daqp_args = daqp_args
                 self._fused_data = new_replan_data(
                     self._vector_args, daqp_args, self._assemble_args
                 )
@@ -190,6 +187,24 @@ class FlatnessMPC:
 
         self.plan: Plan | None = None
         self.stats = MpcStats()
+
+    def _bind_reference(self, reference: ReferenceLike) -> None:
+        """Fly ``reference`` from the next re-plan on; a piecewise-linear one (step,
+        waypoints) is sampled inside the compiled kernel from its table."""
+        self.reference = reference
+        table = getattr(reference, "table", None)
+        tab = table() if callable(table) else None
+        empty = (np.zeros(0), np.zeros((0, 4)))
+        self._table = (np.ascontiguousarray(tab[0]), np.ascontiguousarray(tab[1])) if tab else empty
+        self._vector_args = (*self._vector_base, *self._table, self._node_times)
+        if getattr(self, "_fused_data", None) is not None:
+            self._fused_data = new_replan_data(
+                self._vector_args, self._daqp_args, self._assemble_args
+            )
+
+    def set_reference(self, reference: ReferenceLike) -> None:
+        """Change the user's y_r(t): the next re-plan (:meth:`step`, :meth:`solve`) tracks it."""
+        self._bind_reference(reference)
 
     # ------------------------------------------------------------------ per re-plan
     def qp_vectors(self, t: float, sigma0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -3,6 +3,9 @@
 It calls only the Python originals of each equation (the flat maps on the numpy evaluation of
 the plan, the controllers, the actuator chain, the plants with RK4); the compiled engine runs
 their twins, so each checks the other. Slow (about 250 µs per step) and plain to read.
+
+Its controller side is :class:`cadc.Controller` (SPEC §12), one ``update`` per step: plant state
+-> measurement -> ``Controller.update`` -> rotors -> plant.
 """
 
 from __future__ import annotations
@@ -12,8 +15,8 @@ from collections.abc import Callable
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.flags import FLAG_MPC_FALLBACK, FLAG_SATURATED
-from cadc.flat.plan import Plan, reference_at
+from cadc.controller import Controller
+from cadc.flags import FLAG_SATURATED
 from cadc.indices import PHI, POS, THETA, VEL, Z
 from cadc.inner.control import InnerController
 from cadc.models.motors import motor_step, thrust_scales_at
@@ -56,9 +59,8 @@ def run_numpy(
     plant = build_plant(scenario, drag)
     dt, n_steps, per_replan = scenario.dt, scenario.n_steps, scenario.steps_per_replan
     x = plant.x
-    thrust = params.hover_thrust
-    plan: Plan | None = None
-    mpc_flag = 0
+    # the controller side: what a user embeds (its first update plans and resets the law)
+    controller = Controller.from_parts(mpc, inner, dt)
     omega = hover_rotor_speeds(params)
     z_turb = world.turbulence[0].copy()
     wmax2 = plant_params.max_rotor_speed**2
@@ -71,22 +73,14 @@ def run_numpy(
             if world.sensing
             else x
         )  # fmt: skip
-        if k % per_replan == 0:
-            res = mpc.step(t, y, thrust)
-            plan = res.plan
-            mpc_flag = FLAG_MPC_FALLBACK if res.fallback else 0
-            if k == 0:
-                x_ref0 = reference_at(plan, t, params)[0]
-                inner.reset(y if np.all(np.isfinite(y)) else x_ref0, x_ref0)
-            if progress is not None:
-                progress(k / n_steps)
-        assert plan is not None
-        x_ref, u_ref, acc, ref_flag = reference_at(plan, t, params)
-        out = inner.step(y, x_ref, u_ref)
-        flags = out.flags | mpc_flag | ref_flag
+        out = controller.update(t, y)
+        if progress is not None and k % per_replan == 0:
+            progress(k / n_steps)
+        x_ref = out.x_ref
+        flags = int(out.flags)
         # the rotors: the plant's own limits, motor lag, thrust scales
         if world.motors:
-            commanded = np.sqrt(out.rotor_sq_applied)
+            commanded = out.rotor_speeds
             if np.any(commanded > world.max_speed):
                 flags |= FLAG_SATURATED
             omega = motor_step(omega, commanded, world.tau, dt, world.min_speed, world.max_speed)
@@ -95,8 +89,8 @@ def run_numpy(
             )
             rotor_plant = scales * omega * omega
         else:
-            rotor_plant = np.minimum(out.rotor_sq_applied, wmax2)
-            if np.any(rotor_plant != out.rotor_sq_applied):
+            rotor_plant = np.minimum(out.rotor_speeds_sq, wmax2)
+            if np.any(rotor_plant != out.rotor_speeds_sq):
                 flags |= FLAG_SATURATED  # the plant's rotors are weaker than the model's
             omega = np.sqrt(rotor_plant)
         # the wind at the vehicle (it acts only through the drag)
@@ -112,18 +106,17 @@ def run_numpy(
                 wind = wind + turbulence
         log.x_ref[k] = x_ref
         log.u_cmd[k] = out.u_commanded
-        log.u_applied[k] = out.u_applied
+        log.u_applied[k] = out.u
         log.d_hat[k] = out.d_hat
-        log.ref_accel[k] = acc
+        log.ref_accel[k] = out.ref_accel
         log.flags[k] = flags
         log.meas[k] = y
         log.wind[k] = wind
         log.rotor_speed[k] = omega
         log.d_true[k] = true_lumped_disturbance(
-            x, rotor_plant, out.u_applied, force[k], torque[k], plant_params, params, rigid,
+            x, rotor_plant, out.u, force[k], torque[k], plant_params, params, rigid,
             drag, wind, omega,
         )  # fmt: skip
-        thrust = float(out.u_applied[0])
         x = plant.step(rotor_plant, force[k], torque[k], dt, wind, omega)
         if not np.all(np.isfinite(x)):
             return SimStatus.NON_FINITE, f"state became non-finite at t = {t + dt:.3f} s", k + 1

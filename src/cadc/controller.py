@@ -1,0 +1,331 @@
+"""The embeddable controller (SPEC §12): cadc's outer and inner loops behind one stepping method.
+
+``Controller.update(t, measurement)`` is what the simulator's numpy engine calls at every inner
+step (:mod:`cadc.sim.engine_numpy`): the MPC re-plans every ``replan_interval`` from the
+measurement and the thrust the rotors applied at the previous step, the flat maps turn the plan
+into the reference pair, and the inner controller (CHADC or the baseline, with the actuator
+chain of Remark 1) returns the rotor speeds. The plant, its sensors and the world stay outside:
+what a user embeds in their own loop is the block the tests fly.
+
+Example::
+
+    ctl = cadc.Controller.from_scenario(cadc.load_scenario("paper-square"))
+    ctl.reset(0.0, x0)
+    cmd = ctl.update(t, measurement)   # every dt
+    cmd.rotor_speeds, cmd.thrust, cmd.torques, cmd.u, cmd.flags
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pydantic import TypeAdapter, ValidationError
+
+from cadc._typing import FloatArray
+from cadc.errors import ConfigError, ShapeError, format_validation_error
+from cadc.flags import FLAG_MPC_FALLBACK, StepFlag
+from cadc.flat.plan import Plan, reference_at
+from cadc.inner.build import build_inner_controller
+from cadc.inner.control import InnerController
+from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
+from cadc.outer.mpc import FlatnessMPC, MpcResult, ReferenceLike
+from cadc.params import QuadrotorParams
+from cadc.references import Reference
+from cadc.scenario import Scenario
+from cadc.settings import InnerSettings, MpcSettings
+
+__all__ = ["Command", "Controller", "as_reference"]
+
+_REFERENCE = TypeAdapter(Reference)
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """What one :meth:`Controller.update` asks of the vehicle (arrays read-only copies).
+
+    Attributes
+    ----------
+    rotor_speeds : (4,) ndarray — [rad/s] rotor speeds within ``[0, omega_max]`` (the controller's
+        model), in the rotor order of the mixing after eq. (2)
+    rotor_speeds_sq : (4,) ndarray — [rad^2/s^2] their squares, as the mixing uses them
+    thrust : float — [N] collective thrust the rotors give
+    torques : (3,) ndarray — [N m] body torques (FRD) the rotors give
+    u : (4,) ndarray — applied [thrust N, u_phi, u_theta, u_psi rad/s^2] of eq. (5)
+    u_commanded : (4,) ndarray — what the law asked for, before the rotor limits
+    x_ref : (12,) ndarray — the reference state the inner loop followed (§2 layout)
+    u_ref : (4,) ndarray — the reference input (feed-forward)
+    ref_accel : (3,) ndarray — [m/s^2] the plan's acceleration
+    d_hat : (6,) ndarray — the disturbance estimate (NaN for the baseline, which has none)
+    flags : StepFlag — fallbacks, saturation, rejected measurement
+    replanned : bool — True when the MPC re-planned in this update
+    """
+
+    rotor_speeds: FloatArray
+    rotor_speeds_sq: FloatArray
+    thrust: float
+    torques: FloatArray
+    u: FloatArray
+    u_commanded: FloatArray
+    x_ref: FloatArray
+    u_ref: FloatArray
+    ref_accel: FloatArray
+    d_hat: FloatArray
+    flags: StepFlag
+    replanned: bool
+
+
+def as_reference(reference: Any, name: str = "reference") -> ReferenceLike:
+    """A §6 reference (a model or its table as a dict) or an object with ``evaluate_many``.
+
+    Raises :class:`ConfigError` naming ``name`` when it is neither, or when it does not return
+    finite (k, 4) values at t = 0.
+    """
+    if isinstance(reference, dict):
+        try:
+            reference = _REFERENCE.validate_python(reference)
+        except ValidationError as exc:
+            raise ConfigError(f"{name}: {format_validation_error(exc)}") from None
+    if not callable(getattr(reference, "evaluate_many", None)):
+        raise ConfigError(
+            f"{name}: expected a §6 reference (StepReference, WaypointsReference, "
+            f"CircleReference or its table as a dict with 'kind') or an object with "
+            f"evaluate_many(ts) -> (k, 4), got {type(reference).__name__}"
+        )
+    try:
+        probe = np.asarray(reference.evaluate_many(np.array([0.0, 1.0])), dtype=float)
+    except Exception as exc:
+        raise ConfigError(f"{name}: evaluate_many failed: {type(exc).__name__}: {exc}") from None
+    if probe.shape != (2, 4):
+        raise ShapeError(
+            f"{name}: evaluate_many(ts (2,)) must return (2, 4) [x, y, z, psi], got {probe.shape}"
+        )
+    if not np.all(np.isfinite(probe)):
+        raise ConfigError(f"{name}: evaluate_many returned non-finite values at t = 0, 1 s")
+    return reference
+
+
+def _frozen(a: FloatArray) -> FloatArray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+class Controller:
+    """cadc's closed-loop controller for one vehicle: MPC outer loop + CHADC/baseline inner loop.
+
+    Parameters
+    ----------
+    params : QuadrotorParams — the controller's model of the vehicle
+    mpc : MpcSettings — the outer loop (``replan_interval`` a multiple of ``dt``)
+    inner : InnerSettings — the inner loop (controller, gains)
+    reference : §6 reference, its dict, or an object with ``evaluate_many(ts) -> (k, 4)``
+    dt : float — [s] the period at which :meth:`update` is called
+    solver : str, optional — QP backend, overriding ``mpc.solver``
+    gains : ChadcGains or IntegralHinfGains, optional — instead of resolving ``inner.gains``
+
+    Raises
+    ------
+    ConfigError (ShapeError for shapes) naming the argument, for a bad reference, non-finite
+    or missing parameters, a ``dt`` that does not divide ``replan_interval``, or gains of the
+    wrong shape or kind.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams | dict[str, Any],
+        mpc: MpcSettings | dict[str, Any],
+        inner: InnerSettings | dict[str, Any],
+        reference: Any,
+        dt: float,
+        *,
+        solver: str | None = None,
+        gains: ChadcGains | IntegralHinfGains | None = None,
+    ) -> None:
+        vehicle: QuadrotorParams = _settings("params", QuadrotorParams, params)
+        outer_settings: MpcSettings = _settings("mpc", MpcSettings, mpc)
+        inner_settings: InnerSettings = _settings("inner", InnerSettings, inner)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ConfigError(f"dt: expected a step in seconds, got {dt!r}") from None
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"dt: expected a positive finite step [s], got {dt!r}")
+        delta = outer_settings.replan_interval
+        steps = round(delta / dt)
+        if steps < 1 or abs(delta - steps * dt) > 1e-9 * delta:
+            raise ConfigError(
+                f"dt: {dt} s must divide mpc.replan_interval ({delta} s) a whole number of times"
+            )
+        outer = FlatnessMPC(outer_settings, vehicle, as_reference(reference), solver=solver)
+        self._bind(outer, build_inner_controller(inner_settings, vehicle, dt, gains), dt)
+
+    @classmethod
+    def from_scenario(
+        cls,
+        scenario: Scenario,
+        *,
+        solver: str | None = None,
+        gains: ChadcGains | IntegralHinfGains | None = None,
+    ) -> Controller:
+        """The controller a scenario flies: its vehicle model, [mpc], [inner], reference, dt."""
+        if not isinstance(scenario, Scenario):
+            raise ConfigError(
+                f"scenario: expected a cadc.Scenario (cadc.load_scenario), got "
+                f"{type(scenario).__name__}"
+            )
+        return cls(
+            scenario.vehicle, scenario.mpc, scenario.inner, scenario.reference, scenario.dt,
+            solver=solver, gains=gains,
+        )  # fmt: skip
+
+    @classmethod
+    def from_parts(cls, mpc: FlatnessMPC, inner: InnerController, dt: float) -> Controller:
+        """A controller on blocks built elsewhere (the simulator keeps their statistics)."""
+        self = cls.__new__(cls)
+        self._bind(mpc, inner, float(dt))
+        return self
+
+    def _bind(self, mpc: FlatnessMPC, inner: InnerController, dt: float) -> None:
+        self.mpc = mpc
+        self.inner = inner
+        self.params: QuadrotorParams = mpc.params
+        self.dt = dt
+        self.replan_interval = float(mpc.settings.replan_interval)
+        self._plan: Plan | None = None
+        self._mpc_flag = 0
+        self._thrust = self.params.hover_thrust
+        self._next_replan = -math.inf
+        self._t_last = -math.inf
+        self._pending: ReferenceLike | None = None
+        self._last: MpcResult | None = None
+        self._nan = np.full(12, np.nan)
+        p = self.params
+        self._hover_speed = math.sqrt(p.hover_thrust / (4.0 * p.thrust_coefficient))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def plan(self) -> Plan | None:
+        """The plan being flown (None before :meth:`reset`)."""
+        return self._plan
+
+    @property
+    def last_replan(self) -> MpcResult | None:
+        """The outcome of the latest re-plan."""
+        return self._last
+
+    def reset(self, t: float, state: Any) -> None:
+        """Start (again) at time ``t`` [s] from ``state`` (12,) (§2 layout): plan, observer.
+
+        Raises ShapeError / ConfigError for a state of the wrong shape or with non-finite
+        entries (the start must be known; the online :meth:`update` never raises).
+        """
+        x = np.asarray(state, dtype=float)
+        if x.shape != (12,):
+            raise ShapeError(f"state: expected shape (12,), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ConfigError("state: entries must be finite to start from it")
+        t = float(t)
+        if not math.isfinite(t):
+            raise ConfigError(f"t: expected a finite time [s], got {t!r}")
+        self.mpc.plan = None
+        self._thrust = self.params.hover_thrust
+        self._replan(t, x)
+        assert self._plan is not None
+        self.inner.reset(x, reference_at(self._plan, t, self.params)[0])
+        self._t_last = t
+
+    def set_reference(self, reference: Any) -> None:
+        """Fly ``reference`` (any §6 reference, its dict, or an object with ``evaluate_many``)
+        from the next re-plan on. Raises ConfigError naming ``reference`` when it is bad."""
+        self._pending = as_reference(reference)
+
+    # ------------------------------------------------------------------ online
+    def _replan(self, t: float, x: FloatArray) -> None:
+        if self._pending is not None:
+            self.mpc.set_reference(self._pending)
+            self._pending = None
+        res = self.mpc.step(t, x, self._thrust)
+        self._last = res
+        self._plan = res.plan
+        self._mpc_flag = FLAG_MPC_FALLBACK if res.fallback else 0
+        self._next_replan = t + self.replan_interval
+
+    def update(self, t: float, measurement: Any) -> Command:
+        """One control step at time ``t`` [s] from ``measurement`` (12,) (§2 layout).
+
+        Re-plans first when ``replan_interval`` has passed since the last re-plan. Never
+        raises: a measurement that is not 12 finite numbers flies the feed-forward with the
+        observer held (``StepFlag.MEASUREMENT_REJECTED``), as in the simulator; a non-finite
+        ``t`` counts as one ``dt`` after the previous call.
+        """
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            t = math.nan
+        if not math.isfinite(t):
+            t = self._t_last + self.dt if math.isfinite(self._t_last) else 0.0
+        try:
+            x = np.asarray(measurement, dtype=float).reshape(12)
+        except (TypeError, ValueError):
+            x = self._nan
+        if self._plan is None:
+            if not np.all(np.isfinite(x)):
+                return self._hover_command()
+            self.reset(t, x)
+        replanned = t >= self._next_replan - 0.5 * self.dt
+        if replanned:
+            self._replan(t, x)
+        assert self._plan is not None
+        self._t_last = t
+        x_ref, u_ref, acc, ref_flag = reference_at(self._plan, t, self.params)
+        out = self.inner.step(x, x_ref, u_ref)
+        self._thrust = float(out.u_applied[0])
+        wrench = self.params.mixing @ out.rotor_sq_applied
+        return Command(
+            rotor_speeds=_frozen(np.sqrt(out.rotor_sq_applied)),
+            rotor_speeds_sq=_frozen(out.rotor_sq_applied),
+            thrust=float(wrench[0]),
+            torques=_frozen(wrench[1:4]),
+            u=_frozen(out.u_applied),
+            u_commanded=_frozen(out.u_commanded),
+            x_ref=_frozen(x_ref),
+            u_ref=_frozen(u_ref),
+            ref_accel=_frozen(acc),
+            d_hat=_frozen(out.d_hat),
+            flags=StepFlag(out.flags | self._mpc_flag | ref_flag),
+            replanned=replanned,
+        )
+
+    def _hover_command(self) -> Command:
+        """Before any reset and without a usable measurement: hover thrust, no torque."""
+        p = self.params
+        u = np.array([p.hover_thrust, 0.0, 0.0, 0.0])
+        return Command(
+            rotor_speeds=_frozen(np.full(4, self._hover_speed)),
+            rotor_speeds_sq=_frozen(np.full(4, self._hover_speed**2)),
+            thrust=p.hover_thrust,
+            torques=_frozen(np.zeros(3)),
+            u=_frozen(u),
+            u_commanded=_frozen(u),
+            x_ref=_frozen(self._nan),
+            u_ref=_frozen(u),
+            ref_accel=_frozen(np.zeros(3)),
+            d_hat=_frozen(np.full(6, np.nan)),
+            flags=StepFlag.MEASUREMENT_REJECTED,
+            replanned=False,
+        )
+
+
+def _settings(name: str, cls: type[Any], value: Any) -> Any:
+    """``value`` as a validated ``cls`` (a dict is validated; errors name ``name``)."""
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, dict):
+        try:
+            return cls(**value)
+        except ConfigError as exc:
+            raise ConfigError(f"{name}: {exc}") from None
+    raise ConfigError(f"{name}: expected {cls.__name__} or a dict of its keys, got {value!r}")

@@ -1,0 +1,69 @@
+"""The inner controller a settings table asks for: its gains (paper, synthesised, file) and the
+stateful controller built on them. Shared by the simulator and :class:`cadc.Controller`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cadc.errors import ConfigError
+from cadc.inner.control import CompositeController, InnerController, IntegralHinfController
+from cadc.inner.synthesis import ChadcGains, IntegralHinfGains, load_gains, paper_gains
+from cadc.params import QuadrotorParams
+from cadc.settings import InnerSettings
+
+
+def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains | IntegralHinfGains:
+    """The gains an ``[inner]`` table asks for: the paper's, synthesised, or read from a file.
+
+    The paper prints no baseline gains: for ``controller = "hinf-integral"`` both ``"paper"``
+    and ``"synthesize"`` synthesise it (SPEC §4.8) at the smallest gamma the bounded real lemma
+    reaches with its largest gain entry no larger than that of the CHADC gains the same
+    ``gains`` setting gives (the paper's 154, or the synthesised CHADC's): both inner loops
+    fly with the same gain budget. ``inner.baseline_max_gain`` sets another budget.
+    """
+    if inner.gains in ("paper", "synthesize"):
+        # cvxpy (the LMI solvers) is imported only when gains are synthesised
+        if inner.gains == "paper":
+            chadc = paper_gains(params)
+        else:
+            from cadc.inner.synthesis.lmi import synthesize_chadc
+
+            chadc = synthesize_chadc(params, gamma=inner.gamma, lam=inner.lam)
+        if inner.controller == "chadc":
+            return chadc
+        from cadc.inner.synthesis.baseline import synthesize_integral_hinf
+
+        budget = inner.baseline_max_gain
+        return synthesize_integral_hinf(
+            params,
+            integral_weight=inner.integral_weight,
+            max_gain=float(np.max(np.abs(chadc.K))) if budget is None else budget,
+            radius=12.0,
+        )
+    gains = load_gains(inner.gains)
+    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
+    if not isinstance(gains, wanted):
+        raise ConfigError(
+            f"inner.gains: {inner.gains} holds gains of another controller than "
+            f"inner.controller = {inner.controller!r}"
+        )
+    return gains
+
+
+def build_inner_controller(
+    inner: InnerSettings,
+    params: QuadrotorParams,
+    dt: float,
+    gains: ChadcGains | IntegralHinfGains | None = None,
+) -> InnerController:
+    """The inner controller of ``inner``, with ``gains`` if given, else :func:`resolve_gains`."""
+    if gains is None:
+        gains = resolve_gains(inner, params)
+    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
+    if not isinstance(gains, wanted):
+        raise ConfigError(
+            f"gains: got {type(gains).__name__} for inner.controller = {inner.controller!r}"
+        )
+    if isinstance(gains, ChadcGains):
+        return CompositeController(gains.K, gains.L, params, dt, observer=inner.observer_enabled)
+    return IntegralHinfController(gains.K, params, dt)

@@ -225,6 +225,37 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     return {**compiled, "python": _stats(py)}
 
 
+def bench_controller_update(steps: int = 5000) -> dict[str, Any]:
+    """:meth:`cadc.Controller.update` on paper-square against the rigid-body plant: per call
+    [us], median and p99, the mean (re-plans amortised) and the re-plan calls on their own."""
+    from cadc.controller import Controller
+    from cadc.models.plants import RigidBodyPlant
+
+    sc = load_scenario("paper-square")
+    ctl = Controller.from_scenario(sc)
+    plant = RigidBodyPlant(sc.plant_params(), sc.initial_state())
+    force = np.array([1.0, 1.0, 1.0])
+    torque = np.array([0.1, -0.1, 0.1])
+    ctl.reset(0.0, plant.x)
+    ctl.update(0.0, plant.x)  # warm
+    per_call: list[float] = []
+    replans: list[float] = []
+    for k in range(1, steps + 1):
+        x = plant.x
+        start = time.perf_counter()
+        cmd = ctl.update(k * sc.dt, x)
+        elapsed = time.perf_counter() - start
+        (replans if cmd.replanned else per_call).append(elapsed)
+        plant.step(cmd.rotor_speeds_sq, force, torque, sc.dt)
+    every = per_call + replans
+    return {
+        **_stats(every),
+        "mean": float(np.mean(every) * 1e6),
+        "replan": _stats(replans),
+        "scenario": "paper-square",
+    }
+
+
 def bench_closed_loop(name: str = "paper-square", repeats: int = 3) -> dict[str, Any]:
     """Real-time factor of a whole closed-loop run (compiled engine), median of ``repeats``."""
     from cadc.sim import simulate
@@ -338,6 +369,8 @@ def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) 
     result["mpc_replan_default_us"], _ = bench_backends(load_scenario("smooth-step20"), repeats)
     say("inner-loop step")
     result["inner_step_us"] = bench_inner_step(blocks=30 if quick else 300)
+    say("embedded controller, Controller.update")
+    result["controller_update_us"] = bench_controller_update(steps=2000 if quick else 10000)
     say("closed loop, paper-square and windy-square in turns")
     loops = bench_closed_loops(repeats=1 if quick else 9)
     cl, windy = loops["paper-square"], loops["windy-square"]

@@ -64,6 +64,14 @@ def print_bench(out: Console, res: dict[str, Any]) -> None:
         f"{i['python']['median']:.0f} µs (Python blocks)",
         highlight=False,
     )
+    c = res.get("controller_update_us")
+    if c is not None:
+        out.print(
+            f"Controller.update: {c['median']:.0f} µs median, {c['p99']:.0f} µs p99, "
+            f"{c['mean']:.0f} µs mean with re-plans amortised (re-plan calls "
+            f"{c['replan']['median']:.0f} µs median)",
+            highlight=False,
+        )
     out.print(f"closed loop paper-square: {res['closed_loop_realtime_factor']:.0f}x real time")
     if "closed_loop_windy" in res:
         w = res["closed_loop_windy"]["realtime_factor"]

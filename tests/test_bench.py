@@ -19,8 +19,9 @@ def test_backends_agree_on_the_replan_sequence():
 def test_quick_suite_has_the_documented_keys(tmp_path):
     res = run_all(quick=True)
     for key in ("machine", "mpc_replan_us", "mpc_replan_default_us", "inner_step_us",
-                "closed_loop_realtime_factor", "scaling"):  # fmt: skip
+                "closed_loop_realtime_factor", "scaling", "controller_update_us"):  # fmt: skip
         assert key in res
+    assert {"median", "p99", "mean", "replan", "python"} <= set(res["controller_update_us"])
     assert set(res["machine"]) >= {"cpu", "cores"}
     assert {"median", "p99"} <= set(res["mpc_replan_us"]["daqp"])
     assert [row["control_points"] for row in res["scaling"]] == [10, 20, 40]

@@ -1,6 +1,7 @@
 """cadc.Controller (SPEC §12): the embedded controller flies what simulate() flies."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ from cadc.controller import Command, Controller
 from cadc.disturbances import sample_disturbances
 from cadc.errors import ConfigError, ShapeError
 from cadc.flags import StepFlag
-from cadc.inner.synthesis import paper_gains
+from cadc.inner.synthesis import load_gains, paper_gains
 from cadc.models.plants import RigidBodyPlant
 from cadc.references import StepReference
 from cadc.scenario import Scenario, load_scenario
@@ -29,22 +30,28 @@ def _short(name, seconds, **changes):
 PAPER_GAINS = paper_gains(load_scenario("paper-square").vehicle)
 
 
-def _fly_by_hand(sc):
+#: the baseline's gains as `inner.gains = "paper"` synthesises them (cadc synth), stored: the
+#: test is about the loop, and the synthesis takes 20 s
+BASELINE_GAINS = Path(__file__).parent / "data" / "baseline_gains.toml"
+
+
+def _fly_by_hand(sc, compiled, gains=None):
     """A user's own loop: their plant, cadc's Controller, the scenario's disturbance."""
-    ctl = Controller.from_scenario(sc)
+    ctl = Controller.from_scenario(sc, compiled=compiled, gains=gains)
     plant = RigidBodyPlant(sc.plant_params(), sc.initial_state())
     times = np.arange(sc.n_steps) * sc.dt
     force, torque = sample_disturbances(sc.disturbances, times)
     w_max_sq = sc.plant_params().max_rotor_speed ** 2
-    xs, us = [], []
+    xs, us, flags = [], [], []
     ctl.reset(0.0, plant.x)
     for k, t in enumerate(times):
         x = plant.x.copy()
         cmd = ctl.update(t, x)
         xs.append(x)
         us.append(cmd.u)
+        flags.append(int(cmd.flags))
         plant.step(np.minimum(cmd.rotor_speeds**2, w_max_sq), force[k], torque[k], sc.dt)
-    return np.array(xs), np.array(us)
+    return np.array(xs), np.array(us), np.array(flags)
 
 
 @pytest.mark.parametrize(
@@ -57,23 +64,27 @@ def _fly_by_hand(sc):
     ids=["square-chadc", "square-hinf", "step20"],
 )
 def test_controller_flight_equals_simulate(sc):
-    xs, us = _fly_by_hand(sc)
-    for engine in ("numpy", "compiled"):
-        res = simulate(sc, engine=engine)
-        assert res.status.value == "completed"
-        assert np.allclose(xs, res.x, rtol=1e-9, atol=1e-9), engine
-        assert np.allclose(us, res.u_applied, rtol=1e-9, atol=1e-9), engine
+    gains = load_gains(BASELINE_GAINS) if sc.inner.controller == "hinf-integral" else None
+    runs = {e: simulate(sc, engine=e, gains=gains) for e in ("numpy", "compiled")}
+    for compiled in (False, True):
+        xs, us, flags = _fly_by_hand(sc, compiled, gains)
+        for engine, res in runs.items():
+            assert res.status.value == "completed"
+            assert np.allclose(xs, res.x, rtol=1e-9, atol=1e-9), (compiled, engine)
+            assert np.allclose(us, res.u_applied, rtol=1e-9, atol=1e-9), (compiled, engine)
+            assert np.array_equal(flags, res.flags), (compiled, engine)
 
 
-def _controller(**kw):
+def _controller(compiled=True, **kw):
     sc = _short("paper-step20", 1.0)
     args = dict(params=sc.vehicle, mpc=sc.mpc, inner=sc.inner, reference=sc.reference, dt=sc.dt)
     args.update(kw)
-    return Controller(**args)
+    return Controller(**args, compiled=compiled)
 
 
-def test_command_is_frozen_and_complete():
-    ctl = _controller()
+@pytest.mark.parametrize("compiled", [False, True])
+def test_command_is_frozen_and_complete(compiled):
+    ctl = _controller(compiled)
     ctl.reset(0.0, np.zeros(12))
     cmd = ctl.update(0.0, np.zeros(12))
     assert isinstance(cmd, Command) and cmd.replanned is False  # reset planned at t = 0
@@ -87,8 +98,9 @@ def test_command_is_frozen_and_complete():
         cmd.thrust = 1.0  # type: ignore[misc]
 
 
-def test_replans_every_interval_and_never_raises_on_bad_measurements():
-    ctl = _controller()
+@pytest.mark.parametrize("compiled", [False, True])
+def test_replans_every_interval_and_never_raises_on_bad_measurements(compiled):
+    ctl = _controller(compiled)
     ctl.reset(0.0, np.zeros(12))
     per = round(ctl.replan_interval / ctl.dt)
     flags = []

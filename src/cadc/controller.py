@@ -29,7 +29,8 @@ from cadc.errors import ConfigError, ShapeError, format_validation_error
 from cadc.flags import FLAG_MPC_FALLBACK, StepFlag
 from cadc.flat.plan import Plan, reference_at
 from cadc.inner.build import build_inner_controller
-from cadc.inner.control import InnerController
+from cadc.inner.control import CompositeController, InnerController
+from cadc.inner.step import control_step_nb, law_arrays
 from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
 from cadc.outer.mpc import FlatnessMPC, MpcResult, ReferenceLike
 from cadc.params import QuadrotorParams
@@ -143,6 +144,7 @@ class Controller:
         *,
         solver: str | None = None,
         gains: ChadcGains | IntegralHinfGains | None = None,
+        compiled: bool = True,
     ) -> None:
         vehicle: QuadrotorParams = _settings("params", QuadrotorParams, params)
         outer_settings: MpcSettings = _settings("mpc", MpcSettings, mpc)
@@ -160,7 +162,8 @@ class Controller:
                 f"dt: {dt} s must divide mpc.replan_interval ({delta} s) a whole number of times"
             )
         outer = FlatnessMPC(outer_settings, vehicle, as_reference(reference), solver=solver)
-        self._bind(outer, build_inner_controller(inner_settings, vehicle, dt, gains), dt)
+        inner_ctl = build_inner_controller(inner_settings, vehicle, dt, gains)
+        self._bind(outer, inner_ctl, dt, compiled)
 
     @classmethod
     def from_scenario(
@@ -169,6 +172,7 @@ class Controller:
         *,
         solver: str | None = None,
         gains: ChadcGains | IntegralHinfGains | None = None,
+        compiled: bool = True,
     ) -> Controller:
         """The controller a scenario flies: its vehicle model, [mpc], [inner], reference, dt."""
         if not isinstance(scenario, Scenario):
@@ -178,19 +182,34 @@ class Controller:
             )
         return cls(
             scenario.vehicle, scenario.mpc, scenario.inner, scenario.reference, scenario.dt,
-            solver=solver, gains=gains,
+            solver=solver, gains=gains, compiled=compiled,
         )  # fmt: skip
 
     @classmethod
-    def from_parts(cls, mpc: FlatnessMPC, inner: InnerController, dt: float) -> Controller:
-        """A controller on blocks built elsewhere (the simulator keeps their statistics)."""
+    def from_parts(
+        cls, mpc: FlatnessMPC, inner: InnerController, dt: float, compiled: bool = False
+    ) -> Controller:
+        """A controller on blocks built elsewhere (the simulator keeps their statistics); the
+        numpy engine steps it on the Python blocks (``compiled=False``)."""
         self = cls.__new__(cls)
-        self._bind(mpc, inner, float(dt))
+        self._bind(mpc, inner, float(dt), compiled)
         return self
 
-    def _bind(self, mpc: FlatnessMPC, inner: InnerController, dt: float) -> None:
+    def _bind(self, mpc: FlatnessMPC, inner: InnerController, dt: float, compiled: bool) -> None:
         self.mpc = mpc
         self.inner = inner
+        #: True: each step is one compiled call (:func:`cadc.inner.step.control_step_nb`) on
+        #: the law's own state arrays (``inner`` then holds only the gains); False: the Python
+        #: blocks, as the numpy engine runs them
+        self.compiled = bool(compiled)
+        if self.compiled:
+            self._law = law_arrays(inner)
+            self._xi = np.zeros(6)
+            self._integral = np.zeros(4)
+            self._d_hat_state = np.zeros(6)
+            self._out = np.zeros((13, 12))
+            self._work = np.zeros(64)
+            self._cp = mpc.params.packed
         self.params: QuadrotorParams = mpc.params
         self.dt = dt
         self.replan_interval = float(mpc.settings.replan_interval)
@@ -235,6 +254,13 @@ class Controller:
         self._replan(t, x)
         assert self._plan is not None
         self.inner.reset(x, reference_at(self._plan, t, self.params)[0])
+        if self.compiled:
+            self._integral[:] = 0.0
+            if isinstance(self.inner, CompositeController):
+                self._xi[:] = self.inner.observer.xi
+                self._d_hat_state[:] = 0.0
+            else:
+                self._d_hat_state[:] = np.nan
         self._t_last = t
 
     def set_reference(self, reference: Any) -> None:
@@ -250,6 +276,8 @@ class Controller:
         res = self.mpc.step(t, x, self._thrust)
         self._last = res
         self._plan = res.plan
+        self._breaks = np.ascontiguousarray(res.plan.breaks, dtype=np.float64)
+        self._coeffs = np.ascontiguousarray(res.plan.coeffs, dtype=np.float64)
         self._mpc_flag = FLAG_MPC_FALLBACK if res.fallback else 0
         self._next_replan = t + self.replan_interval
 
@@ -280,6 +308,8 @@ class Controller:
             self._replan(t, x)
         assert self._plan is not None
         self._t_last = t
+        if self.compiled:
+            return self._update_compiled(t, x, replanned)
         x_ref, u_ref, acc, ref_flag = reference_at(self._plan, t, self.params)
         out = self.inner.step(x, x_ref, u_ref)
         self._thrust = float(out.u_applied[0])
@@ -296,6 +326,32 @@ class Controller:
             ref_accel=_frozen(acc),
             d_hat=_frozen(out.d_hat),
             flags=StepFlag(out.flags | self._mpc_flag | ref_flag),
+            replanned=replanned,
+        )
+
+    def _update_compiled(self, t: float, x: FloatArray, replanned: bool) -> Command:
+        law = self._law
+        flags = control_step_nb(
+            self._breaks, self._coeffs, t, np.ascontiguousarray(x, dtype=np.float64), law.law,
+            law.K, law.L, law.Phi, law.Gamma, self._cp, self.dt, self._xi, self._integral,
+            self._d_hat_state, self._out, self._work,
+        )  # fmt: skip
+        o = self._out.copy()
+        o.setflags(write=False)  # the command's arrays are read-only views of this copy
+        self._thrust = float(o[3, 0])
+        wrench = self.params.mixing @ o[5, :4]
+        return Command(
+            rotor_speeds=_frozen(np.sqrt(o[5, :4])),
+            rotor_speeds_sq=o[5, :4],
+            thrust=float(wrench[0]),
+            torques=_frozen(wrench[1:4]),
+            u=o[3, :4],
+            u_commanded=o[2, :4],
+            x_ref=o[0],
+            u_ref=o[1, :4],
+            ref_accel=o[7, :3],
+            d_hat=o[6, :6],
+            flags=StepFlag(int(flags) | self._mpc_flag),
             replanned=replanned,
         )
 

@@ -225,14 +225,15 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     return {**compiled, "python": _stats(py)}
 
 
-def bench_controller_update(steps: int = 5000) -> dict[str, Any]:
+def bench_controller_update(steps: int = 5000, compiled: bool = True) -> dict[str, Any]:
     """:meth:`cadc.Controller.update` on paper-square against the rigid-body plant: per call
-    [us], median and p99, the mean (re-plans amortised) and the re-plan calls on their own."""
+    [us], median and p99, the mean (re-plans amortised) and the re-plan calls on their own;
+    with ``compiled`` the default path, and under ``"python"`` the Python blocks' median."""
     from cadc.controller import Controller
     from cadc.models.plants import RigidBodyPlant
 
     sc = load_scenario("paper-square")
-    ctl = Controller.from_scenario(sc)
+    ctl = Controller.from_scenario(sc, compiled=compiled)
     plant = RigidBodyPlant(sc.plant_params(), sc.initial_state())
     force = np.array([1.0, 1.0, 1.0])
     torque = np.array([0.1, -0.1, 0.1])
@@ -248,12 +249,16 @@ def bench_controller_update(steps: int = 5000) -> dict[str, Any]:
         (replans if cmd.replanned else per_call).append(elapsed)
         plant.step(cmd.rotor_speeds_sq, force, torque, sc.dt)
     every = per_call + replans
-    return {
+    out: dict[str, Any] = {
         **_stats(every),
         "mean": float(np.mean(every) * 1e6),
         "replan": _stats(replans),
         "scenario": "paper-square",
     }
+    if compiled:
+        py = bench_controller_update(max(steps // 5, 1000), compiled=False)
+        out["python"] = {k: py[k] for k in ("median", "p99", "mean", "n")}
+    return out
 
 
 def bench_closed_loop(name: str = "paper-square", repeats: int = 3) -> dict[str, Any]:

@@ -69,7 +69,8 @@ def print_bench(out: Console, res: dict[str, Any]) -> None:
         out.print(
             f"Controller.update: {c['median']:.0f} µs median, {c['p99']:.0f} µs p99, "
             f"{c['mean']:.0f} µs mean with re-plans amortised (re-plan calls "
-            f"{c['replan']['median']:.0f} µs median)",
+            f"{c['replan']['median']:.0f} µs median); Python blocks "
+            f"{c['python']['median']:.0f} µs median",
             highlight=False,
         )
     out.print(f"closed loop paper-square: {res['closed_loop_realtime_factor']:.0f}x real time")

@@ -1,0 +1,8 @@
+"""Cost of one cadc.Controller.update (SPEC §12) on paper-square: compiled and Python paths."""
+
+from _common import dump, header
+from cadc.bench.suite import bench_controller_update
+
+if __name__ == "__main__":
+    header("Controller.update")
+    dump(bench_controller_update(steps=20000))

@@ -1,0 +1,115 @@
+"""One controller step compiled: reference pair from the plan, the law, the actuator chain, the
+law's update (the compiled path of :meth:`cadc.Controller.update`).
+
+:func:`control_step_nb` orchestrates the twins that the compiled engine's loop calls, in the
+same order and with the same flags; :class:`LawArrays` carries what a law needs from a built
+inner controller. Its Python counterpart is the stateful :class:`InnerController` stepped on
+:func:`cadc.flat.plan.reference_at`; ``tests/test_controller.py`` holds the two to 1e-9.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from cadc._numba import twin
+from cadc._typing import FloatArray
+from cadc.flags import FLAG_COMMAND_REJECTED, FLAG_MEASUREMENT_REJECTED, FLAG_SATURATED
+from cadc.flat.plan import reference_at_nb
+from cadc.inner.control import (
+    LAW_CHADC,
+    LAW_CHADC_NO_OBSERVER,
+    LAW_INTEGRAL,
+    CompositeController,
+    InnerController,
+    IntegralHinfController,
+    error_state_nb,
+    feedback_nb,
+    law_update_nb,
+)
+from cadc.models.actuators import actuate_nb
+from cadc.params import P_GRAVITY, P_MASS
+
+
+class LawArrays(NamedTuple):
+    """A law for the compiled twins: its kind (``LAW_*``), gains ``K`` (4, 12) or (4, 16),
+    ``L`` (6, 12), the discretised observer ``Phi`` (6, 6), ``Gamma`` (6, 16)."""
+
+    law: int
+    K: FloatArray
+    L: FloatArray
+    Phi: FloatArray
+    Gamma: FloatArray
+
+
+def law_arrays(inner: InnerController) -> LawArrays:
+    """The :class:`LawArrays` of a built inner controller (TypeError for an unknown kind)."""
+    if isinstance(inner, CompositeController):
+        law = LAW_CHADC if inner.use_observer else LAW_CHADC_NO_OBSERVER
+        obs = inner.observer
+        return LawArrays(law, _c(inner.K), _c(obs.L), _c(obs.Phi), _c(obs.Gamma))
+    if isinstance(inner, IntegralHinfController):
+        return LawArrays(
+            LAW_INTEGRAL, _c(inner.K), np.zeros((6, 12)), np.zeros((6, 6)), np.zeros((6, 16))
+        )
+    raise TypeError(f"no compiled law for {type(inner).__name__}; use compiled=False")
+
+
+def _c(a: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@twin
+def control_step_nb(
+    breaks, coeffs, t, x, law, K, L, Phi, Gamma, cp, dt, xi, integral, d_hat, out, work
+):  # pragma: no cover - compiled
+    """One controller step at ``t`` from the measurement ``x`` (12,); returns the flags.
+
+    ``xi`` (6,), ``integral`` (4,), ``d_hat`` (6,) are the law's state, advanced in place
+    (``d_hat`` is held while a measurement is rejected). ``out`` (13, 12) receives: row 0
+    ``x_ref``, row 1 ``u_ref`` (4), 2 ``u_commanded``, 3 ``u_applied``, 4 commanded and 5
+    applied squared rotor speeds, 6 ``d_hat`` (6), 7 the plan's acceleration (3), 8-12 the flat
+    outputs (4, 5) and scratch. ``work`` is a (64,) work array.
+    """
+    m, g = cp[P_MASS], cp[P_GRAVITY]
+    xr, ur, ucmd, uapp = out[0], out[1, :4], out[2, :4], out[3, :4]
+    rc, ra = out[4, :4], out[5, :4]
+    sig = out[8:12, :5]
+    xe, ufb, xact = work[0:12], work[12:16], work[16:28]
+    scratch = work[28:64]
+    flags = reference_at_nb(breaks, coeffs, t, m, g, sig, xr, ur)
+    finite = True
+    for i in range(12):
+        if not math.isfinite(x[i]):
+            finite = False
+    if finite:
+        error_state_nb(x, xr, xe)
+        feedback_nb(law, xe, xi, integral, K, L, m, g, ufb, d_hat, scratch)
+        for i in range(4):
+            ucmd[i] = ur[i] + ufb[i]
+    else:
+        flags |= FLAG_MEASUREMENT_REJECTED
+        for i in range(4):
+            ucmd[i] = ur[i]
+    cmd_ok = True
+    for i in range(4):
+        if not math.isfinite(ucmd[i]):
+            cmd_ok = False
+    if not cmd_ok:
+        ucmd[0], ucmd[1], ucmd[2], ucmd[3] = m * g, 0.0, 0.0, 0.0
+        flags |= FLAG_COMMAND_REJECTED
+    # a rejected measurement acts as level hover in the actuator chain
+    for i in range(12):
+        xact[i] = x[i] if finite else 0.0
+    if actuate_nb(xact, ucmd, cp, uapp, rc, ra, scratch):
+        flags |= FLAG_SATURATED
+    if finite:
+        for i in range(4):
+            ufb[i] = uapp[i] - ur[i]
+        law_update_nb(law, xe, ufb, xi, integral, Phi, Gamma, dt, scratch)
+    for i in range(6):
+        out[6, i] = d_hat[i]
+    out[7, 0], out[7, 1], out[7, 2] = sig[0, 2], sig[1, 2], sig[2, 2]
+    return flags

@@ -75,6 +75,19 @@ def test_controller_flight_equals_simulate(sc):
             assert np.array_equal(flags, res.flags), (compiled, engine)
 
 
+def test_controller_on_the_simulators_measurements():
+    """The real world (sensor noise, bias, delay, dropouts; wind; motors) is the plant's side:
+    fed what the simulator's controller measured, the Controller commands what it commanded."""
+    sc = _short("windy-square", 1.5)
+    for engine in ("numpy", "compiled"):
+        res = simulate(sc, engine=engine)
+        assert np.isnan(res.x_meas).any() or np.any(res.x_meas != res.x)  # a real sensor
+        for compiled in (False, True):
+            ctl = Controller.from_scenario(sc, compiled=compiled)
+            us = np.array([ctl.update(t, y).u for t, y in zip(res.t, res.x_meas, strict=True)])
+            assert np.allclose(us, res.u_applied, rtol=1e-9, atol=1e-9), (engine, compiled)
+
+
 def _controller(compiled=True, **kw):
     sc = _short("paper-step20", 1.0)
     args = dict(params=sc.vehicle, mpc=sc.mpc, inner=sc.inner, reference=sc.reference, dt=sc.dt)
@@ -121,13 +134,14 @@ def test_replans_every_interval_and_never_raises_on_bad_measurements(compiled):
     assert np.all(np.isfinite(cmd.u))
 
 
-def test_update_before_reset():
+def test_update_before_reset_starts_as_the_simulator():
     ctl = _controller()
-    cmd = ctl.update(0.0, np.full(12, np.nan))
+    cmd = ctl.update(0.0, np.zeros(12))  # plans and starts the law at the first call
+    assert cmd.replanned and ctl.plan is not None and np.all(np.isfinite(cmd.u))
+    ctl = _controller()
+    cmd = ctl.update(0.0, np.full(12, np.nan))  # nothing measured: planned as the simulator
     assert cmd.flags & StepFlag.MEASUREMENT_REJECTED
-    assert cmd.thrust == pytest.approx(ctl.params.hover_thrust)
-    cmd = ctl.update(0.0, np.zeros(12))  # resets itself from the first usable measurement
-    assert ctl.plan is not None and np.all(np.isfinite(cmd.u))
+    assert np.all(np.isfinite(cmd.rotor_speeds))
 
 
 def test_set_reference_takes_effect_at_the_next_replan():

@@ -221,8 +221,6 @@ class Controller:
         self._pending: ReferenceLike | None = None
         self._last: MpcResult | None = None
         self._nan = np.full(12, np.nan)
-        p = self.params
-        self._hover_speed = math.sqrt(p.hover_thrust / (4.0 * p.thrust_coefficient))
 
     # ------------------------------------------------------------------ state
     @property
@@ -249,11 +247,17 @@ class Controller:
         t = float(t)
         if not math.isfinite(t):
             raise ConfigError(f"t: expected a finite time [s], got {t!r}")
+        self._start(t, x)
+
+    def _start(self, t: float, x: FloatArray) -> None:
+        """Plan from the measurement ``x`` at ``t`` and start the law there; as the simulator
+        does, a non-finite ``x`` gets the MPC's hold plan and the law starts on the plan."""
         self.mpc.plan = None
         self._thrust = self.params.hover_thrust
         self._replan(t, x)
         assert self._plan is not None
-        self.inner.reset(x, reference_at(self._plan, t, self.params)[0])
+        x_ref = reference_at(self._plan, t, self.params)[0]
+        self.inner.reset(x if np.all(np.isfinite(x)) else x_ref, x_ref)
         if self.compiled:
             self._integral[:] = 0.0
             if isinstance(self.inner, CompositeController):
@@ -284,10 +288,11 @@ class Controller:
     def update(self, t: float, measurement: Any) -> Command:
         """One control step at time ``t`` [s] from ``measurement`` (12,) (§2 layout).
 
-        Re-plans first when ``replan_interval`` has passed since the last re-plan. Never
-        raises: a measurement that is not 12 finite numbers flies the feed-forward with the
-        observer held (``StepFlag.MEASUREMENT_REJECTED``), as in the simulator; a non-finite
-        ``t`` counts as one ``dt`` after the previous call.
+        Re-plans first when ``replan_interval`` has passed since the last re-plan (the first
+        call without :meth:`reset` starts there, as the simulator's first step). Never raises: a
+        measurement that is not 12 finite numbers flies the feed-forward with the observer held
+        (``StepFlag.MEASUREMENT_REJECTED``), as in the simulator; a non-finite ``t`` counts as
+        one ``dt`` after the previous call.
         """
         try:
             t = float(t)
@@ -299,11 +304,10 @@ class Controller:
             x = np.asarray(measurement, dtype=float).reshape(12)
         except (TypeError, ValueError):
             x = self._nan
-        if self._plan is None:
-            if not np.all(np.isfinite(x)):
-                return self._hover_command()
-            self.reset(t, x)
-        replanned = t >= self._next_replan - 0.5 * self.dt
+        started = self._plan is None
+        if started:  # no reset: start here, as the simulator does at its first step
+            self._start(t, x)
+        replanned = started or t >= self._next_replan - 0.5 * self.dt
         if replanned:
             self._replan(t, x)
         assert self._plan is not None
@@ -353,25 +357,6 @@ class Controller:
             d_hat=o[6, :6],
             flags=StepFlag(int(flags) | self._mpc_flag),
             replanned=replanned,
-        )
-
-    def _hover_command(self) -> Command:
-        """Before any reset and without a usable measurement: hover thrust, no torque."""
-        p = self.params
-        u = np.array([p.hover_thrust, 0.0, 0.0, 0.0])
-        return Command(
-            rotor_speeds=_frozen(np.full(4, self._hover_speed)),
-            rotor_speeds_sq=_frozen(np.full(4, self._hover_speed**2)),
-            thrust=p.hover_thrust,
-            torques=_frozen(np.zeros(3)),
-            u=_frozen(u),
-            u_commanded=_frozen(u),
-            x_ref=_frozen(self._nan),
-            u_ref=_frozen(u),
-            ref_accel=_frozen(np.zeros(3)),
-            d_hat=_frozen(np.full(6, np.nan)),
-            flags=StepFlag.MEASUREMENT_REJECTED,
-            replanned=False,
         )
 
 

@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cadc._typing import BoolArray, FloatArray, IntArray
+
 # the inner controller's construction lives with the inner loop (cadc.Controller shares it)
 from cadc.inner.build import build_inner_controller as build_inner_controller
 from cadc.inner.build import resolve_gains as resolve_gains
@@ -15,7 +16,6 @@ from cadc.models.drag import DragModel, rotor_positions
 from cadc.models.plants import NominalPlant, Plant, RigidBodyPlant
 from cadc.params import QuadrotorParams
 from cadc.scenario import Scenario
-from cadc.settings import InnerSettings
 from cadc.world import draw_world
 
 #: [m] the run is declared diverged when the vehicle is this far from the plan

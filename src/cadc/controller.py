@@ -207,8 +207,11 @@ class Controller:
             self._xi = np.zeros(6)
             self._integral = np.zeros(4)
             self._d_hat_state = np.zeros(6)
-            self._out = np.zeros((13, 12))
-            self._work = np.zeros(64)
+            self._out = np.zeros((8, 12))
+            self._work = (
+                np.zeros((4, 5)), np.zeros(12), np.zeros(4), np.zeros(12), np.zeros(64),
+                np.zeros(4), np.zeros(4), np.zeros(3),
+            )  # fmt: skip
             self._cp = mpc.params.packed
         self.params: QuadrotorParams = mpc.params
         self.dt = dt
@@ -338,7 +341,7 @@ class Controller:
         flags = control_step_nb(
             self._breaks, self._coeffs, t, np.ascontiguousarray(x, dtype=np.float64), law.law,
             law.K, law.L, law.Phi, law.Gamma, self._cp, self.dt, self._xi, self._integral,
-            self._d_hat_state, self._out, self._work,
+            self._d_hat_state, self._out, *self._work,
         )  # fmt: skip
         o = self._out.copy()
         o.setflags(write=False)  # the command's arrays are read-only views of this copy

@@ -63,22 +63,42 @@ def _c(a: FloatArray) -> FloatArray:
 
 @twin
 def control_step_nb(
-    breaks, coeffs, t, x, law, K, L, Phi, Gamma, cp, dt, xi, integral, d_hat, out, work
+    breaks,
+    coeffs,
+    t,
+    x,
+    law,
+    K,
+    L,
+    Phi,
+    Gamma,
+    cp,
+    dt,
+    xi,
+    integral,
+    d_hat,
+    out,
+    sig,
+    xe,
+    ufb,
+    xact,
+    work,
+    w_cmd,
+    w_app,
+    tmp,
 ):  # pragma: no cover - compiled
     """One controller step at ``t`` from the measurement ``x`` (12,); returns the flags.
 
     ``xi`` (6,), ``integral`` (4,), ``d_hat`` (6,) are the law's state, advanced in place
-    (``d_hat`` is held while a measurement is rejected). ``out`` (13, 12) receives: row 0
+    (``d_hat`` is held while a measurement is rejected). ``out`` (8, 12) receives: row 0
     ``x_ref``, row 1 ``u_ref`` (4), 2 ``u_commanded``, 3 ``u_applied``, 4 commanded and 5
-    applied squared rotor speeds, 6 ``d_hat`` (6), 7 the plan's acceleration (3), 8-12 the flat
-    outputs (4, 5) and scratch. ``work`` is a (64,) work array.
+    applied squared rotor speeds, 6 ``d_hat`` (6), 7 the plan's acceleration (3); ``sig``
+    (4, 5) the plan's flat outputs. Work arrays: ``xe``, ``xact`` (12,), ``ufb`` (4,), ``work``
+    (64,), ``w_cmd``, ``w_app`` (4,), ``tmp`` (3,).
     """
     m, g = cp[P_MASS], cp[P_GRAVITY]
     xr, ur, ucmd, uapp = out[0], out[1, :4], out[2, :4], out[3, :4]
     rc, ra = out[4, :4], out[5, :4]
-    sig = out[8:12, :5]
-    xe, ufb, xact = work[0:12], work[12:16], work[16:28]
-    scratch = work[28:64]
     flags = reference_at_nb(breaks, coeffs, t, m, g, sig, xr, ur)
     finite = True
     for i in range(12):
@@ -86,7 +106,7 @@ def control_step_nb(
             finite = False
     if finite:
         error_state_nb(x, xr, xe)
-        feedback_nb(law, xe, xi, integral, K, L, m, g, ufb, d_hat, scratch)
+        feedback_nb(law, xe, xi, integral, K, L, m, g, ufb, d_hat, work)
         for i in range(4):
             ucmd[i] = ur[i] + ufb[i]
     else:
@@ -103,12 +123,12 @@ def control_step_nb(
     # a rejected measurement acts as level hover in the actuator chain
     for i in range(12):
         xact[i] = x[i] if finite else 0.0
-    if actuate_nb(xact, ucmd, cp, uapp, rc, ra, scratch):
+    if actuate_nb(xact, ucmd, cp, uapp, rc, ra, w_cmd, w_app, tmp):
         flags |= FLAG_SATURATED
     if finite:
         for i in range(4):
             ufb[i] = uapp[i] - ur[i]
-        law_update_nb(law, xe, ufb, xi, integral, Phi, Gamma, dt, scratch)
+        law_update_nb(law, xe, ufb, xi, integral, Phi, Gamma, dt, work)
     for i in range(6):
         out[6, i] = d_hat[i]
     out[7, 0], out[7, 1], out[7, 2] = sig[0, 2], sig[1, 2], sig[2, 2]

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cadc._typing import FloatArray
 from cadc.controller import Command, Controller
@@ -50,10 +51,6 @@ FLIP = np.diag([1.0, -1.0, -1.0])
 _REQUIRED = ("mass", "Ixx", "Iyy", "Izz", "k_eta", "k_m", "rotor_speed_max", "rotor_pos")
 
 
-def _rotation() -> Any:
-    return require("scipy.spatial.transform", "rotorpy").Rotation
-
-
 def euler_from_rotation(R: FloatArray) -> FloatArray:
     """``[phi, theta, psi]`` [rad] of a body -> NED rotation ``R = Ry(theta) Rx(phi) Rz(psi)``."""
     phi = math.asin(max(-1.0, min(1.0, -R[1, 2])))
@@ -64,11 +61,10 @@ def euler_from_rotation(R: FloatArray) -> FloatArray:
 
 def state_from_rotorpy(state: Mapping[str, Any]) -> FloatArray:
     """RotorPy's state dict (``x``, ``v``, ``q`` [i, j, k, w], ``w``) -> cadc's state (12,)."""
-    Rot = _rotation()
     x = np.empty(12)
     x[0:3] = FLIP @ np.asarray(state["x"], dtype=float)
     x[3:6] = FLIP @ np.asarray(state["v"], dtype=float)
-    R = FLIP @ Rot.from_quat(np.asarray(state["q"], dtype=float)).as_matrix() @ FLIP
+    R = FLIP @ Rotation.from_quat(np.asarray(state["q"], dtype=float)).as_matrix() @ FLIP
     eta = euler_from_rotation(R)
     x[6:9] = eta
     x[9:12] = body_rates_to_euler_rates(eta, FLIP @ np.asarray(state["w"], dtype=float))
@@ -77,13 +73,12 @@ def state_from_rotorpy(state: Mapping[str, Any]) -> FloatArray:
 
 def state_to_rotorpy(x: FloatArray) -> dict[str, FloatArray]:
     """cadc's state (12,) -> RotorPy's ``x``, ``v``, ``q`` [i, j, k, w], ``w`` (the inverse)."""
-    Rot = _rotation()
     x = np.asarray(x, dtype=float)
     R = FLIP @ rotation_matrix(x[6:9]) @ FLIP
     return {
         "x": FLIP @ x[0:3],
         "v": FLIP @ x[3:6],
-        "q": Rot.from_matrix(R).as_quat(),
+        "q": Rotation.from_matrix(R).as_quat(),
         "w": FLIP @ (euler_rate_matrix(x[6:9]) @ x[9:12]),
     }
 

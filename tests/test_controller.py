@@ -136,8 +136,9 @@ def test_replans_every_interval_and_never_raises_on_bad_measurements(compiled):
 
 def test_update_before_reset_starts_as_the_simulator():
     ctl = _controller()
-    cmd = ctl.update(0.0, np.zeros(12))  # plans and starts the law at the first call
+    cmd = ctl.update(0.0, np.zeros(12))  # plans (once) and starts the law at the first call
     assert cmd.replanned and ctl.plan is not None and np.all(np.isfinite(cmd.u))
+    assert ctl.mpc.stats.solves == 1
     ctl = _controller()
     cmd = ctl.update(0.0, np.full(12, np.nan))  # nothing measured: planned as the simulator
     assert cmd.flags & StepFlag.MEASUREMENT_REJECTED

@@ -308,11 +308,12 @@ class Controller:
         except (TypeError, ValueError):
             x = self._nan
         started = self._plan is None
+        due = not started and t >= self._next_replan - 0.5 * self.dt
         if started:  # no reset: start here, as the simulator does at its first step
             self._start(t, x)
-        replanned = started or t >= self._next_replan - 0.5 * self.dt
-        if replanned:
+        elif due:
             self._replan(t, x)
+        replanned = started or due
         assert self._plan is not None
         self._t_last = t
         if self.compiled:

@@ -140,8 +140,8 @@ def test_update_before_reset_starts_as_the_simulator():
     assert cmd.replanned and ctl.plan is not None and np.all(np.isfinite(cmd.u))
     assert ctl.mpc.stats.solves == 1
     ctl = _controller()
-    cmd = ctl.update(0.0, np.full(12, np.nan))  # nothing measured: planned as the simulator
-    assert cmd.flags & StepFlag.MEASUREMENT_REJECTED
+    cmd = ctl.update(0.0, np.full(12, np.nan))  # nothing measured: the MPC's hold plan
+    assert cmd.flags & StepFlag.MEASUREMENT_REJECTED and cmd.flags & StepFlag.MPC_FALLBACK
     assert np.all(np.isfinite(cmd.rotor_speeds))
 
 

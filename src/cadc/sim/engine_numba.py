@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cadc._numba import twin
+from cadc._numba import kernel, steps, twin
 from cadc._typing import FloatArray
 from cadc.flags import (
     FLAG_COMMAND_REJECTED,
@@ -129,9 +129,12 @@ def measurement_nb(k, xt, log, world, y):  # pragma: no cover - compiled
             y[i] = xt[i]
 
 
-@twin
-def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw):  # pragma: no cover
-    """Run inner steps ``k0 .. k1-1`` on the plan (``breaks``, ``coeffs``).
+@steps
+def run_steps(  # pragma: no cover
+    k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw, arrays
+):
+    """:func:`run_segment`'s loop, in the work ``arrays`` it allocated (no allocation and no
+    reference counting here: see :data:`cadc._numba.steps`).
 
     Returns (status, steps done). Per step: the true state and the measurement, the reference
     pair from the plan, the law, the actuator chain of the controller's model, the law's update
@@ -140,39 +143,10 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
     """
     cp, pp, s = data.cp, data.pp, state.s
     m, g = cp[P_MASS], cp[P_GRAVITY]
-    sig = np.empty((4, 5))
-    x = np.empty(12)
-    xt = np.empty(12)
-    wc = np.empty(4)
-    scales = np.empty(4)
-    wind = np.zeros(3)
-    wbar = np.empty(3)
-    wt = np.empty(3)
-    par = np.empty(6)
-    znext = np.empty(5)
-    x_zero = np.zeros(12)
-    xr = np.empty(12)
-    ur = np.empty(4)
-    xe = np.empty(12)
-    dh = state.d_hat
-    ufb = np.empty(4)
-    ucmd = np.empty(4)
-    uapp = np.empty(4)
-    rc = np.empty(4)
-    ra = np.empty(4)
-    rpl = np.empty(4)
-    wpl = np.empty(4)
-    upl = np.empty(4)
-    dpl = np.empty(6)
-    k1v = np.empty(12)
-    dtrue = np.empty(6)
-    tmp = np.empty(3)
-    work = np.empty(12)
-    w_cmd = np.empty(4)
-    w_app = np.empty(4)
+    (sig, x, xt, wc, scales, wind, wbar, wt, par, znext, x_zero, xr, ur, xe, dh, ufb, ucmd,
+     uapp, rc, ra, rpl, wpl, upl, dpl, k1v, dtrue, tmp, work, w_cmd, w_app, dn,
+     tmp2) = arrays  # fmt: skip
     k2v, k3v, k4v, st = pw.k2, pw.k3, pw.k4, pw.st
-    dn = np.empty(12)
-    tmp2 = np.empty(3)
     for k in range(k0, k1):
         t = k * data.dt
         # -- the true eq. (6) state of the plant, and what the controllers measure of it
@@ -181,7 +155,8 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
         else:
             for i in range(12):
                 xt[i] = s[i]
-        log.x[k, :] = xt
+        for i in range(12):
+            log.x[k, i] = xt[i]
         measurement_nb(k, xt, log, world, x)
         flags = mpc_flag
         # -- reference pair from the plan (hover hold where the flat map is singular)
@@ -269,14 +244,18 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
             true_lumped_disturbance_nb(xt, k1v, False, uapp, cp, dtrue, dn, tmp, tmp2)
             nominal_step_nb(s, upl, dpl, pp, data.dt, k1v, k2v, k3v, k4v, st)
         # -- log
-        log.meas[k, :] = x
-        log.wind[k, :] = wind
-        log.rotor_speed[k, :] = state.omega
-        log.x_ref[k, :] = xr
-        log.u_cmd[k, :] = ucmd
-        log.u_applied[k, :] = uapp
-        log.d_true[k, :] = dtrue
-        log.d_hat[k, :] = dh
+        for i in range(12):
+            log.meas[k, i] = x[i]
+            log.x_ref[k, i] = xr[i]
+        for i in range(3):
+            log.wind[k, i] = wind[i]
+        for i in range(4):
+            log.rotor_speed[k, i] = state.omega[i]
+            log.u_cmd[k, i] = ucmd[i]
+            log.u_applied[k, i] = uapp[i]
+        for i in range(6):
+            log.d_true[k, i] = dtrue[i]
+            log.d_hat[k, i] = dh[i]
         log.ref_accel[k, 0], log.ref_accel[k, 1], log.ref_accel[k, 2] = (
             sig[0, 2],
             sig[1, 2],
@@ -293,6 +272,50 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
         if abs(s[PHI]) > data.diverged_tilt or abs(s[THETA]) > data.diverged_tilt:
             return STATUS_DIVERGED, k + 1
     return STATUS_RUNNING, k1
+
+
+@kernel
+def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw):  # pragma: no cover
+    """Run inner steps ``k0 .. k1-1`` on the plan (``breaks``, ``coeffs``).
+
+    Returns (status, steps done). Allocates the work arrays and runs :func:`run_steps` in them.
+    """
+    sig = np.empty((4, 5))
+    x = np.empty(12)
+    xt = np.empty(12)
+    wc = np.empty(4)
+    scales = np.empty(4)
+    wind = np.zeros(3)
+    wbar = np.empty(3)
+    wt = np.empty(3)
+    par = np.empty(6)
+    znext = np.empty(5)
+    x_zero = np.zeros(12)
+    xr = np.empty(12)
+    ur = np.empty(4)
+    xe = np.empty(12)
+    dh = state.d_hat
+    ufb = np.empty(4)
+    ucmd = np.empty(4)
+    uapp = np.empty(4)
+    rc = np.empty(4)
+    ra = np.empty(4)
+    rpl = np.empty(4)
+    wpl = np.empty(4)
+    upl = np.empty(4)
+    dpl = np.empty(6)
+    k1v = np.empty(12)
+    dtrue = np.empty(6)
+    tmp = np.empty(3)
+    work = np.empty(12)
+    w_cmd = np.empty(4)
+    w_app = np.empty(4)
+    dn = np.empty(12)
+    tmp2 = np.empty(3)
+    arrays = (sig, x, xt, wc, scales, wind, wbar, wt, par, znext, x_zero, xr, ur, xe, dh, ufb,
+              ucmd, uapp, rc, ra, rpl, wpl, upl, dpl, k1v, dtrue, tmp, work, w_cmd, w_app, dn,
+              tmp2)  # fmt: skip
+    return run_steps(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw, arrays)
 
 
 def loop_data(

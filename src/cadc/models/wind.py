@@ -55,7 +55,7 @@ import math
 
 import numpy as np
 
-from cadc._numba import twin
+from cadc._numba import kernel, twin
 from cadc._typing import FloatArray
 from cadc.errors import ShapeError
 
@@ -438,7 +438,7 @@ def dryden_series(
     return out
 
 
-@twin
+@kernel  # allocates its output: compiled with numba's runtime
 def _dryden_series_kernel(
     noise: FloatArray,
     dt: float,

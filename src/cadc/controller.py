@@ -26,7 +26,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError, ShapeError, format_validation_error
-from cadc.flags import FLAG_MPC_FALLBACK, StepFlag
+from cadc.flags import StepFlag
 from cadc.flat.plan import Plan, reference_at
 from cadc.inner.build import build_inner_controller
 from cadc.inner.control import CompositeController, InnerController
@@ -285,7 +285,7 @@ class Controller:
         self._plan = res.plan
         self._breaks = np.ascontiguousarray(res.plan.breaks, dtype=np.float64)
         self._coeffs = np.ascontiguousarray(res.plan.coeffs, dtype=np.float64)
-        self._mpc_flag = FLAG_MPC_FALLBACK if res.fallback else 0
+        self._mpc_flag = res.step_flags
         self._next_replan = t + self.replan_interval
 
     def update(self, t: float, measurement: Any) -> Command:

@@ -18,6 +18,7 @@ class StepFlag(enum.IntFlag):
     SATURATED = 4  # a rotor hit 0 or omega_max: applied != commanded
     COMMAND_REJECTED = 8  # non-finite command: hover thrust applied
     REFERENCE_SINGULAR = 16  # the plan's flat map was singular: hold-hover reference used
+    HOLD_PLAN = 32  # re-plans failed beyond the previous plan's horizon: hover-and-hold plan
 
 
 FLAG_MPC_FALLBACK = int(StepFlag.MPC_FALLBACK)
@@ -25,3 +26,4 @@ FLAG_MEASUREMENT_REJECTED = int(StepFlag.MEASUREMENT_REJECTED)
 FLAG_SATURATED = int(StepFlag.SATURATED)
 FLAG_COMMAND_REJECTED = int(StepFlag.COMMAND_REJECTED)
 FLAG_REFERENCE_SINGULAR = int(StepFlag.REFERENCE_SINGULAR)
+FLAG_HOLD_PLAN = int(StepFlag.HOLD_PLAN)

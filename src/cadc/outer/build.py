@@ -137,7 +137,7 @@ def build_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
     row_point = row_point[order]
     row_type = row_type[order]
     acc = np.empty((Ca.shape[0], 3))
-    b_rows = b[row_type][order].copy()
+    b_rows = b[row_type].copy()  # row_type is already in QP order
     b_rows[:n_qp] -= BOUND_MARGIN
     lower = np.full(n_qp, -INFINITY)
     H = np.kron(np.eye(3), H_free)

@@ -26,10 +26,12 @@ import numpy as np
 
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
+from cadc.flags import FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
 from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
-from cadc.outer.build import build_qp
+from cadc.outer.build import BOUND_MARGIN, build_qp
 from cadc.outer.qp import DaqpBackend, QpBackend, QpStatus, make_backend
+from cadc.outer.recovery import RelaxedQp, project_start, sample_rows
 from cadc.outer.replan import (
     BAD_INPUT,
     BAD_SOLUTION,
@@ -45,6 +47,7 @@ from cadc.outer.replan import (
     replan_fused,
     replan_vectors,
 )
+from cadc.outer.rows import constraint_rows
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings, hover_feasibility_problem
 
@@ -61,6 +64,14 @@ class MpcStatus(enum.Enum):
     INVALID_INPUT = "invalid_input"  # a non-finite initial condition (a bad measurement)
     INFEASIBLE = "infeasible"
     SOLVER_ERROR = "solver_error"
+    FORCED_FAILURE = "forced_failure"  # injected by [faults] qp_failure_probability
+    # a new plan, with the rows on the fixed control points relaxed by the least slack (the
+    # plain QP was infeasible); not a failure (docs/recursive-feasibility.md)
+    RELAXED = "relaxed"
+
+
+#: statuses that give a new plan
+SOLVED_STATUSES = (MpcStatus.OPTIMAL, MpcStatus.RELAXED)
 
 
 class MpcResult(NamedTuple):
@@ -72,12 +83,26 @@ class MpcResult(NamedTuple):
     solve_time_s: float
     iterations: int = 0
     detail: str = ""
+    hold: bool = False  # ``plan`` is a hover-and-hold plan (no previous plan covers the interval)
+    start_violation: float = 0.0  # [m/s^2] how far outside set (20) the start was (projected)
+    slack: float = 0.0  # [m/s^2] relaxation of the rows on the fixed control points (RELAXED)
+
+    @property
+    def step_flags(self) -> int:
+        """The :class:`cadc.flags.StepFlag` bits of the steps flown on this result's plan."""
+        return (FLAG_MPC_FALLBACK if self.fallback else 0) | (FLAG_HOLD_PLAN if self.hold else 0)
 
 
 @dataclass
 class MpcStats:
     solves: int = 0
     failures: int = 0
+    relaxed: int = 0  # re-plans solved with relaxed rows on the fixed control points
+    fallbacks_previous: int = 0  # failed re-plans that kept flying the previous plan
+    fallbacks_hold: int = 0  # failed re-plans that flew a hover-and-hold plan
+    start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
+    slack_max: float = 0.0  # [m/s^2] largest relaxation of a RELAXED re-plan
+    relaxations: list[tuple[float, str]] = field(default_factory=list)  # (t, detail)
     solve_times_s: list[float] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, status, detail)
 
@@ -106,6 +131,7 @@ class FlatnessMPC:
         solver: str | None = None,
         compiled: bool = True,
         daqp_interface: str = "auto",
+        grid_dt: float = 1e-3,
     ) -> None:
         problem = hover_feasibility_problem(
             settings, params.mass, params.gravity, params.max_thrust
@@ -113,6 +139,7 @@ class FlatnessMPC:
         if problem is not None:
             raise ConfigError(problem)
         self.compiled = compiled
+        self.grid_dt = float(grid_dt) if grid_dt > 0.0 else 1e-3
         self.settings = settings
         self.params = params
         self.reference = reference
@@ -187,6 +214,13 @@ class FlatnessMPC:
 
         self.plan: Plan | None = None
         self.stats = MpcStats()
+        self._C6, self._b6 = constraint_rows(settings, params)
+        self._solver_name = solver or settings.solver
+        self._relaxer: RelaxedQp | None = None  # built on first need
+        self._position: FloatArray | None = None  # measured position of the current step
+        self._start_excess = 0.0
+        #: per re-plan (in order): True makes that re-plan fail (``[faults]``)
+        self.forced_failures: Any = None
 
     def _bind_reference(self, reference: ReferenceLike) -> None:
         """Fly ``reference`` from the next re-plan on; a piecewise-linear one (step,
@@ -230,19 +264,24 @@ class FlatnessMPC:
             args = (*self._vector_args[:-3], *empty)
             self._start_violation = replan_vectors(sigma0, ref, t, *args)
             return self._f[:nv3].copy(), self._upper.copy(), self._f[nv3:].copy()
+        f, rows = self._vectors_numpy(sigma0, ref)
+        self._start_violation = float(max(-rows[n_qp:].min(initial=0.0), 0.0))
+        if not (np.isfinite(f).all() and np.isfinite(rows).all()):  # as the compiled kernel
+            self._start_violation = math.nan
+        return f[:nv3], rows[:n_qp], f[nv3:]
+
+    def _vectors_numpy(self, sigma0: FloatArray, ref: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The whole cost vector (4 nv,) and the slack of every row, in numpy."""
         gap = (sigma0[3, 0] - ref[0, 3]) / (2.0 * math.pi)
         turns = round(gap) if math.isfinite(gap) else 0
         if turns:  # unwrap the reference yaw next to the current one
             ref = ref.copy()
             ref[:, 3] += 2.0 * math.pi * turns
         s0 = sigma0.ravel()
-        with np.errstate(over="ignore", invalid="ignore"):  # reported below, as NaN
+        with np.errstate(over="ignore", invalid="ignore"):  # reported by the caller, as NaN
             f = self._Mf_sigma @ s0 + self._Mf_ref @ ref.ravel()
             rows = self._b_rows - self._R_sigma @ s0  # slack of every row
-        self._start_violation = float(max(-rows[n_qp:].min(initial=0.0), 0.0))
-        if not (np.isfinite(f).all() and np.isfinite(rows).all()):  # as the compiled kernel
-            self._start_violation = math.nan
-        return f[:nv3], rows[:n_qp], f[nv3:]
+        return f, rows
 
     def solve(self, t: float, sigma0: FloatArray) -> MpcResult:
         """Solve the QP for a plan starting at ``t`` with initial condition ``sigma0`` (4, c).
@@ -366,15 +405,47 @@ class FlatnessMPC:
     def _fail(
         self, t: float, sigma0: FloatArray, status: MpcStatus, start: float, iters: int, detail: str
     ) -> MpcResult:
-        # the previous plan, or (before the first) a hold plan at the finite part of sigma0
-        plan = (
-            self.plan
-            if self.plan is not None
-            else Plan.hold(
-                t, self.horizon, np.nan_to_num(sigma0[0:3, 0]), float(np.nan_to_num(sigma0[3, 0]))
-            )
+        # the fallback chain: the previous plan while it covers the interval to the next
+        # re-plan (its remaining horizon); then (or before the first plan) a hover-and-hold
+        # plan at the measured position (the finite part of sigma0 where none is known)
+        prev = self.plan
+        if prev is not None and prev.t_end >= t + self.settings.replan_interval - 1e-9:
+            return MpcResult(prev, status, True, time.perf_counter() - start, iters, detail)
+        pos = self._position
+        if pos is None or not np.isfinite(pos).all():
+            pos = np.nan_to_num(sigma0[0:3, 0])
+        yaw = float(np.nan_to_num(sigma0[3, 0]))
+        plan = Plan.hold(t, self.horizon, np.array(pos, dtype=float), yaw)
+        elapsed = time.perf_counter() - start
+        return MpcResult(plan, status, True, elapsed, iters, detail, hold=True)
+
+    def _relaxed(self, t: float, sigma0: FloatArray, failed: MpcResult) -> MpcResult:
+        """The re-plan with the rows on the fixed control points relaxed by the least slack
+        (:class:`cadc.outer.recovery.RelaxedQp`), or ``failed`` when even that finds none."""
+        start = time.perf_counter()
+        ref = self._evaluate_reference(t)
+        if isinstance(ref, str):
+            return failed
+        f, rows = self._vectors_numpy(np.ascontiguousarray(sigma0, dtype=float), ref)
+        if not (np.isfinite(f).all() and np.isfinite(rows).all()):
+            return failed
+        nv3, n_qp = 3 * self.n_free, self._n_qp_rows
+        if self._relaxer is None:
+            steps = max(round(self.settings.replan_interval / self.grid_dt), 1)
+            times = np.linspace(0.0, self.settings.replan_interval, steps + 1)
+            grid = sample_rows(self.basis, self.horizon, self._E_inv, self._C6, self._b6, times)
+            hull_sigma = self._R_sigma[:n_qp]
+            self._relaxer = RelaxedQp(self.A, hull_sigma, *grid, self._solver_name, self.H)
+        sol = self._relaxer.solve(f[:nv3], rows[:n_qp], sigma0)
+        if sol.x is None:
+            return failed._replace(detail=f"{failed.detail}; {sol.detail}")
+        plan = self._assemble(t, np.ascontiguousarray(sigma0), sol.x, f[nv3:])
+        elapsed = failed.solve_time_s + time.perf_counter() - start
+        detail = (
+            f"{failed.detail}; re-solved on the flown grid (slack {sol.slack:.3g} m/s^2, "
+            f"later hull rows {sol.slack_hull:.3g} m/s^2)"
         )
-        return MpcResult(plan, status, True, time.perf_counter() - start, iters, detail)
+        return MpcResult(plan, MpcStatus.RELAXED, False, elapsed, 0, detail, slack=sol.slack)
 
     # ------------------------------------------------------------------ receding horizon
     def initial_condition(self, t: float, x: FloatArray, thrust: float) -> FloatArray:
@@ -396,17 +467,55 @@ class FlatnessMPC:
             sigma0[3, 2:] = prev[3, 2:]
         return sigma0
 
+    def projected_start(self, sigma0: FloatArray) -> tuple[FloatArray, float]:
+        """``sigma0`` with its acceleration projected onto set (20) when it lies outside, and
+        how far outside it was [m/s^2] (:func:`cadc.outer.recovery.project_start`)."""
+        acc = sigma0[0:3, 2]
+        if not np.isfinite(acc).all():
+            return sigma0, 0.0
+        projected, violation = project_start(acc, self._C6, self._b6, 2.0 * BOUND_MARGIN)
+        if violation > 0.0:
+            sigma0 = sigma0.copy()
+            sigma0[0:3, 2] = projected
+        return sigma0, violation
+
     def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
         """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N].
 
-        Keeps flying the previous plan when the solve fails; counts solves and failures.
+        The receding horizon never loses the plan: a start outside set (20) is projected onto
+        it; an infeasible QP is re-solved with the rows on the fixed control points relaxed;
+        a failed re-plan flies the previous plan while it covers the next interval, then a
+        hover-and-hold plan at the measured position. Counts solves, failures, fallbacks.
         """
+        x = np.asarray(x, dtype=float)
+        self._position = x[0:3].copy() if x.shape == (12,) else None
         sigma0 = self.initial_condition(t, x, thrust)
-        result = self.solve(t, sigma0)
-        self.stats.solves += 1
-        self.stats.solve_times_s.append(result.solve_time_s)
-        if result.status is not MpcStatus.OPTIMAL:
-            self.stats.failures += 1
-            self.stats.events.append((t, result.status.value, result.detail))
+        sigma0, excess = self.projected_start(sigma0)
+        index = self.stats.solves
+        forced = self.forced_failures
+        if forced is not None and index < len(forced) and bool(forced[index]):
+            detail = "injected QP failure ([faults] qp_failure_probability)"
+            result = self._fail(t, sigma0, MpcStatus.FORCED_FAILURE, time.perf_counter(), 0, detail)
+        else:
+            result = self.solve(t, sigma0)
+            if result.status in (MpcStatus.INFEASIBLE_START, MpcStatus.INFEASIBLE):
+                result = self._relaxed(t, sigma0, result)
+        result = result._replace(start_violation=excess)
+        st = self.stats
+        st.solves += 1
+        st.solve_times_s.append(result.solve_time_s)
+        st.start_violation_max = max(st.start_violation_max, excess)
+        if result.status is MpcStatus.RELAXED:
+            st.relaxed += 1
+            st.slack_max = max(st.slack_max, result.slack)
+            st.relaxations.append((t, result.detail))
+        elif result.status is not MpcStatus.OPTIMAL:
+            st.failures += 1
+            st.events.append((t, result.status.value, result.detail))
+        if result.fallback:
+            if result.hold:
+                st.fallbacks_hold += 1
+            else:
+                st.fallbacks_previous += 1
         self.plan = result.plan
         return result

@@ -23,7 +23,6 @@ from cadc._typing import FloatArray
 from cadc.flags import (
     FLAG_COMMAND_REJECTED,
     FLAG_MEASUREMENT_REJECTED,
-    FLAG_MPC_FALLBACK,
     FLAG_SATURATED,
 )
 from cadc.flat.plan import reference_at_nb
@@ -72,6 +71,7 @@ from cadc.sim.setup import (
     DIVERGED_TILT_RAD,
     DIVERGED_TRACKING_M,
     World,
+    authority_verdict,
     empty_world,
     hover_rotor_speeds,
 )
@@ -397,12 +397,15 @@ def run_numba(
         k_end = min(k + per_replan, n_steps)
         status, k = run_segment(
             k, k_end, np.ascontiguousarray(plan.breaks), np.ascontiguousarray(plan.coeffs),
-            FLAG_MPC_FALLBACK if res.fallback else 0, data, world, state, log, pw,
+            res.step_flags, data, world, state, log, pw,
         )  # fmt: skip
         thrust = float(log.u_applied[k - 1, 0])
         if status == STATUS_NON_FINITE:
             return SimStatus.NON_FINITE, f"state became non-finite at t = {k * dt:.3f} s", k
         if status == STATUS_DIVERGED:
+            verdict = authority_verdict(log, k, dt)
+            if verdict is not None:
+                return SimStatus.BEYOND_AUTHORITY, verdict, k
             xs = log.x[k - 1]
             return (
                 SimStatus.DIVERGED,

@@ -36,6 +36,7 @@ from cadc.sim.setup import (
     DIVERGED_TILT_RAD,
     DIVERGED_TRACKING_M,
     World,
+    authority_verdict,
     build_plant,
     hover_rotor_speeds,
 )
@@ -122,6 +123,9 @@ def run_numpy(
             return SimStatus.NON_FINITE, f"state became non-finite at t = {t + dt:.3f} s", k + 1
         err = float(np.linalg.norm(x[POS] - x_ref[POS]))
         if err > DIVERGED_TRACKING_M or max(abs(x[PHI]), abs(x[THETA])) > DIVERGED_TILT_RAD:
+            verdict = authority_verdict(log, k + 1, dt)
+            if verdict is not None:
+                return SimStatus.BEYOND_AUTHORITY, verdict, k + 1
             return (
                 SimStatus.DIVERGED,
                 f"diverged at t = {t + dt:.3f} s: tracking error {err:.1f} m, "

@@ -63,6 +63,14 @@ class MpcEvent:
 
 
 @dataclass(frozen=True, slots=True)
+class MpcFallbacks:
+    """Failed re-plans by what was flown instead: the previous plan, or a hover-and-hold plan."""
+
+    previous: int = 0
+    hold: int = 0
+
+
+@dataclass(frozen=True, slots=True)
 class MpcMetrics:
     """The outer loop's re-plans: how many, how many failed, their solve times, the events."""
 
@@ -70,6 +78,10 @@ class MpcMetrics:
     failures: int
     solve_time_us: TimeStats
     events: tuple[MpcEvent, ...]
+    relaxed: int = 0  # re-plans solved with the rows on the fixed control points relaxed
+    fallbacks: MpcFallbacks = MpcFallbacks()
+    start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
+    slack_max: float = 0.0  # [m/s^2] largest relaxation of a relaxed re-plan
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,6 +198,7 @@ def compute_metrics(
     mpc_failures: int,
     mpc_events: Sequence[tuple[float, str, str]],
     wall_time_s: float,
+    mpc_stats: Any = None,
     mpc_settings: MpcSettings,
     params: QuadrotorParams,
     event_times: Sequence[float],
@@ -236,9 +249,22 @@ def compute_metrics(
             failures=int(mpc_failures),
             solve_time_us=TimeStats.of(mpc_solve_times_s),
             events=tuple(MpcEvent(float(a), str(b), str(c)) for a, b, c in mpc_events),
+            **_mpc_extra(mpc_stats),
         ),
         disturbance_events=disturbance_events(t, trk_err, event_times),
         wall_time_s=float(wall_time_s),
         realtime_factor=float(simulated / wall_time_s) if wall_time_s > 0 else None,
         engine=engine,
     )
+
+
+def _mpc_extra(stats: Any) -> dict[str, Any]:
+    """The MpcMetrics fields read from a :class:`cadc.outer.mpc.MpcStats` (none: defaults)."""
+    if stats is None:
+        return {}
+    return {
+        "relaxed": int(stats.relaxed),
+        "fallbacks": MpcFallbacks(int(stats.fallbacks_previous), int(stats.fallbacks_hold)),
+        "start_violation_max": float(stats.start_violation_max),
+        "slack_max": float(stats.slack_max),
+    }

@@ -24,6 +24,7 @@ class SimStatus(enum.Enum):
     COMPLETED = "completed"
     DIVERGED = "diverged"
     NON_FINITE = "non_finite_state"
+    BEYOND_AUTHORITY = "beyond_authority"  # diverged with the rotors saturated: see the message
 
 
 class StepLog(NamedTuple):

@@ -7,6 +7,8 @@ from typing import NamedTuple
 import numpy as np
 
 from cadc._typing import BoolArray, FloatArray, IntArray
+from cadc.flags import FLAG_SATURATED
+from cadc.indices import POS
 
 # the inner controller's construction lives with the inner loop (cadc.Controller shares it)
 from cadc.inner.build import build_inner_controller as build_inner_controller
@@ -16,6 +18,7 @@ from cadc.models.drag import DragModel, rotor_positions
 from cadc.models.plants import NominalPlant, Plant, RigidBodyPlant
 from cadc.params import QuadrotorParams
 from cadc.scenario import Scenario
+from cadc.sim.result import StepLog
 from cadc.world import draw_world
 
 #: [m] the run is declared diverged when the vehicle is this far from the plan
@@ -154,3 +157,36 @@ def hover_rotor_speeds(params: QuadrotorParams) -> FloatArray:
     """(4,) [rad/s] the rotor speeds that hold ``params``' vehicle in hover (motors start there)."""
     wrench = np.array([params.hover_thrust, 0.0, 0.0, 0.0])
     return np.sqrt(np.maximum(rotor_speeds_squared(wrench, params), 0.0))
+
+
+#: [s] the window before a divergence in which sustained rotor saturation is looked for
+AUTHORITY_WINDOW_S = 0.2
+#: fraction of the window's steps with a saturated rotor that counts as sustained
+AUTHORITY_SATURATED_FRACTION = 0.5
+
+
+def authority_verdict(log: StepLog, k_end: int, dt: float) -> str | None:
+    """Why a run diverged, when the rotors could not have prevented it; else None.
+
+    Beyond authority: in the :data:`AUTHORITY_WINDOW_S` before the divergence at step
+    ``k_end``, a rotor was saturated in at least :data:`AUTHORITY_SATURATED_FRACTION` of the
+    steps while the tracking error grew. The message names the axis the error grew along.
+    """
+    k0 = max(k_end - max(round(AUTHORITY_WINDOW_S / dt), 2), 0)
+    flags = log.flags[k0:k_end]
+    if flags.size < 2:
+        return None
+    saturated = float(np.count_nonzero(flags & FLAG_SATURATED)) / flags.size
+    err = log.x[k0:k_end, POS] - log.x_ref[k0:k_end, POS]
+    size = np.linalg.norm(err, axis=1)
+    if not (np.isfinite(size).all() and saturated >= AUTHORITY_SATURATED_FRACTION):
+        return None
+    if size[-1] <= size[0]:
+        return None  # the error did not grow: saturation alone is not a verdict
+    axis = "xyz"[int(np.argmax(np.abs(err[-1])))]
+    return (
+        f"beyond authority at t = {k_end * dt:.3f} s: the rotors were saturated in "
+        f"{100.0 * saturated:.0f}% of the last {(k_end - k0) * dt:.1f} s while the tracking "
+        f"error grew from {size[0]:.2f} m to {size[-1]:.1f} m, along {axis}: saturated axis "
+        f"{axis}, the disturbance exceeds what the rotors can balance"
+    )

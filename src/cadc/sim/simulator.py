@@ -69,11 +69,13 @@ def simulate(
     dt, n_steps = scenario.dt, scenario.n_steps
     times = np.arange(n_steps) * dt
     force, torque = sample_disturbances(scenario.disturbances, times)
-    mpc = FlatnessMPC(scenario.mpc, params, scenario.reference, solver=solver)
+    mpc = FlatnessMPC(scenario.mpc, params, scenario.reference, solver=solver, grid_dt=dt)
     inner = build_inner_controller(scenario.inner, params, dt, gains)
     y_ref = scenario.reference.evaluate_many(times)
     log = StepLog.empty(n_steps)
     world = build_world(scenario)  # every random number of the flight, drawn from its seed
+    if world.qp_failures.any():  # [faults] qp_failure_probability: those re-plans fail
+        mpc.forced_failures = world.qp_failures
 
     if engine_name == "compiled":
         from cadc.sim.engine_numba import run_numba, warm_up
@@ -104,6 +106,7 @@ def simulate(
         mpc_solve_times_s=solve_times,
         mpc_failures=mpc.stats.failures,
         mpc_events=mpc.stats.events,
+        mpc_stats=mpc.stats,
         wall_time_s=wall,
         mpc_settings=scenario.mpc,
         params=params,

@@ -1,0 +1,152 @@
+"""Keeping the MPC's QP feasible: the projected start and the relaxed re-plan.
+
+Two pure pieces the receding horizon (:meth:`cadc.outer.mpc.FlatnessMPC.step`) uses when the
+plain QP cannot be solved (``docs/recursive-feasibility.md`` gives the argument):
+
+- :func:`project_start` pulls a start acceleration that lies outside set (20) back onto it,
+  along the ray to zero acceleration (a level hover, inside the set), and says how far out it
+  was;
+- :class:`RelaxedQp` replaces the convex-hull rows that touch the fixed control points (which
+  the fixed points alone may violate while the curve is within the bounds) by set (20) on the
+  plan's own acceleration on the inner loop's grid over the flown interval, finds the least
+  slack that makes the rows feasible (stage 1, a linear program) and solves the MPC's cost
+  under the rows relaxed by it (stage 2).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import linprog
+
+from cadc._typing import FloatArray
+from cadc.flat.bspline import BSplineBasis
+from cadc.outer.build import BOUND_MARGIN
+from cadc.outer.qp import INFINITY, QpStatus, make_backend
+
+#: a row whose coefficients on the initial condition are below this is "free only"
+FIXED_ROW_TOL = 1e-12
+#: weight of the flown interval's slack against that of the later hull rows in stage 1
+GRID_PRIORITY = 1e3
+#: [m/s^2] added to the stage-1 slack so that a solver tolerance never makes stage 2 infeasible
+SLACK_MARGIN = 1e-7
+
+
+def project_start(
+    acc: FloatArray, C: FloatArray, b: FloatArray, margin: float
+) -> tuple[FloatArray, float]:
+    """``acc`` (3,) scaled toward zero onto ``C[:, :3] acc <= b - margin``; and its violation.
+
+    Zero acceleration satisfies every row (``b > margin``), so the ray from it to ``acc``
+    crosses the boundary once: the scale is the smallest ``(b_r - margin) / (C_r . acc)``.
+    Returns the projected acceleration and ``max(C acc - b, 0)`` before projection [m/s^2].
+    """
+    a = np.asarray(acc, dtype=float)
+    lhs = C[:, :3] @ a
+    violation = float(max((lhs - b).max(), 0.0))
+    over = lhs > b - margin
+    if not np.any(over):
+        return a.copy(), violation
+    scale = float(np.min((b[over] - margin) / lhs[over]))
+    return a * min(max(scale, 0.0), 1.0), violation
+
+
+def sample_rows(
+    basis: BSplineBasis,
+    horizon: float,
+    E_inv: FloatArray,
+    C: FloatArray,
+    b: FloatArray,
+    times: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Set (20) on the plan's own acceleration at ``times`` [s from the re-plan]: the rows
+    ``A v <= b - R sigma0`` on the free control points ``v`` (x, y, z blocks).
+
+    Returns ``A`` (k 6, 3 nv), ``R`` (k 6, 4 c) on ``sigma0.ravel()`` and ``b`` (k 6,).
+    """
+    c = E_inv.shape[0]
+    N = basis.evaluate(np.asarray(times, dtype=float) / horizon, 2) / horizon**2  # (k, n)
+    fixed, free = N[:, :c] @ E_inv, N[:, c:]
+    k, nv = free.shape
+    point = np.repeat(np.arange(k), C.shape[0])
+    kind = np.tile(np.arange(C.shape[0]), k)
+    A = np.zeros((point.size, 3 * nv))
+    for j in range(3):
+        A[:, j * nv : (j + 1) * nv] = C[kind, j : j + 1] * free[point]
+    R = (C[kind][:, :, None] * fixed[point][:, None, :]).reshape(point.size, 4 * c)
+    return A, R, b[kind] - BOUND_MARGIN
+
+
+class RelaxedSolution(NamedTuple):
+    x: FloatArray | None  # the x, y, z free control points, or None when no plan was found
+    slack: float  # [m/s^2] relaxation of the rows on the flown interval's grid
+    slack_hull: float = 0.0  # [m/s^2] relaxation of the later hull rows on the fixed points
+    detail: str = ""
+
+
+class RelaxedQp:
+    """The QP in which the hull rows that touch the initial condition give way to the plan's
+    own acceleration on the grid of the flown interval, both softened by a least slack.
+
+    Rows: the hull rows that reach only free control points (hard); the hull rows that touch
+    the fixed ones (softened by ``s_hull``); set (20) at the grid ``times`` (softened by
+    ``s``). Stage 1 is the linear program ``min W s + s_hull`` (``W`` = :data:`GRID_PRIORITY`);
+    stage 2 the MPC's cost under the rows relaxed by those slacks.
+
+    Parameters
+    ----------
+    A, R_sigma : (rows, 3 nv), (rows, 4 c) — the QP's hull rows and their coefficients on the
+        initial condition
+    A_grid, R_grid, b_grid : the grid rows (:func:`sample_rows`)
+    solver : the QP backend's name (built on the MPC's ``H`` and the stacked rows)
+    H : (3 nv, 3 nv) — the QP's Hessian
+    """
+
+    def __init__(
+        self,
+        A: FloatArray,
+        R_sigma: FloatArray,
+        A_grid: FloatArray,
+        R_grid: FloatArray,
+        b_grid: FloatArray,
+        solver: str,
+        H: FloatArray,
+    ) -> None:
+        self.soft = np.linalg.norm(R_sigma, axis=1) > FIXED_ROW_TOL
+        self.R_grid, self.b_grid = R_grid, b_grid
+        self.A_all = np.ascontiguousarray(np.vstack([A, A_grid]))
+        n, m_hull, m_grid = A.shape[1], A.shape[0], A_grid.shape[0]
+        self._n_hull = m_hull
+        # stage 1 columns [v, s, s_hull]
+        col_s = np.concatenate([np.zeros(m_hull), -np.ones(m_grid)])
+        col_h = np.concatenate([-self.soft.astype(float), np.zeros(m_grid)])
+        self._A_lp = np.hstack([self.A_all, col_s[:, None], col_h[:, None]])
+        self._c_lp = np.zeros(n + 2)
+        self._c_lp[n], self._c_lp[n + 1] = GRID_PRIORITY, 1.0
+        self._bounds = [(None, None)] * n + [(0.0, None), (0.0, None)]
+        self._lower = np.full(self.A_all.shape[0], -INFINITY)
+        self.backend = make_backend(solver, H, self.A_all, daqp_interface="python")
+
+    def solve(self, f: FloatArray, upper_hull: FloatArray, sigma0: FloatArray) -> RelaxedSolution:
+        """Stage 1 (the least slacks), then stage 2 (the MPC's cost under the relaxed rows)."""
+        upper = np.concatenate([upper_hull, self.b_grid - self.R_grid @ sigma0.ravel()])
+        if not np.isfinite(upper).all():
+            return RelaxedSolution(None, 0.0, 0.0, "non-finite rows")
+        try:
+            lp = linprog(
+                self._c_lp, A_ub=self._A_lp, b_ub=np.minimum(upper, INFINITY),
+                bounds=self._bounds, method="highs",
+            )  # fmt: skip
+        except (ValueError, np.linalg.LinAlgError) as exc:  # pragma: no cover - defensive
+            return RelaxedSolution(None, 0.0, 0.0, f"relaxation failed: {exc}")
+        if lp.status != 0 or lp.x is None or not np.isfinite(lp.x).all():
+            return RelaxedSolution(None, 0.0, 0.0, f"no relaxation found: {lp.message}")
+        s, s_hull = float(max(lp.x[-2], 0.0)), float(max(lp.x[-1], 0.0))
+        relaxed = upper.copy()
+        relaxed[self._n_hull :] += s + SLACK_MARGIN
+        relaxed[: self._n_hull] += self.soft * (s_hull + SLACK_MARGIN)
+        sol = self.backend.solve(f, relaxed, self._lower)
+        if sol.status is not QpStatus.OPTIMAL or sol.x is None:
+            return RelaxedSolution(None, s, s_hull, f"relaxed QP failed: {sol.detail}")
+        return RelaxedSolution(sol.x, s, s_hull)

@@ -143,8 +143,10 @@ def test_infeasible_start_is_a_status_not_an_exception():
     mpc2 = FlatnessMPC(sc.mpc.model_copy(update={"initial_condition": "measured"}), P, sc.reference)
     mpc2.plan = ok.plan
     bad = mpc2.step(1.0, x_bad, P.hover_thrust)
-    assert bad.status is MpcStatus.INFEASIBLE_START and bad.plan is ok.plan
-    assert mpc2.stats.failures == 1 and mpc2.stats.events[0][1] == "infeasible_start"
+    # the receding horizon projects the start onto the bounds and says how far out it was
+    assert bad.status is MpcStatus.OPTIMAL and not bad.fallback
+    assert bad.start_violation > 1.0 and mpc2.stats.start_violation_max == bad.start_violation
+    assert mpc2.stats.failures == 0
 
 
 def test_samples_form_is_available():

@@ -29,7 +29,7 @@ from cadc.errors import ConfigError
 from cadc.flags import FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
 from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
-from cadc.outer.build import BOUND_MARGIN, build_qp
+from cadc.outer.build import build_qp
 from cadc.outer.qp import DaqpBackend, QpBackend, QpStatus, make_backend
 from cadc.outer.recovery import RelaxedQp, project_start, sample_rows
 from cadc.outer.replan import (
@@ -69,6 +69,9 @@ class MpcStatus(enum.Enum):
     # plain QP was infeasible); not a failure (docs/recursive-feasibility.md)
     RELAXED = "relaxed"
 
+
+#: [m/s^2] a start outside set (20) is projected this far inside it
+PROJECTION_MARGIN = 1e-3
 
 #: statuses that give a new plan
 SOLVED_STATUSES = (MpcStatus.OPTIMAL, MpcStatus.RELAXED)
@@ -218,7 +221,7 @@ class FlatnessMPC:
         self._solver_name = solver or settings.solver
         self._relaxer: RelaxedQp | None = None  # built on first need
         self._position: FloatArray | None = None  # measured position of the current step
-        self._start_excess = 0.0
+        self._holding = False  # the current plan is a hover-and-hold plan
         #: per re-plan (in order): True makes that re-plan fail (``[faults]``)
         self.forced_failures: Any = None
 
@@ -410,7 +413,8 @@ class FlatnessMPC:
         # plan at the measured position (the finite part of sigma0 where none is known)
         prev = self.plan
         if prev is not None and prev.t_end >= t + self.settings.replan_interval - 1e-9:
-            return MpcResult(prev, status, True, time.perf_counter() - start, iters, detail)
+            elapsed = time.perf_counter() - start
+            return MpcResult(prev, status, True, elapsed, iters, detail, hold=self._holding)
         pos = self._position
         if pos is None or not np.isfinite(pos).all():
             pos = np.nan_to_num(sigma0[0:3, 0])
@@ -473,10 +477,13 @@ class FlatnessMPC:
         acc = sigma0[0:3, 2]
         if not np.isfinite(acc).all():
             return sigma0, 0.0
-        projected, violation = project_start(acc, self._C6, self._b6, 2.0 * BOUND_MARGIN)
+        projected, violation = project_start(acc, self._C6, self._b6, PROJECTION_MARGIN)
         if violation > 0.0:
+            # on the boundary, a jerk or snap that points outward would leave the set at once:
+            # the projected start begins at rest in its higher derivatives (x, y, z)
             sigma0 = sigma0.copy()
             sigma0[0:3, 2] = projected
+            sigma0[0:3, 3:] = 0.0
         return sigma0, violation
 
     def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
@@ -518,4 +525,5 @@ class FlatnessMPC:
             else:
                 st.fallbacks_previous += 1
         self.plan = result.plan
+        self._holding = result.hold
         return result

@@ -188,5 +188,5 @@ def authority_verdict(log: StepLog, k_end: int, dt: float) -> str | None:
         f"beyond authority at t = {k_end * dt:.3f} s: the rotors were saturated in "
         f"{100.0 * saturated:.0f}% of the last {(k_end - k0) * dt:.1f} s while the tracking "
         f"error grew from {size[0]:.2f} m to {size[-1]:.1f} m, along {axis}: saturated axis "
-        f"{axis}, the disturbance exceeds what the rotors can balance"
+        f"{axis}: the manoeuvre or the disturbance exceeds what the rotors can balance"
     )

@@ -1,0 +1,113 @@
+"""Random feasible flights: do re-plans ever fail? (issue 14, docs/recursive-feasibility.md)
+
+Draws ``--flights`` scenarios from ``--seed``: long steps (20-300 m, any direction, up to 30 m
+of climb or descent, random yaw) and waypoint tours whose legs are too fast for the vehicle
+(the plan rides the tilt and thrust bounds), and flies each with the default MPC. Prints per
+mode the flights, the MPC failures, the relaxed re-plans (largest slack), the fallbacks, the
+largest constraint violation of the flown plan on the dt grid and the statuses; ``--json``
+writes the per-flight rows.
+
+    python docs/scripts/feasible_flights.py --flights 500 --workers 2
+    python docs/scripts/feasible_flights.py --flights 500 --mode measured
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+
+def draw_flight(i: int, seed: int, mode: str) -> dict[str, Any]:
+    """The raw scenario of flight ``i`` (a plain dict for :meth:`Scenario.model_validate`)."""
+    rng = np.random.default_rng([seed, i])
+    yaw = float(rng.uniform(-180.0, 180.0))
+    if i % 2 == 0:  # a long step
+        dist = float(rng.uniform(20.0, 300.0))
+        heading = float(rng.uniform(0.0, 2.0 * math.pi))
+        target = [dist * math.cos(heading), dist * math.sin(heading), float(rng.uniform(-30, 10))]
+        duration = 12.0 + dist / 12.0
+        reference: dict[str, Any] = {"kind": "step", "position": target, "yaw_deg": yaw}
+    else:  # waypoints too fast to follow: the plan rides the tilt and thrust bounds
+        n = int(rng.integers(3, 7))
+        gaps = rng.uniform(1.5, 4.0, n)
+        times = [0.0, *np.cumsum(gaps).tolist()]
+        points = [[0.0, 0.0, 0.0]]
+        for _ in range(n):
+            step = rng.normal(0.0, 1.0, 3) * np.array([25.0, 25.0, 8.0])
+            points.append((np.array(points[-1]) + step).tolist())
+        duration = times[-1] + 8.0
+        reference = {"kind": "waypoints", "times": times, "points": points, "yaw_deg": yaw}
+    return {
+        "name": f"flight-{i}",
+        "duration": round(duration, 3),
+        "reference": reference,
+        "mpc": {"initial_condition": mode},
+    }
+
+
+def fly(args: tuple[int, int, str]) -> dict[str, Any]:
+    from cadc.scenario import Scenario
+    from cadc.sim.simulator import simulate
+
+    i, seed, mode = args
+    raw = draw_flight(i, seed, mode)
+    r = simulate(Scenario.model_validate(raw))
+    m = r.metrics
+    return {
+        "flight": i,
+        "kind": raw["reference"]["kind"],
+        "status": m.status,
+        "failures": m.mpc.failures,
+        "relaxed": m.mpc.relaxed,
+        "slack_max": m.mpc.slack_max,
+        "fallbacks": m.mpc.fallbacks.previous + m.mpc.fallbacks.hold,
+        "start_violation_max": m.mpc.start_violation_max,
+        "violation": m.reference_constraint_violation,
+        "tilt_max_deg": max(m.reference_attitude_max_deg.roll, m.reference_attitude_max_deg.pitch),
+        "events": [(e.time_s, e.status, e.detail) for e in m.mpc.events],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--flights", type=int, default=500)
+    ap.add_argument("--seed", type=int, default=14)
+    ap.add_argument("--mode", choices=["plan", "measured"], default="plan")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--json", default=None, help="write the per-flight rows here")
+    a = ap.parse_args()
+    jobs = [(i, a.seed, a.mode) for i in range(a.flights)]
+    if a.workers > 1:
+        with ProcessPoolExecutor(a.workers) as pool:
+            rows = list(pool.map(fly, jobs, chunksize=4))
+    else:
+        rows = [fly(j) for j in jobs]
+    statuses: dict[str, int] = {}
+    for r in rows:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    print(
+        f"mode={a.mode} flights={len(rows)} statuses={statuses} "
+        f"mpc_failures={sum(r['failures'] for r in rows)} "
+        f"relaxed={sum(r['relaxed'] for r in rows)} "
+        f"slack_max={max(r['slack_max'] for r in rows):.3g} "
+        f"fallbacks={sum(r['fallbacks'] for r in rows)} "
+        f"violation_max={max(r['violation'] for r in rows):.3g} "
+        f"flights_with_violation={sum(r['violation'] > 0 for r in rows)} "
+        f"tilt_max_deg={max(r['tilt_max_deg'] for r in rows):.2f}"
+    )
+    bad = [r for r in rows if r["failures"] or r["violation"] > 0 or r["status"] != "completed"]
+    for r in bad[:10]:
+        print("  ", {k: r[k] for k in ("flight", "kind", "status", "failures", "violation")},
+              r["events"][:2])  # fmt: skip
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

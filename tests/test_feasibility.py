@@ -1,0 +1,184 @@
+"""Issue 14: the MPC never loses the plan (recursive feasibility, noisy starts, faults)."""
+
+import numpy as np
+import pytest
+
+from cadc.flags import StepFlag
+from cadc.outer.build import BOUND_MARGIN, build_qp
+from cadc.outer.mpc import SOLVED_STATUSES, FlatnessMPC, MpcStatus
+from cadc.outer.recovery import project_start
+from cadc.outer.rows import constraint_rows, constraint_violation
+from cadc.scenario import Scenario, load_scenario
+from cadc.settings import MpcSettings
+from cadc.sim.result import SimStatus
+from cadc.sim.simulator import simulate
+
+
+def _scenario(**raw):
+    return Scenario.model_validate({"name": "t", **raw})
+
+
+STEP300 = {"duration": 40.0, "reference": {"kind": "step", "position": [300.0, 0.0, -5.0]}}
+
+
+def _violation_on_grid(plan, t0, t1, settings, params, dt=1e-3):
+    acc = np.array([plan.evaluate(t)[:3, 2] for t in np.arange(t0, t1, dt)])
+    return float(constraint_violation(acc, settings, params).max())
+
+
+@pytest.mark.parametrize("paper", [False, True])
+def test_every_qp_row_carries_the_bound_of_its_own_type(paper):
+    # regression: the bounds were permuted twice, so some thrust-floor rows carried the tilt
+    # bound (z'' <= g instead of g - eps) and optimal plans flew at zero thrust
+    sc = load_scenario("paper-step20")
+    settings = sc.mpc if paper else MpcSettings()
+    q = build_qp(settings, sc.vehicle)
+    _, b = constraint_rows(settings, sc.vehicle)
+    expected = b[q.row_type].copy()
+    expected[: q.n_qp_rows] -= BOUND_MARGIN
+    assert np.array_equal(q.b_rows, expected)
+
+
+def test_a_plan_that_met_the_constraints_leaves_the_next_replan_solvable():
+    sc = _scenario(**STEP300)
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    plain = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    x0, thrust = sc.initial_state(), sc.vehicle.hover_thrust
+    relaxed = 0
+    for k in range(8):
+        t = float(k)
+        if mpc.plan is not None:
+            # the previous plan kept the bounds at every instant of the coming interval ...
+            assert _violation_on_grid(mpc.plan, t, t + 1.0, sc.mpc, sc.vehicle) == 0.0
+            # ... yet the plain QP can fail on the hull rows of the fixed control points
+            plain_status = plain.solve(t, mpc.initial_condition(t, x0, thrust)).status
+        res = mpc.step(t, x0, thrust)
+        assert res.status in SOLVED_STATUSES and not res.fallback, res.detail
+        assert _violation_on_grid(res.plan, t, t + 1.0, sc.mpc, sc.vehicle) == 0.0
+        if res.status is MpcStatus.RELAXED:
+            relaxed += 1
+            assert plain_status is MpcStatus.INFEASIBLE_START
+            assert res.slack == 0.0  # the plan's own bounds were met on the flown grid
+    assert relaxed >= 1 and mpc.stats.failures == 0 and mpc.stats.relaxed == relaxed
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_measured_start_outside_the_bounds_is_projected_and_reported(compiled):
+    sc = load_scenario("smooth-step20")
+    settings = sc.mpc.model_copy(update={"initial_condition": "measured"})
+    mpc = FlatnessMPC(settings, sc.vehicle, sc.reference, compiled=compiled)
+    x0, thrust = sc.initial_state(), sc.vehicle.hover_thrust
+    assert mpc.step(0.0, x0, thrust).status is MpcStatus.OPTIMAL
+    rng = np.random.default_rng(3)
+    for k in range(1, 6):
+        x = mpc.plan.evaluate(float(k))  # noisy measurement near the plan, then far outside
+        noisy = x0.copy()
+        noisy[0:3] = x[0:3, 0] + rng.normal(0.0, 0.05, 3)
+        noisy[3:6] = x[0:3, 1] + rng.normal(0.0, 0.2, 3)
+        noisy[7] = np.radians(70.0 if k % 2 else -75.0)  # pitch far beyond the 45 deg bound
+        res = mpc.step(float(k), noisy, 1.8 * thrust)
+        assert res.status in SOLVED_STATUSES and not res.fallback, res.detail
+        assert res.start_violation > 0.5
+        # the plan starts on the bounds and keeps them over the flown interval
+        assert _violation_on_grid(res.plan, k, k + 1.0, settings, sc.vehicle) == 0.0
+    assert mpc.stats.failures == 0 and mpc.stats.start_violation_max > 0.5
+
+
+def test_projection_moves_the_start_along_the_ray_to_hover():
+    C, b = constraint_rows(MpcSettings(), load_scenario("smooth-step20").vehicle)
+    inside = np.array([1.0, -2.0, 0.5])
+    same, v0 = project_start(inside, C, b, 1e-6)
+    assert v0 == 0.0 and np.array_equal(same, inside)
+    out, v = project_start(np.array([30.0, 0.0, 0.0]), C, b, 1e-6)
+    assert v == pytest.approx(30.0 - b[0]) and out[1] == out[2] == 0.0
+    assert (C[:, :3] @ out - b).max() <= 0.0
+
+
+def test_fallback_chain_previous_plan_then_its_horizon_then_hold():
+    sc = load_scenario("smooth-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    n = 9
+    mpc.forced_failures = np.array([False] + [True] * (n - 1))
+    x, thrust = sc.initial_state(), sc.vehicle.hover_thrust
+    first = mpc.step(0.0, x, thrust)
+    kinds, held = [], None
+    for k in range(1, n):
+        x = x.copy()
+        x[0] = 0.5 * k  # where the vehicle is measured
+        res = mpc.step(float(k), x, thrust)
+        assert res.status is MpcStatus.FORCED_FAILURE and res.fallback
+        kinds.append("hold" if res.hold else "previous")
+        if not res.hold:
+            assert res.plan is first.plan and res.step_flags == StepFlag.MPC_FALLBACK
+        else:
+            assert res.step_flags == StepFlag.MPC_FALLBACK | StepFlag.HOLD_PLAN
+            held = held if held is not None else 0.5 * k  # the position at the first hold
+            assert res.plan.evaluate(float(k))[0, 0] == pytest.approx(held)
+            assert res.plan.t_end >= k + sc.mpc.replan_interval  # the plan never runs out
+    horizon_steps = round(sc.mpc.horizon / sc.mpc.replan_interval)  # 6
+    assert kinds == ["previous"] * (horizon_steps - 1) + ["hold"] * (n - horizon_steps)
+    st = mpc.stats
+    assert (st.fallbacks_previous, st.fallbacks_hold, st.failures) == (5, 3, 8)
+    assert {e[1] for e in st.events} == {"forced_failure"}
+
+
+def test_injected_qp_failures_are_survived_and_counted():
+    base = load_scenario("smooth-step20").model_dump()
+    base["duration"] = 10.0
+    clean = simulate(Scenario.model_validate(base))
+    faulty = simulate(
+        Scenario.model_validate({**base, "seed": 5, "faults": {"qp_failure_probability": 0.3}})
+    )
+    assert clean.status is faulty.status is SimStatus.COMPLETED
+    m, m0 = faulty.metrics, clean.metrics
+    fb = m.mpc.fallbacks
+    assert m.mpc.failures == fb.previous + fb.hold > 0
+    assert {e.status for e in m.mpc.events} == {"forced_failure"}
+    assert m.tracking_rmse_m <= 2.0 * m0.tracking_rmse_m
+    assert np.any(faulty.flags & StepFlag.MPC_FALLBACK)
+    assert m.reference_constraint_violation == 0.0
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_a_disturbance_beyond_the_rotors_authority_is_said_plainly(engine):
+    sc = _scenario(
+        duration=3.0,
+        reference={"kind": "step", "position": [0.0, 0.0, 0.0]},
+        disturbances=[{"kind": "step", "force": [20.0, 0.0, 0.0], "start": 1.0}],
+    )
+    r = simulate(sc, engine=engine)
+    assert r.status is SimStatus.BEYOND_AUTHORITY, r.message
+    assert r.metrics.status == "beyond_authority"
+    assert "saturated axis x" in r.message and "beyond authority" in r.message
+
+
+@pytest.mark.slow
+def test_the_300_m_step_flies_with_no_mpc_failure():
+    r = simulate(_scenario(**STEP300))
+    m = r.metrics
+    assert r.status is SimStatus.COMPLETED
+    assert m.mpc.failures == 0 and m.mpc.relaxed >= 1
+    assert m.reference_constraint_violation == 0.0
+
+
+def _flights_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "docs" / "scripts" / "feasible_flights.py"
+    spec = importlib.util.spec_from_file_location("feasible_flights", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["plan", "measured"])
+def test_random_feasible_flights_never_fail_a_replan(mode):
+    # six of the 500 flights of docs/scripts/feasible_flights.py (steps and fast waypoints)
+    script = _flights_script()
+    for i in (0, 1, 3, 5, 7, 9):
+        row = script.fly((i, 14, mode))
+        assert row["failures"] == 0, row["events"]
+        assert row["violation"] == 0.0 and row["fallbacks"] == 0

@@ -29,8 +29,9 @@ from cadc.outer.qp import INFINITY, QpStatus, make_backend
 FIXED_ROW_TOL = 1e-12
 #: weight of the flown interval's slack against that of the later hull rows in stage 1
 GRID_PRIORITY = 1e3
-#: [m/s^2] added to the stage-1 slack so that a solver tolerance never makes stage 2 infeasible
-SLACK_MARGIN = 1e-7
+#: [m/s^2] added to the stage-1 slacks in stage 2, tried in turn: the LP solver's feasibility
+#: tolerance (1e-7) can leave stage 2 just infeasible at the LP's slack
+SLACK_MARGINS = (1e-7, 1e-5, 1e-3)
 
 
 def project_start(
@@ -75,7 +76,10 @@ def sample_rows(
     for j in range(3):
         A[:, j * nv : (j + 1) * nv] = C[kind, j : j + 1] * free[point]
     R = (C[kind][:, :, None] * fixed[point][:, None, :]).reshape(point.size, 4 * c)
-    return A, R, b[kind] - BOUND_MARGIN
+    # rows no free control point reaches (the start itself) are constants: the projected start
+    # meets them, and a zero row would break the QP solver's row scaling
+    keep = np.linalg.norm(A, axis=1) > FIXED_ROW_TOL
+    return A[keep], R[keep], b[kind][keep] - BOUND_MARGIN
 
 
 class RelaxedSolution(NamedTuple):
@@ -126,7 +130,11 @@ class RelaxedQp:
         self._c_lp[n], self._c_lp[n + 1] = GRID_PRIORITY, 1.0
         self._bounds = [(None, None)] * n + [(0.0, None), (0.0, None)]
         self._lower = np.full(self.A_all.shape[0], -INFINITY)
-        self.backend = make_backend(solver, H, self.A_all, daqp_interface="python")
+        # stage 2 on unit rows: the grid rows next to the start are tiny (the free control
+        # points reach them as tau^3), and DAQP declared such problems infeasible unscaled
+        self._scale = 1.0 / np.linalg.norm(self.A_all, axis=1)
+        unit = np.ascontiguousarray(self.A_all * self._scale[:, None])
+        self.backend = make_backend(solver, H, unit, daqp_interface="python")
 
     def solve(self, f: FloatArray, upper_hull: FloatArray, sigma0: FloatArray) -> RelaxedSolution:
         """Stage 1 (the least slacks), then stage 2 (the MPC's cost under the relaxed rows)."""
@@ -142,11 +150,18 @@ class RelaxedQp:
             return RelaxedSolution(None, 0.0, 0.0, f"relaxation failed: {exc}")
         if lp.status != 0 or lp.x is None or not np.isfinite(lp.x).all():
             return RelaxedSolution(None, 0.0, 0.0, f"no relaxation found: {lp.message}")
-        s, s_hull = float(max(lp.x[-2], 0.0)), float(max(lp.x[-1], 0.0))
-        relaxed = upper.copy()
-        relaxed[self._n_hull :] += s + SLACK_MARGIN
-        relaxed[: self._n_hull] += self.soft * (s_hull + SLACK_MARGIN)
-        sol = self.backend.solve(f, relaxed, self._lower)
-        if sol.status is not QpStatus.OPTIMAL or sol.x is None:
-            return RelaxedSolution(None, s, s_hull, f"relaxed QP failed: {sol.detail}")
-        return RelaxedSolution(sol.x, s, s_hull)
+        # the slacks the LP's point needs (its solver's tolerance can understate them)
+        excess = self.A_all @ lp.x[:-2] - upper
+        s = float(max(lp.x[-2], excess[self._n_hull :].max(initial=0.0), 0.0))
+        soft_excess = excess[: self._n_hull][self.soft]
+        s_hull = float(max(lp.x[-1], soft_excess.max(initial=0.0), 0.0))
+        detail = ""
+        for margin in SLACK_MARGINS:  # the LP's tolerance can leave stage 2 just infeasible
+            relaxed = upper.copy()
+            relaxed[self._n_hull :] += s + margin
+            relaxed[: self._n_hull] += self.soft * (s_hull + margin)
+            sol = self.backend.solve(f, relaxed * self._scale, self._lower)
+            if sol.status is QpStatus.OPTIMAL and sol.x is not None:
+                return RelaxedSolution(sol.x, s, s_hull)
+            detail = sol.detail
+        return RelaxedSolution(None, s, s_hull, f"relaxed QP failed: {detail}")

@@ -8,7 +8,10 @@ largest constraint violation of the flown plan on the dt grid and the statuses; 
 writes the per-flight rows.
 
     python docs/scripts/feasible_flights.py --flights 500 --workers 2
-    python docs/scripts/feasible_flights.py --flights 500 --mode measured
+    python docs/scripts/feasible_flights.py --flights 500 --mode measured --noise
+    python docs/scripts/feasible_flights.py --flights 100 --nan-probability 1e-3
+    python docs/scripts/feasible_flights.py --flights 100 --qp-failures 0.3 --json faulty.json
+    python docs/scripts/feasible_flights.py --flights 100 --rotor-scale 0.7
 """
 
 from __future__ import annotations
@@ -21,8 +24,25 @@ from typing import Any
 
 import numpy as np
 
+#: the sensors of the built-in windy-square: "realistic" noise and a 5 ms delay
+REALISTIC_SENSORS = {
+    "position_noise": 0.02,
+    "velocity_noise": 0.05,
+    "attitude_noise_deg": 0.3,
+    "rate_noise_deg": 0.6,
+    "delay_steps": 5,
+}
 
-def draw_flight(i: int, seed: int, mode: str) -> dict[str, Any]:
+
+def draw_flight(
+    i: int,
+    seed: int,
+    mode: str,
+    noise: bool = False,
+    nan_probability: float = 0.0,
+    qp_failures: float = 0.0,
+    rotor_scale: float | None = None,
+) -> dict[str, Any]:
     """The raw scenario of flight ``i`` (a plain dict for :meth:`Scenario.model_validate`)."""
     rng = np.random.default_rng([seed, i])
     yaw = float(rng.uniform(-180.0, 180.0))
@@ -42,23 +62,41 @@ def draw_flight(i: int, seed: int, mode: str) -> dict[str, Any]:
             points.append((np.array(points[-1]) + step).tolist())
         duration = times[-1] + 8.0
         reference = {"kind": "waypoints", "times": times, "points": points, "yaw_deg": yaw}
-    return {
+    raw: dict[str, Any] = {
         "name": f"flight-{i}",
         "duration": round(duration, 3),
         "reference": reference,
         "mpc": {"initial_condition": mode},
+        "seed": seed * 100_000 + i,
     }
+    if noise:
+        raw["sensors"] = dict(REALISTIC_SENSORS)
+    faults: dict[str, Any] = {}
+    if nan_probability > 0.0:
+        faults["nan_probability"] = nan_probability
+    if qp_failures > 0.0:
+        faults["qp_failure_probability"] = qp_failures
+    if rotor_scale is not None:
+        faults["rotor"] = [{"rotor": 1 + i % 4, "at": 2.0, "thrust_scale": rotor_scale}]
+    if faults:
+        raw["faults"] = faults
+    return raw
 
 
-def fly(args: tuple[int, int, str]) -> dict[str, Any]:
+def fly(args: tuple[Any, ...]) -> dict[str, Any]:
     from cadc.scenario import Scenario
     from cadc.sim.simulator import simulate
 
-    i, seed, mode = args
-    raw = draw_flight(i, seed, mode)
+    i, seed, mode, *world = args
+    raw = draw_flight(i, seed, mode, *world)
     r = simulate(Scenario.model_validate(raw))
     m = r.metrics
+    commands = np.concatenate([r.u_cmd.ravel(), r.u_applied.ravel(), r.rotor_speeds.ravel()])
     return {
+        "nonfinite_measurements": int(np.count_nonzero(~np.isfinite(r.x_meas))),
+        "nonfinite_commands": int(np.count_nonzero(~np.isfinite(commands))),
+        "tracking_rmse_m": m.tracking_rmse_m,
+        "position_rmse_m": m.position_rmse_m,
         "flight": i,
         "kind": raw["reference"]["kind"],
         "status": m.status,
@@ -79,9 +117,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=14)
     ap.add_argument("--mode", choices=["plan", "measured"], default="plan")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--noise", action="store_true", help="windy-square's sensors (noise, delay)")
+    ap.add_argument("--nan-probability", type=float, default=0.0, help="[faults] per channel")
+    ap.add_argument("--qp-failures", type=float, default=0.0, help="[faults] per re-plan")
+    ap.add_argument("--rotor-scale", type=float, default=None, help="one rotor from t = 2 s")
     ap.add_argument("--json", default=None, help="write the per-flight rows here")
     a = ap.parse_args()
-    jobs = [(i, a.seed, a.mode) for i in range(a.flights)]
+    world = (a.noise, a.nan_probability, a.qp_failures, a.rotor_scale)
+    jobs = [(i, a.seed, a.mode, *world) for i in range(a.flights)]
     if a.workers > 1:
         with ProcessPoolExecutor(a.workers) as pool:
             rows = list(pool.map(fly, jobs, chunksize=4))
@@ -98,7 +141,10 @@ def main() -> None:
         f"fallbacks={sum(r['fallbacks'] for r in rows)} "
         f"violation_max={max(r['violation'] for r in rows):.3g} "
         f"flights_with_violation={sum(r['violation'] > 0 for r in rows)} "
-        f"tilt_max_deg={max(r['tilt_max_deg'] for r in rows):.2f}"
+        f"tilt_max_deg={max(r['tilt_max_deg'] for r in rows):.2f} "
+        f"start_violation_max={max(r['start_violation_max'] for r in rows):.3g} "
+        f"nonfinite_measurements={sum(r['nonfinite_measurements'] for r in rows)} "
+        f"nonfinite_commands={sum(r['nonfinite_commands'] for r in rows)}"
     )
     bad = [r for r in rows if r["failures"] or r["violation"] > 0 or r["status"] != "completed"]
     for r in bad[:10]:

@@ -120,8 +120,9 @@ def test_run_time_failure_exits_1_after_writing(tmp_path):
     out = tmp_path / "o"
     res = _cadc("run", str(path), "--out", str(out), "--no-figures")
     assert res.returncode == 1, res.stderr
-    assert "diverged" in res.stderr and "Traceback" not in res.stderr
-    assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"
+    # rotors too weak to hover: the run says so (issue 14), not just "diverged"
+    assert "beyond authority" in res.stderr and "Traceback" not in res.stderr
+    assert json.loads((out / "metrics.json").read_text())["status"] == "beyond_authority"
 
 
 def test_synth_prints_and_writes_gains(tmp_path):

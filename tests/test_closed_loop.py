@@ -94,8 +94,9 @@ def test_a_vehicle_that_cannot_hover_diverges_with_a_status():
     raw = sc.model_dump()
     raw["plant"]["max_rotor_speed"] = 300.0  # 4 rho w^2 = 1.1 N < m g
     r = simulate(Scenario.model_validate(raw))
-    assert r.status is SimStatus.DIVERGED
-    assert "diverged" in r.message
+    # the rotors saturate while the error grows: said plainly (issue 14)
+    assert r.status is SimStatus.BEYOND_AUTHORITY
+    assert "beyond authority" in r.message and "saturated axis z" in r.message
     assert r.t.size < sc.n_steps
 
 
@@ -133,7 +134,7 @@ def test_metrics_json_is_strict_even_for_a_diverged_run(tmp_path):
     raw["duration"] = 8.0
     raw["plant"]["max_rotor_speed"] = 300.0
     r = simulate(Scenario.model_validate(raw))
-    assert r.status is SimStatus.DIVERGED
+    assert r.status is SimStatus.BEYOND_AUTHORITY
     path = tmp_path / "metrics.json"
     r.write_metrics(path)
 

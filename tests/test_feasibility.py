@@ -58,7 +58,7 @@ def test_a_plan_that_met_the_constraints_leaves_the_next_replan_solvable():
         if res.status is MpcStatus.RELAXED:
             relaxed += 1
             assert plain_status is MpcStatus.INFEASIBLE_START
-            assert res.slack == 0.0  # the plan's own bounds were met on the flown grid
+            assert res.slack <= 1e-6  # the bounds were met on the flown grid (LP tolerance)
     assert relaxed >= 1 and mpc.stats.failures == 0 and mpc.stats.relaxed == relaxed
 
 

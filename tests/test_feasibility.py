@@ -182,3 +182,16 @@ def test_random_feasible_flights_never_fail_a_replan(mode):
         row = script.fly((i, 14, mode))
         assert row["failures"] == 0, row["events"]
         assert row["violation"] == 0.0 and row["fallbacks"] == 0
+
+
+def test_an_infinite_measurement_before_the_first_plan_holds_a_finite_plan():
+    # regression: the hold plan took nan_to_num(-inf) = -1.8e308 as its yaw, and every later
+    # re-plan (initial condition "plan") started from it and failed
+    sc = load_scenario("smooth-step20")
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    x = sc.initial_state()
+    x[8] = -np.inf  # yaw
+    first = mpc.step(0.0, x, sc.vehicle.hover_thrust)
+    assert first.status is MpcStatus.INVALID_INPUT and first.hold
+    assert np.all(np.isfinite(first.plan.coeffs)) and first.plan.evaluate(0.0)[3, 0] == 0.0
+    assert mpc.step(1.0, sc.initial_state(), sc.vehicle.hover_thrust).status in SOLVED_STATUSES

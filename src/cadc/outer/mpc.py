@@ -415,11 +415,15 @@ class FlatnessMPC:
         if prev is not None and prev.t_end >= t + self.settings.replan_interval - 1e-9:
             elapsed = time.perf_counter() - start
             return MpcResult(prev, status, True, elapsed, iters, detail, hold=self._holding)
+        # where a value is not finite (a bad measurement): the previous plan's, else zero
+        # (never nan_to_num: an inf would become a finite 1.8e308 and poison every re-plan)
+        last = prev.evaluate(t)[:, 0] if prev is not None else np.zeros(4)
+        last = np.where(np.isfinite(last), last, 0.0)
+        here = np.where(np.isfinite(sigma0[:, 0]), sigma0[:, 0], last)
         pos = self._position
         if pos is None or not np.isfinite(pos).all():
-            pos = np.nan_to_num(sigma0[0:3, 0])
-        yaw = float(np.nan_to_num(sigma0[3, 0]))
-        plan = Plan.hold(t, self.horizon, np.array(pos, dtype=float), yaw)
+            pos = here[0:3]
+        plan = Plan.hold(t, self.horizon, np.array(pos, dtype=float), float(here[3]))
         elapsed = time.perf_counter() - start
         return MpcResult(plan, status, True, elapsed, iters, detail, hold=True)
 

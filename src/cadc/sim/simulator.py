@@ -58,8 +58,8 @@ def simulate(
     Returns
     -------
     SimulationResult — with ``status`` completed, diverged, beyond authority or non-finite
-    state; never raises
-    for a run-time failure (a failed solve, a bad measurement), only for bad configuration.
+    state; never raises for a run-time failure (a failed solve, a bad measurement), only for
+    bad configuration.
     """
     if controller is not None:
         scenario = scenario.with_controller(controller)

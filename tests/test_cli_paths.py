@@ -92,8 +92,9 @@ def test_diverged_run_exits_1_after_writing(tmp_path):
     out = tmp_path / "o"
     res = runner.invoke(app, ["run", str(path), "--no-figures", "--out", str(out)])
     assert res.exit_code == 1
-    assert "diverged" in res.output
-    assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"
+    # rotors too weak to hover: said plainly (issue 14), not just "diverged"
+    assert "beyond authority" in res.output
+    assert json.loads((out / "metrics.json").read_text())["status"] == "beyond_authority"
 
 
 @pytest.mark.slow
@@ -114,7 +115,7 @@ def test_reproduce_exits_1_when_a_run_does_not_complete(tmp_path, monkeypatch):
             raw["duration"] = 0.3
             if key == "square-hinf":
                 raw["duration"] = 3.0
-                raw["plant"]["max_rotor_speed"] = 300.0  # this one diverges
+                raw["plant"]["max_rotor_speed"] = 300.0  # this one does not complete
             out[key] = simulate(Scenario.model_validate(raw), controller=controller)
             if on_run is not None:
                 on_run(key, 1.0)
@@ -126,7 +127,7 @@ def test_reproduce_exits_1_when_a_run_does_not_complete(tmp_path, monkeypatch):
     assert res.exit_code == 1, res.output
     assert "runs that did not complete: square-hinf" in res.output
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["square-hinf"]["status"] == "diverged"
+    assert summary["square-hinf"]["status"] == "beyond_authority"  # rotors too weak
     assert summary["step20"]["status"] == "completed"
     assert len(list(out.glob("fig*.png"))) == 11
 

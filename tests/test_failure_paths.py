@@ -159,11 +159,12 @@ def test_mpc_solver_error_numpy_path(monkeypatch):
     assert res.plan is good.plan and res.iterations == 7 and res.detail == "planted failure"
     assert mpc.stats.failures == 1
     assert mpc.stats.events == [(1.0, "solver_error", "planted failure")]
-    # an infeasible QP is told apart from an error
+    # an infeasible QP is told apart from an error: it is re-solved relaxed (issue 14)
     monkeypatch.setattr(
         mpc.backend, "solve", lambda *a, **k: bad._replace(status=qp.QpStatus.INFEASIBLE)
     )
-    assert mpc.step(2.0, np.zeros(12), P.hover_thrust).status.value == "infeasible"
+    relaxed = mpc.step(2.0, np.zeros(12), P.hover_thrust)
+    assert relaxed.status.value == "relaxed" and not relaxed.fallback
 
 
 def test_mpc_solver_error_fused_path(monkeypatch):

@@ -269,6 +269,11 @@ def test_compute_metrics_every_key_by_hand():
                 "p99": float(np.sort(us)[-2] + 0.96 * (np.sort(us)[-1] - np.sort(us)[-2])),
                 "max": 10.0,
             },
+            # issue 14: no MpcStats given, so the defaults
+            "relaxed": 0,
+            "fallbacks": {"previous": 0, "hold": 0},
+            "start_violation_max": 0.0,
+            "slack_max": 0.0,
         },
         "disturbance_events": [
             {

@@ -252,8 +252,9 @@ def reproduce(
         False, "--report", help="Also write report.html: every figure and the summary, one page."
     ),
 ) -> None:
-    """Run the paper's section 6 and the smooth steps; write fig03..fig11 and summary.json."""
+    """Run the paper's section 6 and the smooth steps; write fig03..fig13, pareto.png, summary.json."""
     from cadc.report import plots
+    from cadc.report.pareto import load_pareto, plot_pareto
     from cadc.report.reproduce import run_studies, square_event_times, summary
 
     bar = _LazyProgress()
@@ -316,6 +317,11 @@ def reproduce(
                     lambda: plots.plot_attitude(res["smooth-step25"], "pitch"),
                     "pitch, smooth 25 m step",
                 ),
+                (
+                    "pareto.png",
+                    lambda: plot_pareto(load_pareto()),
+                    "SPEC §11: best median tracking RMSE within a gain / noise budget",
+                ),
             ]
             for name, draw, _ in figs:
                 plots.save(draw(), stage / name)
@@ -338,7 +344,10 @@ def reproduce(
 
     print_summary(out, res)
     also = " and report.html" if report else ""
-    out.print(f"wrote fig03..fig13, summary.json{also} to {out_dir} in {doc['wall_time_s']:.1f} s")
+    out.print(
+        f"wrote fig03..fig13, pareto.png, summary.json{also} to {out_dir} "
+        f"in {doc['wall_time_s']:.1f} s"
+    )
     bad = [k for k, r in res.items() if not r.ok]
     if bad:
         raise _fail(f"runs that did not complete: {', '.join(bad)}", code=1)
@@ -351,27 +360,162 @@ def synth(
     lam: float = typer.Option(2.0, "--lam", help="λ of Theorem 5.1."),
     controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
     integral_weight: float = typer.Option(0.3, "--integral-weight", help="Baseline only: w."),
+    decay: float | None = typer.Option(
+        None, "--decay", help="Feedback pole region: Re(s) <= -DECAY [1/s] (CHADC 1, baseline 0.5)."
+    ),
+    radius: float | None = typer.Option(
+        None, "--radius", help="Feedback pole region: |s| <= RADIUS [1/s] (CHADC 12, baseline 5)."
+    ),
+    observer_translational: tuple[float, float] | None = typer.Option(
+        None,
+        "--observer-translational",
+        help="CHADC: region DECAY RADIUS [1/s] of the d_x, d_y, d_z observer eigenvalues.",
+    ),
+    observer_rotational: tuple[float, float] | None = typer.Option(
+        None,
+        "--observer-rotational",
+        help="CHADC: region DECAY RADIUS [1/s] of the d_phi, d_theta, d_psi observer eigenvalues.",
+    ),
+    gamma_slack: float = typer.Option(
+        0.1, "--gamma-slack", help="Baseline: slack above its smallest γ spent on smaller gains."
+    ),
     out_file: Path | None = typer.Option(None, "--out", "-o", help="Write a gains TOML file."),
 ) -> None:
     """Solve the LMIs of Theorem 5.1 (or the baseline's); print and optionally save the gains."""
-    from cadc.inner.synthesis import (
-        format_report,
-        save_gains,
-        synthesize_chadc,
-        synthesize_integral_hinf,
-    )
-    from cadc.params import QuadrotorParams
+    from cadc.inner.synthesis import format_report, save_gains
 
     with _errors():
-        params = QuadrotorParams(mass=mass)
-        if controller is Controller.chadc:
-            gains: Any = synthesize_chadc(params, gamma=gamma, lam=lam)
-        else:
-            gains = synthesize_integral_hinf(params, integral_weight=integral_weight)
+        gains = _synthesize(
+            controller.value,
+            mass,
+            gamma=gamma,
+            lam=lam,
+            integral_weight=integral_weight,
+            decay=decay,
+            radius=radius,
+            observer_translational=observer_translational,
+            observer_rotational=observer_rotational,
+            gamma_slack=gamma_slack,
+        )
         typer.echo(format_report(gains))
         if out_file is not None:
-            save_gains(out_file, gains)
+            save_gains(out_file, gains, command=" ".join(["cadc", *sys.argv[1:]]))
             typer.echo(f"wrote {out_file}")
+
+
+def _synthesize(controller: str, mass: float, **kw: Any) -> Any:
+    from cadc.inner.synthesis import synthesize_chadc, synthesize_integral_hinf
+    from cadc.params import QuadrotorParams
+
+    params = QuadrotorParams(mass=mass)
+    region = {k: kw[k] for k in ("decay", "radius") if kw[k] is not None}
+    if controller == "chadc":
+        return synthesize_chadc(
+            params,
+            gamma=kw["gamma"],
+            lam=kw["lam"],
+            observer_translational=_tuple_or_none(kw["observer_translational"]),
+            observer_rotational=_tuple_or_none(kw["observer_rotational"]),
+            **region,
+        )
+    return synthesize_integral_hinf(
+        params, integral_weight=kw["integral_weight"], gamma_slack=kw["gamma_slack"], **region
+    )
+
+
+def _tuple_or_none(v: Any) -> tuple[float, float] | None:
+    # typer gives an empty or None tuple when a two-value option is not given
+    if not v or any(x is None for x in v):
+        return None
+    return (float(v[0]), float(v[1]))
+
+
+@app.command()
+def tune(
+    controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
+    source: str = typer.Option(
+        "robustness-square", "--campaign", help="Training campaign: a built-in name or a file."
+    ),
+    flights: int = typer.Option(20, "--flights", help="Training flights per design."),
+    seed: int = typer.Option(1, "--seed", help="Root seed of the training campaign (seed A)."),
+    candidates: int = typer.Option(16, "--candidates", help="Designs drawn (random search)."),
+    search_seed: int = typer.Option(0, "--search-seed", help="Seed of the random search."),
+    max_gain: float = typer.Option(154.0, "--max-gain", help="Gain budget: largest |K| entry."),
+    max_noise: float | None = typer.Option(
+        None, "--max-noise", help="Noise budget [rad/s] (SPEC §11), where sensors are noisy."
+    ),
+    validate_flights: int = typer.Option(
+        0, "--validate-flights", help="Fly the best design on this many validation flights."
+    ),
+    validate_seed: int = typer.Option(
+        2026, "--validate-seed", help="Root seed of the validation campaign (seed B)."
+    ),
+    out_file: Path | None = typer.Option(None, "--out", "-o", help="Write the best gains file."),
+    record: Path | None = typer.Option(None, "--record", help="Write every trial as JSON."),
+) -> None:
+    """Search a family's design parameters under budgets; keep the best on a training campaign."""
+    import json
+    import math
+
+    import numpy as np
+
+    from cadc.campaign import load_campaign
+    from cadc.inner.synthesis import save_gains
+    from cadc.tune import fly_designs, with_seed
+    from cadc.tune import tune as tune_designs
+
+    with _errors():
+        if seed == validate_seed:
+            raise CadcError("--validate-seed: must differ from --seed (the training seed)")
+        plan = load_campaign(source)
+        train = with_seed(plan, seed)
+
+        def progress(t: Any) -> None:
+            r = t.record()
+            out.print(
+                f"max|K| {r['gain_budget']:7.1f}  noise {r['noise_budget_rad_s']:6.2f} rad/s  "
+                f"median RMSE {r['median_tracking_rmse_m']:.4f} m  {r['note']}"
+            )
+
+        trials = tune_designs(
+            controller.value,
+            train,
+            flights=min(flights, train.flights),
+            candidates=candidates,
+            max_gain=max_gain,
+            max_noise=max_noise,
+            search_seed=search_seed,
+            progress=progress,
+        )
+        best = trials[0]
+        if best.gains is None or not math.isfinite(best.median_rmse):
+            raise _fail("no design within the budgets completed its training flights", code=1)
+        doc: dict[str, Any] = {
+            "command": " ".join(["cadc", *sys.argv[1:]]),
+            "controller": controller.value,
+            "campaign": source,
+            "training": {"seed": seed, "flights": flights},
+            "budgets": {"max_gain": max_gain, "max_noise_rad_s": max_noise},
+            "best": best.record(),
+            "trials": [t.record() for t in trials],
+        }
+        out.print(f"best: {best.record()}")
+        if validate_flights > 0:
+            val = with_seed(load_campaign(source, flights=max(validate_flights, 1)), validate_seed)
+            rm = fly_designs(val, range(validate_flights), controller.value, best.gains)
+            doc["validation"] = {
+                "seed": validate_seed,
+                "flights": validate_flights,
+                "median_tracking_rmse_m": float(np.median(rm)),
+                "completed": int(sum(math.isfinite(r) for r in rm)),
+            }
+            out.print(f"validation: {doc['validation']}")
+        if record is not None:
+            record.parent.mkdir(parents=True, exist_ok=True)
+            record.write_text(json.dumps(doc, indent=1, allow_nan=True))
+        if out_file is not None:
+            save_gains(out_file, best.gains, command=doc["command"])
+            out.print(f"wrote {out_file}")
 
 
 @app.command()

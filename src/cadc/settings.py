@@ -126,7 +126,11 @@ class InnerSettings(FrozenModel):
     """The inner loop of section 5 (or the integral H-infinity baseline)."""
 
     controller: Literal["chadc", "hinf-integral"] = "chadc"
-    gains: str = Field("paper", description='"paper", "synthesize" or a gains TOML path')
+    gains: str = Field(
+        "cadc",
+        description='"cadc" (cadc\'s tuned designs, shipped), "paper" (the printed gains; the '
+        'baseline at their gain budget), "synthesize" or a gains TOML path',
+    )
     gamma: PositiveFloat = Field(0.8, description="H-infinity level gamma of Theorem 5.1")
     lam: PositiveFloat = Field(2.0, description="lambda of Theorem 5.1")
     integral_weight: PositiveFloat = Field(
@@ -145,5 +149,5 @@ class InnerSettings(FrozenModel):
     @classmethod
     def _gains_nonempty(cls, v: str) -> str:
         if not v.strip():
-            raise ValueError('expected "paper", "synthesize" or the path of a gains file')
+            raise ValueError('expected "cadc", "paper", "synthesize" or the path of a gains file')
         return v

@@ -8,6 +8,7 @@ import numpy as np
 from cadc.errors import ConfigError
 from cadc.inner.control import CompositeController, InnerController, IntegralHinfController
 from cadc.inner.synthesis import ChadcGains, IntegralHinfGains, load_gains, paper_gains
+from cadc.inner.synthesis.files import shipped_gains
 from cadc.params import QuadrotorParams
 from cadc.settings import InnerSettings
 
@@ -20,7 +21,16 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
     reaches with its largest gain entry no larger than that of the CHADC gains the same
     ``gains`` setting gives (the paper's 154, or the synthesised CHADC's): both inner loops
     fly with the same gain budget. ``inner.baseline_max_gain`` sets another budget.
+
+    ``"cadc"`` (the default) flies cadc's own tuned designs (SPEC §11, ``cadc tune``), shipped
+    with the package: the CHADC design and the equally budgeted, equally tuned baseline. For a
+    vehicle model other than SPEC §3's the same design parameters are synthesised for it.
     """
+    if inner.gains == "cadc":
+        shipped = shipped_gains(inner.controller)
+        if params == QuadrotorParams(mass=shipped.mass):
+            return shipped_gains(inner.controller, params)
+        return _resynthesize(shipped, params)
     if inner.gains in ("paper", "synthesize"):
         # cvxpy (the LMI solvers) is imported only when gains are synthesised
         if inner.gains == "paper":
@@ -48,6 +58,37 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
             f"inner.controller = {inner.controller!r}"
         )
     return gains
+
+
+def _resynthesize(
+    shipped: ChadcGains | IntegralHinfGains, params: QuadrotorParams
+) -> ChadcGains | IntegralHinfGains:
+    """The shipped design's parameters, synthesised for another vehicle model."""
+    d = shipped.design
+    if isinstance(shipped, ChadcGains):
+        from cadc.inner.synthesis.lmi import synthesize_chadc
+
+        return synthesize_chadc(
+            params,
+            gamma=shipped.gamma,
+            lam=shipped.lam,
+            decay=d["decay"],
+            radius=d["radius"],
+            observer_translational=(
+                d["observer_translational_decay"],
+                d["observer_translational_radius"],
+            ),
+            observer_rotational=(d["observer_rotational_decay"], d["observer_rotational_radius"]),
+        )
+    from cadc.inner.synthesis.baseline import synthesize_integral_hinf
+
+    return synthesize_integral_hinf(
+        params,
+        integral_weight=shipped.integral_weight,
+        gamma_slack=d["gamma_slack"],
+        decay=d["decay"],
+        radius=d["radius"],
+    )
 
 
 def build_inner_controller(

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from cadc.inner.synthesis.files import shipped_gains
 from cadc.scenario import load_scenario
 from cadc.sim.result import SimulationResult
 from cadc.sim.setup import disturbance_event_times
@@ -18,7 +19,12 @@ RUNS: dict[str, tuple[str, str]] = {
     "smooth-step25": ("smooth-step25", "chadc"),
     "square-chadc": ("paper-square", "chadc"),
     "square-hinf": ("paper-square", "hinf-integral"),
+    # cadc's own designs (SPEC §11, `cadc tune`), at the gain budget of square-hinf (154)
+    "square-chadc-cadc": ("paper-square", "chadc"),
+    "square-hinf-cadc": ("paper-square", "hinf-integral"),
 }
+#: runs that fly cadc's shipped tuned designs instead of the scenario's pinned gains
+CADC_DESIGN_RUNS = ("square-chadc-cadc", "square-hinf-cadc")
 
 
 def run_studies(
@@ -33,7 +39,14 @@ def run_studies(
             if on_run is not None:
                 on_run(key, frac)
 
-        out[key] = simulate(scenario, controller=controller, engine=engine, progress=progress)  # type: ignore[arg-type]
+        gains = shipped_gains(controller) if key in CADC_DESIGN_RUNS else None
+        out[key] = simulate(
+            scenario,
+            controller=controller,
+            engine=engine,  # type: ignore[arg-type]
+            progress=progress,
+            gains=gains,
+        )
     return out
 
 
@@ -54,4 +67,10 @@ def summary(results: dict[str, SimulationResult]) -> dict[str, Any]:
                 / results["square-hinf"].metrics["position_rmse_m"]
             ),
         }
+    if "square-chadc-cadc" in results and "square-hinf-cadc" in results:
+        a = results["square-chadc-cadc"].metrics["tracking_rmse_m"]
+        b = results["square-hinf-cadc"].metrics["tracking_rmse_m"]
+        out.setdefault("comparison", {})[
+            "square_tracking_rmse_ratio_cadc_designs_chadc_over_hinf"
+        ] = a / b if b > 0 else float("nan")
     return out

@@ -76,6 +76,7 @@ def _synthesize_integral_cached(
         gamma=level,
         integral_weight=integral_weight,
         source="synthesized",
+        design={"decay": decay, "radius": radius, "gamma_slack": gamma_slack},
     )
     if np.max(gains.poles.real) >= 0.0:
         raise SynthesisError(
@@ -237,7 +238,9 @@ def _integral_with_gain_bound(
 
 def _with_source(g: IntegralHinfGains, radius: float, max_gain: float) -> IntegralHinfGains:
     return dataclasses.replace(
-        g, source=f"synthesized (pole radius {radius:.3g} 1/s, max |K| <= {max_gain:g})"
+        g,
+        source=f"synthesized (pole radius {radius:.3g} 1/s, max |K| <= {max_gain:g})",
+        design={**g.design, "max_gain": max_gain},
     )
 
 

@@ -21,19 +21,26 @@ from cadc.inner.synthesis.gains import (
 )
 from cadc.params import QuadrotorParams
 
-_GAINS_FILE_VERSION = 1
+_GAINS_FILE_VERSION = 2
+#: versions :func:`load_gains` reads (1: before the ``[design]`` table)
+_READABLE_VERSIONS = (1, 2)
 
 
 # Gains files (TOML)
 # ---------------------------------------------------------------------------------------------
 
 
-def save_gains(path: str | Path, gains: ChadcGains | IntegralHinfGains) -> Path:
+def save_gains(
+    path: str | Path, gains: ChadcGains | IntegralHinfGains, *, command: str | None = None
+) -> Path:
     """Write gains to a TOML file that :func:`load_gains` reads back.
 
     Keys: ``kind`` (``"chadc"`` | ``"hinf-integral"``), ``version``, ``mass`` [kg], ``gamma``,
     ``hinf_norm`` (informative; recomputed on load), and ``lam``, ``K``, ``L`` (chadc) or
-    ``integral_weight``, ``K`` (hinf-integral). Matrices are lists of rows.
+    ``integral_weight``, ``K`` (hinf-integral). Matrices are lists of rows. An optional
+    ``[design]`` table records the synthesis's other design parameters (pole regions [1/s],
+    the observer's translational and rotational regions, gamma slack, gain bound), and an
+    optional ``command`` string how the file was made (``cadc tune`` writes it).
 
     Parameters
     ----------
@@ -75,6 +82,10 @@ def save_gains(path: str | Path, gains: ChadcGains | IntegralHinfGains) -> Path:
         raise ConfigError(
             f"save_gains: expected ChadcGains or IntegralHinfGains, got {type(gains).__name__}"
         )
+    if gains.design:
+        data["design"] = {k: float(v) for k, v in gains.design.items()}
+    if command is not None:
+        data["command"] = str(command)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("wb") as f:
         tomli_w.dump(data, f)
@@ -84,11 +95,11 @@ def save_gains(path: str | Path, gains: ChadcGains | IntegralHinfGains) -> Path:
 _KEYS = {
     "chadc": (
         {"kind", "version", "mass", "gamma", "lam", "K", "L"},
-        {"hinf_norm", "certified_gamma"},
+        {"hinf_norm", "certified_gamma", "design", "command"},
     ),
     "hinf-integral": (
         {"kind", "version", "mass", "gamma", "integral_weight", "K"},
-        {"hinf_norm"},
+        {"hinf_norm", "design", "command"},
     ),
 }
 
@@ -140,10 +151,12 @@ def load_gains(
         raise ConfigError(
             f"{where}: unknown key(s) {', '.join(map(repr, unknown))} for kind {kind!r}"
         )
-    if data["version"] != _GAINS_FILE_VERSION:
+    if data["version"] not in _READABLE_VERSIONS:
         raise ConfigError(
-            f"{where}: key 'version' must be {_GAINS_FILE_VERSION}, got {data['version']!r}"
+            f"{where}: key 'version' must be one of {list(_READABLE_VERSIONS)}, "
+            f"got {data['version']!r}"
         )
+    design = _file_design(where, data.get("design", {}))
     mass = _file_float(where, "mass", data["mass"])
     gamma = _file_float(where, "gamma", data["gamma"])
     if params is None:
@@ -164,10 +177,36 @@ def load_gains(
             lam=lam,
             source=str(path),
             certified_gamma=None if cert is None else _file_float(where, "certified_gamma", cert),
+            design=design,
         )
     w = _file_float(where, "integral_weight", data["integral_weight"])
     K = _file_matrix(where, "K", data["K"], (4, 16))
-    return evaluate_integral(K, params, gamma=gamma, integral_weight=w, source=str(path))
+    return evaluate_integral(
+        K, params, gamma=gamma, integral_weight=w, source=str(path), design=design
+    )
+
+
+def _file_design(where: str, value: object) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: key 'design' must be a table of numbers")
+    return {str(k): _file_float(where, f"design.{k}", v) for k, v in value.items()}
+
+
+#: the designs ``cadc tune`` found, shipped with the package (``inner.gains = "cadc"``)
+DESIGNS_DIR = Path(__file__).parent / "designs"
+
+
+def shipped_gains(
+    controller: str, params: QuadrotorParams | None = None
+) -> ChadcGains | IntegralHinfGains:
+    """cadc's tuned design of ``controller`` ("chadc" | "hinf-integral"), from the package.
+
+    The files were written by ``cadc tune`` (the command is in their ``command`` key) for the
+    SPEC §3 vehicle; ``params`` only changes what the norms and poles are evaluated on.
+    """
+    if controller not in ("chadc", "hinf-integral"):
+        raise ConfigError(f"controller: expected 'chadc' or 'hinf-integral', got {controller!r}")
+    return load_gains(DESIGNS_DIR / f"{controller}.toml", params)
 
 
 def _file_float(where: str, key: str, value: object) -> float:
@@ -201,6 +240,12 @@ def _file_matrix(where: str, key: str, value: object, shape: tuple[int, int]) ->
 # ---------------------------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------------------------
+
+
+def _design_lines(design: dict[str, float]) -> list[str]:
+    if not design:
+        return []
+    return ["design: " + ", ".join(f"{k} {v:g}" for k, v in design.items())]
 
 
 def _matrix_lines(name: str, M: FloatArray) -> list[str]:
@@ -242,6 +287,7 @@ def format_report(gains: ChadcGains | IntegralHinfGains) -> str:
             f"achieved H-infinity norm d_bar -> z: {gains.hinf_norm:.4g}",
             f"controller poles eig(A+BK): {_pole_text(gains.controller_poles)}",
             f"observer poles eig(-L Bd): {_pole_text(gains.observer_poles)}",
+            *_design_lines(gains.design),
         ]
     else:
         lines = [
@@ -251,6 +297,7 @@ def format_report(gains: ChadcGains | IntegralHinfGains) -> str:
             f"certified gamma (bounded real lemma): {gains.gamma:.4g}",
             f"achieved H-infinity norm d -> z: {gains.hinf_norm:.4g}",
             f"closed-loop poles: {_pole_text(gains.poles)}",
+            *_design_lines(gains.design),
         ]
     return "\n".join(lines)
 

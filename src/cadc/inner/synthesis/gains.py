@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -96,6 +96,9 @@ class ChadcGains:
         The LMI certificate ``V1 = W1^-1`` (``Y1 = K V1``); ``None`` when not synthesized.
     W2 : (6, 6) ndarray or None
         The LMI certificate ``W2`` (``Y2 = W2 L``); ``None`` when not synthesized.
+    design : dict of str to float
+        The synthesis's design parameters other than gamma and lambda (pole regions [1/s]);
+        empty for the paper's gains.
     """
 
     K: FloatArray
@@ -110,6 +113,7 @@ class ChadcGains:
     certified_gamma: float | None = None
     V1: FloatArray | None = None
     W2: FloatArray | None = None
+    design: dict[str, float] = field(default_factory=dict)
 
 
 def evaluate_chadc(
@@ -122,6 +126,7 @@ def evaluate_chadc(
     source: str,
     certified_gamma: float | None = None,
     certificate: tuple[FloatArray, FloatArray] | None = None,
+    design: dict[str, float] | None = None,
 ) -> ChadcGains:
     A, B, Bd = hover_linearisation(params)
     Abar, Bbar, Cm = closed_loop_chadc(K, L, params)
@@ -138,6 +143,7 @@ def evaluate_chadc(
         certified_gamma=certified_gamma,
         V1=None if certificate is None else readonly(certificate[0]),
         W2=None if certificate is None else readonly(certificate[1]),
+        design=dict(design or {}),
     )
 
 
@@ -188,6 +194,9 @@ class IntegralHinfGains:
         ``"synthesized"`` or the gains file's path.
     mass : float
         [kg].
+    design : dict of str to float
+        The synthesis's design parameters other than the integral weight (pole region [1/s],
+        gamma slack, gain bound).
     """
 
     K: FloatArray
@@ -197,10 +206,17 @@ class IntegralHinfGains:
     integral_weight: float
     source: str
     mass: float
+    design: dict[str, float] = field(default_factory=dict)
 
 
 def evaluate_integral(
-    K: FloatArray, params: QuadrotorParams, *, gamma: float, integral_weight: float, source: str
+    K: FloatArray,
+    params: QuadrotorParams,
+    *,
+    gamma: float,
+    integral_weight: float,
+    source: str,
+    design: dict[str, float] | None = None,
 ) -> IntegralHinfGains:
     K = check_shape("K", K, (4, 16))
     Aa, Ba, Bda, Ca = integral_augmentation(params, integral_weight)
@@ -213,4 +229,5 @@ def evaluate_integral(
         integral_weight=float(integral_weight),
         source=source,
         mass=float(params.mass),
+        design=dict(design or {}),
     )

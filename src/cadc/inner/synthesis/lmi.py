@@ -151,15 +151,28 @@ def _synthesize_chadc_cached(
     observer_decay: float,
     observer_radius: float,
     margin: float,
+    split: tuple[float, float, float, float] | None = None,
 ) -> ChadcGains:
     A, B, Bd = hover_linearisation(params)
     U = None if U_key is None else np.array(U_key)
     V1 = cp.Variable((12, 12), symmetric=True)
-    W2 = cp.Variable((6, 6), symmetric=True)
     Y1 = cp.Variable((4, 12))
     # L reads only the rows the disturbance enters (vx, vy, vz, dphi, dtheta, dpsi), as the
     # paper's L does: elsewhere the model rows are exact kinematics (Delta f = 0 there).
-    Y2d = cp.Variable((6, 6))
+    blocks: list[tuple[Any, Any, float, float]] = []
+    if split is None:
+        W2 = cp.Variable((6, 6), symmetric=True)
+        Y2d = cp.Variable((6, 6))
+    else:
+        # Separate bandwidths: Bd^T Bd = I, so -L Bd = -W2^-1 Y2d; with W2 and Y2d block
+        # diagonal (translational d_x, d_y, d_z | rotational d_phi, d_theta, d_psi) the
+        # eigenvalues of -L Bd are those of the two 3x3 blocks, each placed in its own region.
+        Wt, Wr = (cp.Variable((3, 3), symmetric=True) for _ in range(2))
+        Yt, Yr = cp.Variable((3, 3)), cp.Variable((3, 3))
+        z3 = np.zeros((3, 3))
+        W2 = cp.bmat([[Wt, z3], [z3, Wr]])
+        Y2d = cp.bmat([[Yt, z3], [z3, Yr]])
+        blocks = [(Yt, Wt, split[0], split[1]), (Yr, Wr, split[2], split[3])]
     Y2 = Y2d @ Bd.T
     M = chadc_lmi(V1, W2, Y1, Y2, params, gamma**2, lam, U)
     constraints = [
@@ -171,7 +184,10 @@ def _synthesize_chadc_cached(
     constraints += region_lmis(A @ V1 + B @ Y1, V1, decay, radius)
     # Observer region with W2 in the dual form: W2 (-L Bd) = -Y2 Bd, so (-L Bd)^T is placed
     # with Lyapunov matrix W2; eigenvalues are the same.
-    constraints += region_lmis((-Y2 @ Bd).T, W2, observer_decay, observer_radius)
+    if split is None:
+        constraints += region_lmis((-Y2 @ Bd).T, W2, observer_decay, observer_radius)
+    for Yb, Wb, dec, rad in blocks:
+        constraints += region_lmis(-Yb.T, Wb, dec, rad)
     effort, more = effort_lmi(Y1, V1)
     constraints += more
     observer_effort, more = effort_lmi(Y2d.T, W2)
@@ -182,7 +198,8 @@ def _synthesize_chadc_cached(
         raise SynthesisError(
             f"LMI (50) of Theorem 5.1 has no solution for gamma = {gamma:g}, lam = {lam:g} "
             f"(mass {params.mass:g} kg) within the pole region Re <= -{decay:g}, "
-            f"|s| <= {radius:g} (observer Re <= -{observer_decay:g}, |s| <= {observer_radius:g}); "
+            f"|s| <= {radius:g} "
+            f"(observer {_observer_text(observer_decay, observer_radius, split)}); "
             f"solver {used} returned status '{status}'. Increase gamma, or decrease lam "
             "(with U = 0 a smaller lam weakens the linearisation-error bound), or widen the "
             "pole region."
@@ -191,6 +208,11 @@ def _synthesize_chadc_cached(
     W2v = np.asarray(W2.value)
     K = np.linalg.solve(V1v, np.asarray(Y1.value).T).T  # Y1 V1^-1, V1 symmetric
     L = np.linalg.solve(W2v, np.asarray(Y2d.value)) @ Bd.T
+    design = {"decay": decay, "radius": radius}
+    if split is None:
+        design |= {"observer_decay": observer_decay, "observer_radius": observer_radius}
+    else:
+        design |= dict(zip(SPLIT_KEYS, split, strict=True))
     gains = evaluate_chadc(
         K,
         L,
@@ -200,9 +222,28 @@ def _synthesize_chadc_cached(
         source="synthesized",
         certified_gamma=gamma,
         certificate=(V1v, W2v),
+        design=design,
     )
     _check_chadc(gains, gamma, used, status)
     return gains
+
+
+#: design keys of the separate observer regions, in the order of ``split``
+SPLIT_KEYS = (
+    "observer_translational_decay",
+    "observer_translational_radius",
+    "observer_rotational_decay",
+    "observer_rotational_radius",
+)
+
+
+def _observer_text(decay: float, radius: float, split: tuple[float, ...] | None) -> str:
+    if split is None:
+        return f"Re <= -{decay:g}, |s| <= {radius:g}"
+    return (
+        f"translational Re <= -{split[0]:g}, |s| <= {split[1]:g}; "
+        f"rotational Re <= -{split[2]:g}, |s| <= {split[3]:g}"
+    )
 
 
 def other_solver(used: str) -> str:
@@ -241,6 +282,8 @@ def synthesize_chadc(
     radius: float = DEFAULT_RADIUS,
     observer_decay: float = DEFAULT_OBSERVER_DECAY,
     observer_radius: float = DEFAULT_OBSERVER_RADIUS,
+    observer_translational: tuple[float, float] | None = None,
+    observer_rotational: tuple[float, float] | None = None,
     margin: float = DEFAULT_MARGIN,
 ) -> ChadcGains:
     """Solve LMI (50)-(51) of Theorem 5.1 for K and L, regularised by a pole region.
@@ -289,7 +332,13 @@ def synthesize_chadc(
     decay, radius : float
         [1/s] controller pole region.
     observer_decay, observer_radius : float
-        [1/s] observer pole region.
+        [1/s] observer pole region (one region for all six eigenvalues of ``-L Bd``).
+    observer_translational, observer_rotational : (decay, radius), optional
+        [1/s] separate regions for the translational (d_x, d_y, d_z) and the rotational
+        (d_phi, d_theta, d_psi) observer eigenvalues: the observer's two bandwidths as design
+        parameters. When either is given, ``L`` is block diagonal in the two groups (``W2`` and
+        ``Y2d`` are; ``Bd^T Bd = I`` makes ``-L Bd = -W2^-1 Y2d``), and the one not given takes
+        ``(observer_decay, observer_radius)``.
     margin : float
         Strictness margin of the LMIs.
 
@@ -317,6 +366,21 @@ def synthesize_chadc(
             f"the pole region is empty: radius ({radius:g}, observer {observer_radius:g}) must "
             f"exceed decay ({decay:g}, observer {observer_decay:g})"
         )
+    split: tuple[float, float, float, float] | None = None
+    if observer_translational is not None or observer_rotational is not None:
+        parts: list[float] = []
+        for name, region in (
+            ("observer_translational", observer_translational),
+            ("observer_rotational", observer_rotational),
+        ):
+            dec, rad = (observer_decay, observer_radius) if region is None else region
+            dec, rad = positive(f"{name} decay", dec), positive(f"{name} radius", rad)
+            if rad <= dec:
+                raise ConfigError(
+                    f"{name}: the pole region is empty: radius {rad:g} must exceed decay {dec:g}"
+                )
+            parts += [dec, rad]
+        split = (parts[0], parts[1], parts[2], parts[3])
     if gamma**2 <= margin or lam**-2 <= margin:
         # The diagonal blocks -gamma^2 I and -(1/lam^2) I of (50) must themselves be <= -margin I.
         raise SynthesisError(
@@ -338,6 +402,7 @@ def synthesize_chadc(
         observer_decay,
         observer_radius,
         margin,
+        split,
     )
 
 

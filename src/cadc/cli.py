@@ -252,7 +252,7 @@ def reproduce(
         False, "--report", help="Also write report.html: every figure and the summary, one page."
     ),
 ) -> None:
-    """Run the paper's section 6 and the smooth steps; write fig03..fig13, pareto.png, summary.json."""
+    """Run the paper's section 6 and the smooth steps; write the figures and summary.json."""
     from cadc.report import plots
     from cadc.report.pareto import load_pareto, plot_pareto
     from cadc.report.reproduce import run_studies, square_event_times, summary

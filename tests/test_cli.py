@@ -144,9 +144,11 @@ def test_reproduce_writes_the_figures_and_summary(tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
     keys = {"step20", "step25", "smooth-step20", "smooth-step25", "square-chadc", "square-hinf"}
+    keys |= {"square-chadc-cadc", "square-hinf-cadc"}  # cadc's own designs (issue 13)
     assert keys <= set(summary)
     for n in range(3, 11):
         assert (out / f"fig{n:02d}.png").stat().st_size > 10_000
     assert (out / "fig11.png").exists()  # the observer figure
     page = (out / "report.html").read_text()
-    assert page.count('src="data:image/png;base64,') == 11 and "square-hinf" in page
+    assert page.count('src="data:image/png;base64,') == 12 and "square-hinf" in page
+    assert (out / "pareto.png").stat().st_size > 10_000

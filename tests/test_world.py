@@ -249,5 +249,7 @@ def test_windy_square_is_the_issue_s_configuration():
     square = load_scenario("paper-square")
     assert s.wind is not None and s.wind.mean == (4.0, 0.0, 0.0) and s.wind.turbulence == "moderate"
     assert s.sensors is not None and s.sensors.position_noise > 0
-    assert s.reference == square.reference and s.mpc == square.mpc and s.inner == square.inner
+    assert s.reference == square.reference and s.mpc == square.mpc
+    # the windy square flies cadc's tuned designs (issue 13); the paper's square its printed gains
+    assert s.inner == square.inner.model_copy(update={"gains": "cadc"})
     assert s.disturbances == ()

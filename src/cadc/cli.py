@@ -6,6 +6,7 @@ that went wrong at run time (diverged, non-finite state) exits 1 after writing w
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sys
@@ -254,8 +255,7 @@ def reproduce(
 ) -> None:
     """Run the paper's section 6 and the smooth steps; write the figures and summary.json."""
     from cadc.report import plots
-    from cadc.report.pareto import load_pareto, plot_pareto
-    from cadc.report.reproduce import run_studies, square_event_times, summary
+    from cadc.report.reproduce import reproduce_figures, run_studies, square_event_times, summary
 
     bar = _LazyProgress()
     start = time.perf_counter()
@@ -266,63 +266,7 @@ def reproduce(
             bar.close()
         events = square_event_times()
         with _staging(out_dir) as stage:
-            s20, s25 = res["step20"], res["step25"]
-            sq = [res["square-chadc"], res["square-hinf"]]
-            # (file, figure drawn on demand — one open at a time, caption)
-            figs: list[tuple[str, Callable[[], Any], str]] = [
-                (
-                    "fig03.png",
-                    lambda: plots.plot_attitude(s20, "pitch"),
-                    "paper fig. 3: pitch, 20 m step",
-                ),
-                (
-                    "fig04.png",
-                    lambda: plots.plot_attitude(s25, "pitch"),
-                    "paper fig. 4: pitch, 25 m step",
-                ),
-                (
-                    "fig05.png",
-                    lambda: plots.plot_positions([s20, s25]),
-                    "paper fig. 5: x, both steps",
-                ),
-                ("fig06.png", lambda: plots.plot_trajectory_3d(sq), "paper fig. 6: 3-D square"),
-                (
-                    "fig07.png",
-                    lambda: plots.plot_trajectory_xy(sq),
-                    "paper fig. 7: square from above",
-                ),
-                (
-                    "fig08.png",
-                    lambda: plots.plot_components(sq, events),
-                    "paper fig. 8: x, y, z, square",
-                ),
-                ("fig09.png", lambda: plots.plot_inputs(sq[0]), "paper fig. 9: inputs, CHADC"),
-                (
-                    "fig10.png",
-                    lambda: plots.plot_inputs(sq[1]),
-                    "paper fig. 10: inputs, integral H∞",
-                ),
-                (
-                    "fig11.png",
-                    lambda: plots.plot_disturbance_estimate(sq[0]),
-                    "observer vs true, square",
-                ),
-                (
-                    "fig12.png",
-                    lambda: plots.plot_attitude(res["smooth-step20"], "pitch"),
-                    "pitch, smooth 20 m step",
-                ),
-                (
-                    "fig13.png",
-                    lambda: plots.plot_attitude(res["smooth-step25"], "pitch"),
-                    "pitch, smooth 25 m step",
-                ),
-                (
-                    "pareto.png",
-                    lambda: plot_pareto(load_pareto()),
-                    "SPEC §11: best median tracking RMSE within a gain / noise budget",
-                ),
-            ]
+            figs = reproduce_figures(res, events)
             for name, draw, _ in figs:
                 plots.save(draw(), stage / name)
             doc = summary(res)
@@ -353,6 +297,18 @@ def reproduce(
         raise _fail(f"runs that did not complete: {', '.join(bad)}", code=1)
 
 
+_HELP = {
+    "decay": "Feedback pole region Re(s) <= -DECAY [1/s] (CHADC 1, baseline 0.5).",
+    "radius": "Feedback pole region |s| <= RADIUS [1/s] (CHADC 12, baseline 5).",
+    "trans": "CHADC: region DECAY RADIUS [1/s] of the d_x, d_y, d_z observer eigenvalues.",
+    "rot": "CHADC: region DECAY RADIUS [1/s] of the d_phi, d_theta, d_psi observer eigenvalues.",
+    "slack": "Baseline: slack above its smallest γ spent on smaller gains.",
+    "campaign": "Training campaign: a built-in name or a file.",
+    "noise": "Noise budget [rad/s] (SPEC §11), where sensors are noisy.",
+    "val": "Fly the best design on this many validation flights.",
+}
+
+
 @app.command()
 def synth(
     mass: float = typer.Option(0.5, "--mass", help="Vehicle mass [kg]."),
@@ -360,32 +316,23 @@ def synth(
     lam: float = typer.Option(2.0, "--lam", help="λ of Theorem 5.1."),
     controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
     integral_weight: float = typer.Option(0.3, "--integral-weight", help="Baseline only: w."),
-    decay: float | None = typer.Option(
-        None, "--decay", help="Feedback pole region: Re(s) <= -DECAY [1/s] (CHADC 1, baseline 0.5)."
-    ),
-    radius: float | None = typer.Option(
-        None, "--radius", help="Feedback pole region: |s| <= RADIUS [1/s] (CHADC 12, baseline 5)."
-    ),
+    decay: float | None = typer.Option(None, "--decay", help=_HELP["decay"]),
+    radius: float | None = typer.Option(None, "--radius", help=_HELP["radius"]),
     observer_translational: tuple[float, float] | None = typer.Option(
-        None,
-        "--observer-translational",
-        help="CHADC: region DECAY RADIUS [1/s] of the d_x, d_y, d_z observer eigenvalues.",
+        None, "--observer-translational", help=_HELP["trans"]
     ),
     observer_rotational: tuple[float, float] | None = typer.Option(
-        None,
-        "--observer-rotational",
-        help="CHADC: region DECAY RADIUS [1/s] of the d_phi, d_theta, d_psi observer eigenvalues.",
+        None, "--observer-rotational", help=_HELP["rot"]
     ),
-    gamma_slack: float = typer.Option(
-        0.1, "--gamma-slack", help="Baseline: slack above its smallest γ spent on smaller gains."
-    ),
+    gamma_slack: float = typer.Option(0.1, "--gamma-slack", help=_HELP["slack"]),
     out_file: Path | None = typer.Option(None, "--out", "-o", help="Write a gains TOML file."),
 ) -> None:
     """Solve the LMIs of Theorem 5.1 (or the baseline's); print and optionally save the gains."""
     from cadc.inner.synthesis import format_report, save_gains
+    from cadc.tune.command import synthesize_named
 
     with _errors():
-        gains = _synthesize(
+        gains = synthesize_named(
             controller.value,
             mass,
             gamma=gamma,
@@ -403,118 +350,47 @@ def synth(
             typer.echo(f"wrote {out_file}")
 
 
-def _synthesize(controller: str, mass: float, **kw: Any) -> Any:
-    from cadc.inner.synthesis import synthesize_chadc, synthesize_integral_hinf
-    from cadc.params import QuadrotorParams
-
-    params = QuadrotorParams(mass=mass)
-    region = {k: kw[k] for k in ("decay", "radius") if kw[k] is not None}
-    if controller == "chadc":
-        return synthesize_chadc(
-            params,
-            gamma=kw["gamma"],
-            lam=kw["lam"],
-            observer_translational=_tuple_or_none(kw["observer_translational"]),
-            observer_rotational=_tuple_or_none(kw["observer_rotational"]),
-            **region,
-        )
-    return synthesize_integral_hinf(
-        params, integral_weight=kw["integral_weight"], gamma_slack=kw["gamma_slack"], **region
-    )
-
-
-def _tuple_or_none(v: Any) -> tuple[float, float] | None:
-    # typer gives an empty or None tuple when a two-value option is not given
-    if not v or any(x is None for x in v):
-        return None
-    return (float(v[0]), float(v[1]))
-
-
 @app.command()
 def tune(
     controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
-    source: str = typer.Option(
-        "robustness-square", "--campaign", help="Training campaign: a built-in name or a file."
-    ),
+    source: str = typer.Option("robustness-square", "--campaign", help=_HELP["campaign"]),
     flights: int = typer.Option(20, "--flights", help="Training flights per design."),
     seed: int = typer.Option(1, "--seed", help="Root seed of the training campaign (seed A)."),
     candidates: int = typer.Option(16, "--candidates", help="Designs drawn (random search)."),
     search_seed: int = typer.Option(0, "--search-seed", help="Seed of the random search."),
     max_gain: float = typer.Option(154.0, "--max-gain", help="Gain budget: largest |K| entry."),
-    max_noise: float | None = typer.Option(
-        None, "--max-noise", help="Noise budget [rad/s] (SPEC §11), where sensors are noisy."
-    ),
-    validate_flights: int = typer.Option(
-        0, "--validate-flights", help="Fly the best design on this many validation flights."
-    ),
-    validate_seed: int = typer.Option(
-        2026, "--validate-seed", help="Root seed of the validation campaign (seed B)."
-    ),
+    max_noise: float | None = typer.Option(None, "--max-noise", help=_HELP["noise"]),
+    validate_flights: int = typer.Option(0, "--validate-flights", help=_HELP["val"]),
+    validate_seed: int = typer.Option(2026, "--validate-seed", help="Validation seed (seed B)."),
     out_file: Path | None = typer.Option(None, "--out", "-o", help="Write the best gains file."),
     record: Path | None = typer.Option(None, "--record", help="Write every trial as JSON."),
 ) -> None:
     """Search a family's design parameters under budgets; keep the best on a training campaign."""
-    import json
-    import math
-
-    import numpy as np
-
-    from cadc.campaign import load_campaign
     from cadc.inner.synthesis import save_gains
-    from cadc.tune import fly_designs, with_seed
-    from cadc.tune import tune as tune_designs
+    from cadc.tune.command import run_tune
 
     with _errors():
-        if seed == validate_seed:
-            raise CadcError("--validate-seed: must differ from --seed (the training seed)")
-        plan = load_campaign(source)
-        train = with_seed(plan, seed)
-
-        def progress(t: Any) -> None:
-            r = t.record()
-            out.print(
-                f"max|K| {r['gain_budget']:7.1f}  noise {r['noise_budget_rad_s']:6.2f} rad/s  "
-                f"median RMSE {r['median_tracking_rmse_m']:.4f} m  {r['note']}"
-            )
-
-        trials = tune_designs(
+        doc, best = run_tune(
             controller.value,
-            train,
-            flights=min(flights, train.flights),
+            source,
+            flights=flights,
+            seed=seed,
             candidates=candidates,
+            search_seed=search_seed,
             max_gain=max_gain,
             max_noise=max_noise,
-            search_seed=search_seed,
-            progress=progress,
+            validate_flights=validate_flights,
+            validate_seed=validate_seed,
+            command=" ".join(["cadc", *sys.argv[1:]]),
+            echo=out.print,
         )
-        best = trials[0]
-        if best.gains is None or not math.isfinite(best.median_rmse):
+        if best is None:
             raise _fail("no design within the budgets completed its training flights", code=1)
-        doc: dict[str, Any] = {
-            "command": " ".join(["cadc", *sys.argv[1:]]),
-            "controller": controller.value,
-            "campaign": source,
-            "training": {"seed": seed, "flights": flights},
-            "budgets": {"max_gain": max_gain, "max_noise_rad_s": max_noise},
-            "best": best.record(),
-            "trials": [t.record() for t in trials],
-        }
-        out.print(f"best: {best.record()}")
-        if validate_flights > 0:
-            val = with_seed(load_campaign(source, flights=max(validate_flights, 1)), validate_seed)
-            rm = fly_designs(val, range(validate_flights), controller.value, best.gains)
-            doc["validation"] = {
-                "seed": validate_seed,
-                "flights": validate_flights,
-                "median_tracking_rmse_m": float(np.median(rm)),
-                "completed": int(sum(math.isfinite(r) for r in rm)),
-            }
-            out.print(f"validation: {doc['validation']}")
         if record is not None:
             record.parent.mkdir(parents=True, exist_ok=True)
             record.write_text(json.dumps(doc, indent=1, allow_nan=True))
         if out_file is not None:
-            save_gains(out_file, best.gains, command=doc["command"])
+            save_gains(out_file, best, command=doc["command"])
             out.print(f"wrote {out_file}")
 
 

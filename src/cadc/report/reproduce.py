@@ -74,3 +74,70 @@ def summary(results: dict[str, SimulationResult]) -> dict[str, Any]:
             "square_tracking_rmse_ratio_cadc_designs_chadc_over_hinf"
         ] = a / b if b > 0 else float("nan")
     return out
+
+
+def reproduce_figures(
+    res: dict[str, SimulationResult], events: list[float]
+) -> list[tuple[str, Callable[[], Any], str]]:
+    """``cadc reproduce``'s figures: (file, figure drawn on demand, caption), one open at a time."""
+    from cadc.report import plots
+    from cadc.report.pareto import load_pareto, plot_pareto
+
+    s20, s25 = res["step20"], res["step25"]
+    sq = [res["square-chadc"], res["square-hinf"]]
+    # (file, figure drawn on demand — one open at a time, caption)
+    figs: list[tuple[str, Callable[[], Any], str]] = [
+        (
+            "fig03.png",
+            lambda: plots.plot_attitude(s20, "pitch"),
+            "paper fig. 3: pitch, 20 m step",
+        ),
+        (
+            "fig04.png",
+            lambda: plots.plot_attitude(s25, "pitch"),
+            "paper fig. 4: pitch, 25 m step",
+        ),
+        (
+            "fig05.png",
+            lambda: plots.plot_positions([s20, s25]),
+            "paper fig. 5: x, both steps",
+        ),
+        ("fig06.png", lambda: plots.plot_trajectory_3d(sq), "paper fig. 6: 3-D square"),
+        (
+            "fig07.png",
+            lambda: plots.plot_trajectory_xy(sq),
+            "paper fig. 7: square from above",
+        ),
+        (
+            "fig08.png",
+            lambda: plots.plot_components(sq, events),
+            "paper fig. 8: x, y, z, square",
+        ),
+        ("fig09.png", lambda: plots.plot_inputs(sq[0]), "paper fig. 9: inputs, CHADC"),
+        (
+            "fig10.png",
+            lambda: plots.plot_inputs(sq[1]),
+            "paper fig. 10: inputs, integral H∞",
+        ),
+        (
+            "fig11.png",
+            lambda: plots.plot_disturbance_estimate(sq[0]),
+            "observer vs true, square",
+        ),
+        (
+            "fig12.png",
+            lambda: plots.plot_attitude(res["smooth-step20"], "pitch"),
+            "pitch, smooth 20 m step",
+        ),
+        (
+            "fig13.png",
+            lambda: plots.plot_attitude(res["smooth-step25"], "pitch"),
+            "pitch, smooth 25 m step",
+        ),
+        (
+            "pareto.png",
+            lambda: plot_pareto(load_pareto()),
+            "SPEC §11: best median tracking RMSE within a gain / noise budget",
+        ),
+    ]
+    return figs

@@ -5,7 +5,7 @@ Usage (after docs/scripts/tune_pool.py for both families):
 
 Adds to the baseline's pool its equal-budget design (pole radius searched up to each budget,
 SPEC §5's rule) at every budget of the front; for every budget, the best design of each family
-on the training flights (robustness-square, seed 1) is flown on VALIDATION_FLIGHTS flights of
+on the training flights (robustness-square-ideal, seed 1) is flown on VALIDATION_FLIGHTS flights of
 seed 2026. The noise front uses the training medians of the designs with max |K| <= 154.
 """
 
@@ -33,8 +33,8 @@ trials = {
     "hinf-integral": json.load(open(pool_h))["trials"],
 }
 flights = json.load(open(pool_c))["flights"]
-train = with_seed(load_campaign("robustness-square"), 1)
-val = with_seed(load_campaign("robustness-square", flights=max(n_val, 1)), 2026)
+train = with_seed(load_campaign("robustness-square-ideal"), 1)
+val = with_seed(load_campaign("robustness-square-ideal", flights=max(n_val, 1)), 2026)
 
 
 def finite(x):
@@ -115,7 +115,7 @@ for ts in trials.values():
     for t in ts:
         t["median_tracking_rmse_m"] = finite(t["median_tracking_rmse_m"]) or 1e99
 data = {
-    "campaign": "robustness-square",
+    "campaign": "robustness-square-ideal",
     "training": {"seed": 1, "flights": flights},
     "validation": {"seed": 2026, "flights": n_val},
     "noise_gain": NOISE_GAIN,

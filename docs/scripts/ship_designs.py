@@ -28,7 +28,7 @@ for fam, trials in data["trials"].items():
         g = synthesize_design(fam, d, params)
     assert math.isclose(float(abs(g.K).max()), best["gain_budget"], rel_tol=1e-6)
     cmd = (
-        f"cadc tune --controller {fam} --campaign robustness-square --seed 1 "
+        f"cadc tune --controller {fam} --campaign robustness-square-ideal --seed 1 "
         f"--flights {data['training']['flights']} --candidates 24 "
         f"--search-seed {SEARCH_SEED[fam]} --max-gain {BUDGET:g}"
     )

@@ -1,7 +1,7 @@
 """The searched designs behind docs/figures/pareto.png: one pool per family, scored on training.
 
 Usage: python docs/scripts/tune_pool.py FAMILY CANDIDATES FLIGHTS OUT.json
-(robustness-square drawn from seed 1, its first FLIGHTS flights; designs up to max |K| 250).
+(robustness-square-ideal drawn from seed 1, its first FLIGHTS flights; designs up to max |K| 250).
 """
 
 import json
@@ -12,7 +12,7 @@ from cadc.campaign import load_campaign
 from cadc.tune import tune, with_seed
 
 family, n, flights, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-plan = with_seed(load_campaign("robustness-square"), 1)
+plan = with_seed(load_campaign("robustness-square-ideal"), 1)
 t0 = time.perf_counter()
 done = []
 

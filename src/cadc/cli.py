@@ -353,7 +353,7 @@ def synth(
 @app.command()
 def tune(
     controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
-    source: str = typer.Option("robustness-square", "--campaign", help=_HELP["campaign"]),
+    source: str = typer.Option("robustness-square-ideal", "--campaign", help=_HELP["campaign"]),
     flights: int = typer.Option(20, "--flights", help="Training flights per design."),
     seed: int = typer.Option(1, "--seed", help="Root seed of the training campaign (seed A)."),
     candidates: int = typer.Option(16, "--candidates", help="Designs drawn (random search)."),

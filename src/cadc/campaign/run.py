@@ -48,6 +48,8 @@ __all__ = [
     "write_table",
 ]
 
+_SPAWN_ENV = "distributed.nanny.pre-spawn-environ"
+
 #: [s] the wall time a batch of flights aims at
 TARGET_BATCH_S = 1.0
 TIMING_KEYS = ("wall_time_s", "realtime_factor", "mpc.solve_time_us")
@@ -466,18 +468,23 @@ def _execute_dask(
     target_s: float,
     outcome: CampaignOutcome,
 ) -> Iterator[dict[str, Any]]:
+    import dask
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+        # Dask sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's dynamic
+        # mmap threshold: a flight's short-lived arrays then cost ~10 % more (measured, see
+        # benchmarks/campaign.py). Our workers keep glibc's default; BLAS stays at one thread.
+        with dask.config.set({f"{_SPAWN_ENV}.MALLOC_TRIM_THRESHOLD_": None}):
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
         client = Client(cluster)
         outcome.where = f"local Dask cluster, {workers} worker processes"
     else:

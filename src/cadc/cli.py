@@ -73,6 +73,8 @@ def _errors() -> Iterator[None]:
     except CadcError as exc:
         raise _fail(str(exc)) from None
     except OSError as exc:
+        if exc.strerror is None:  # not a file's error (a closed connection, say): its own words
+            raise _fail(f"{type(exc).__name__}: {exc}") from None
         raise _fail(f"{exc.filename or ''}: {exc.strerror}".strip(": ")) from None
 
 

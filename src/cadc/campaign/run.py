@@ -219,12 +219,6 @@ def fly_batch(
     return {"flights": flights, "rows": rows, "times": times}
 
 
-def warm_worker(plan: CampaignPlan, gains: dict[str, Gains], engine: str) -> int:
-    """Run on every Dask worker before the first task (``client.run``)."""
-    _warm(plan, gains, engine)
-    return os.getpid()
-
-
 # -- tables --------------------------------------------------------------------------------------
 
 
@@ -499,7 +493,9 @@ def _execute_dask(
     try:
         plan_f = client.scatter(plan, broadcast=True, hash=False)
         gains_f = client.scatter(gains, broadcast=True, hash=False)
-        client.run(warm_worker, plan, gains, engine)
+        # Each worker warms the kernels in its first task (fly_batch), in its thread pool: not
+        # with client.run, which blocks the worker's event loop, so that a first compile that
+        # takes minutes on a loaded machine made the scheduler drop the silent workers.
         batcher = _Batcher(pending, workers, target_s)
         running = as_completed()
         depth = 2 * workers

@@ -33,6 +33,10 @@ trials = {
     "hinf-integral": json.load(open(pool_h))["trials"],
 }
 flights = json.load(open(pool_c))["flights"]
+for ts in trials.values():  # cadc tune's records write a design that never completed as 1e99
+    for t in ts:
+        if t["median_tracking_rmse_m"] >= 1e9:
+            t["median_tracking_rmse_m"] = math.inf
 train = with_seed(load_campaign("robustness-square-ideal"), 1)
 val = with_seed(load_campaign("robustness-square-ideal", flights=max(n_val, 1)), 2026)
 

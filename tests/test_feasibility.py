@@ -155,7 +155,7 @@ def test_a_disturbance_beyond_the_rotors_authority_is_said_plainly(engine):
 @pytest.mark.slow
 def test_the_300_m_step_flies_with_no_mpc_failure():
     # The MPC's test: the inner loop pinned to the paper's gains. With the tuned default
-    # (inner.gains = "cadc") this flight diverges at about 4 s (issue 13, left open).
+    # (inner.gains = "cadc") this flight diverges at about 10 s (issue 13: recorded).
     r = simulate(_scenario(**STEP300, inner={"gains": "paper"}))
     m = r.metrics
     assert r.status is SimStatus.COMPLETED

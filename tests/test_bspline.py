@@ -97,7 +97,7 @@ def test_construction_refuses_bad_degree_and_knots():
         BSplineBasis(2, [0, 0, 0, 1, 1])
     with pytest.raises(ValueError, match="expected at least 6 knots for degree 2, got 6"):
         BSplineBasis(2, np.zeros((2, 3)))  # not a vector
-    with pytest.raises(ValueError, match="knots must be finite and non-decreasing"):
+    with pytest.raises(ValueError, match="^knots must be finite and non-decreasing$"):
         BSplineBasis(1, [0, 0, 0.6, 0.5, 1, 1])
     with pytest.raises(ValueError, match="knots must be finite and non-decreasing"):
         BSplineBasis(1, [0, 0, np.nan, 1, 1])
@@ -165,3 +165,36 @@ def test_refined_knots_by_hand():
 
 def test_taylor_matrix_shape():
     assert PAPER.taylor_matrix(6.0).shape == (3, 8, PAPER.n)
+
+
+def test_degree_zero_at_the_right_end():
+    # piecewise constant: the right end belongs to the last span (the end search stays in range)
+    b = BSplineBasis(0, [0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(b.evaluate(1.0), [0.0, 1.0])
+    np.testing.assert_array_equal(b.evaluate(0.25), [1.0, 0.0])
+
+
+def test_gram_defaults_to_the_values():
+    np.testing.assert_array_equal(PAPER.gram(), PAPER.gram(0))
+
+
+def test_refined_knots_on_a_longer_interval():
+    # knots need not end at 1: spans from `split` on get `tail` knots, `per_span` by default
+    b = BSplineBasis(1, [0.0, 0.0, 1.0, 2.0, 2.0])
+    np.testing.assert_allclose(b.refined_knots(1), [0.5, 1.5])
+    np.testing.assert_allclose(b.refined_knots(1, tail=0), [0.5])
+    np.testing.assert_allclose(b.refined_knots(1, tail=0, split=2.0), [0.5, 1.5])
+
+
+def test_derivative_matrix_with_a_full_multiplicity_interior_knot():
+    # a knot of multiplicity p + 1 splits the curve in two; the empty span adds no term
+    knots = np.array([0.0] * 4 + [0.5] * 4 + [1.0] * 4)
+    b = BSplineBasis(3, knots)
+    D = b.derivative_matrix(1)
+    assert np.isfinite(D).all()
+    P = np.random.default_rng(2).normal(size=b.n)
+    db = b.derivative_basis(1)
+    h = 1e-6
+    for eps in (0.2, 0.3, 0.7, 0.9):
+        fd = (b.evaluate(eps + h) @ P - b.evaluate(eps - h) @ P) / (2 * h)
+        assert db.evaluate(eps) @ (D @ P) == pytest.approx(fd, rel=1e-6, abs=1e-6)

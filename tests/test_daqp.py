@@ -351,3 +351,45 @@ def test_with_numba_disabled_the_python_layer_is_used():
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["False", "python", "optimal"]
+
+
+def test_an_unchecked_release_or_a_failed_load_is_named(monkeypatch):
+    monkeypatch.setattr(daqp_c, "_REASON", daqp_c._REASON)  # restored afterwards
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "0.12.0")
+    assert daqp_c._load() is None
+    assert daqp_c._REASON == (
+        "daqp 0.12.0 is installed; the C interface was checked against daqp 0.11.0"
+    )
+    monkeypatch.undo()
+    monkeypatch.setattr(daqp_c, "_REASON", daqp_c._REASON)
+
+    def no_library(*args, **kwargs):
+        raise OSError("cannot open shared object file")
+
+    monkeypatch.setattr(daqp_c.ctypes, "CDLL", no_library)
+    assert daqp_c._load() is None
+    assert daqp_c._REASON == (
+        "loading DAQP's C library failed (OSError: cannot open shared object file)"
+    )
+
+
+def test_workspace_checks_shapes_and_needs_the_library(monkeypatch):
+    lower = np.full(3, -INFINITY)
+    with pytest.raises(ValueError, match=r"H \(3, 3\) and A \(3, 2\) do not fit"):
+        daqp_c.DaqpWorkspace(np.eye(3), np.ones((3, 2)), lower)
+    with pytest.raises(ValueError, match=r"lower has shape \(2,\), expected \(3,\)"):
+        daqp_c.DaqpWorkspace(np.eye(2), np.ones((3, 2)), lower[:2])
+    with pytest.raises(RuntimeError, match="settings where expected"):
+        daqp_c._settings_word(np.zeros(64, dtype=np.uint8))  # no settings pointer at all
+    monkeypatch.setattr(daqp_c, "_LIB", None)
+    with pytest.raises(RuntimeError, match="C interface is not available"):
+        daqp_c.DaqpWorkspace(np.eye(2), np.ones((3, 2)), lower)
+
+
+def test_a_workspace_whose_settings_look_wrong_is_not_ready():
+    H, A = _random_qp(np.random.default_rng(4))
+    ws = daqp_c.DaqpWorkspace(H, A, np.full(A.shape[0], -INFINITY))
+    assert ws.ready
+    ws._default_primal_tol = 0.123  # DAQP's default primal tolerance is not where expected
+    assert ws.reset() == daqp_c.SETUP_FAILED and not ws.ready
+    assert ws.solve(np.ones(H.shape[0]), np.ones(A.shape[0])) == (daqp_c.SETUP_FAILED, 0)

@@ -241,3 +241,21 @@ def test_channel_faults():
     assert np.all(f[~bad] == 0.0)
     assert np.isnan(f).any() and np.isposinf(f).any() and np.isneginf(f).any()
     np.testing.assert_array_equal(channel_faults(np.random.default_rng(5), 10, 0.0), 0.0)
+
+
+def test_measured_roll_at_90_degrees_gives_no_rates_in_both():
+    # the Euler-rate map is singular at roll +-90 deg: the rates are missing, the rest is measured
+    x = np.zeros(12)
+    x[0:3] = (1.0, 2.0, -3.0)
+    x[6], x[9:12] = math.pi / 2, (0.1, 0.2, 0.3)
+    zeros = np.zeros(12)
+    for m in (measure(x, zeros, zeros, False), measure_nb(x, zeros, zeros, False, np.empty(12))):
+        assert np.all(np.isnan(m[9:12]))
+        np.testing.assert_array_equal(m[0:9], x[0:9])
+    x[6] = math.pi / 2 - 1e-3  # just off it: finite rates again
+    assert np.all(np.isfinite(measure(x, zeros, zeros, False)))
+
+
+def test_measure_series_checks_its_shapes():
+    with pytest.raises(ValueError, match=r"expected \(n, 12\), \(n, 12\), \(n,\), got \(3, 12\)"):
+        measure_series(np.zeros((3, 12)), np.zeros((3, 12)), np.zeros(2, bool), np.zeros(12), 0)

@@ -264,3 +264,15 @@ def test_wind_figure_draws_headless():
     )
     fig = wind_figure(np.arange(n) * dt, y + mean, mean, 15.4, 5.0, 4.0)
     assert len(fig.axes) == 2 and len(fig.axes[1].lines) == 6
+
+
+def test_bad_psd_axis_and_series_shapes_are_named():
+    with pytest.raises(ValueError, match="axis: expected 'u', 'v' or 'w', got 'x'"):
+        wm.dryden_psd(np.array([1.0]), 2.0, 30.0, 5.0, "x")
+    noise = wm.turbulence_noise(np.random.default_rng(0), 10)
+    ok = np.full(10, 5.0)
+    for series in (wm.dryden_series, wm.dryden_series_nb):
+        with pytest.raises(ValueError, match=r"noise: expected \(n \+ 1, 5\), got \(11, 4\)"):
+            series(noise[:, :4], 0.01, ok, ok, 15.4, np.zeros(3))
+        with pytest.raises(ValueError, match=r"airspeeds: expected \(10,\) to match noise, got"):
+            series(noise, 0.01, ok, ok[:9], 15.4, np.zeros(3))

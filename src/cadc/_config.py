@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any, Self
 
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -68,9 +67,3 @@ class FrozenModel(BaseModel):
         except ValidationError as exc:
             prefix = f"{where}." if where else ""
             raise ConfigError(format_validation_error(exc, prefix)) from None
-
-
-def check_finite(name: str, value: float) -> float:
-    if not math.isfinite(value):
-        raise ConfigError(f"{name} must be finite, got {value!r}")
-    return value

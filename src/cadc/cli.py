@@ -81,15 +81,12 @@ def _errors() -> Iterator[None]:
 class _LazyProgress:
     """A progress bar that appears only when a job takes longer than a second."""
 
-    def __init__(self, quiet: bool = False) -> None:
+    def __init__(self) -> None:
         self._progress: Progress | None = None
         self._tasks: dict[str, Any] = {}
         self._start = time.perf_counter()
-        self._quiet = quiet
 
     def update(self, key: str, fraction: float) -> None:
-        if self._quiet:
-            return
         if self._progress is None:
             if time.perf_counter() - self._start < 1.0:
                 return

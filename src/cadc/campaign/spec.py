@@ -35,7 +35,7 @@ unbounded support; it is checked at ``mean ± 1000 std``, so on a key with a bou
 Flight ``k`` draws from ``numpy.random.SeedSequence(seed).spawn(flights)[k]`` (whatever
 ``flights`` is, flight ``k`` gets the same stream): its first child samples the ``[[vary]]``
 entries in file order, its second gives the flight's own ``seed`` (written to the table, and to
-the scenario's ``seed`` key where scenarios have one). Every controller flies the same draws.
+the scenario's ``seed`` key). Every controller flies the same draws.
 """
 
 from __future__ import annotations
@@ -116,6 +116,13 @@ class Vary(FrozenModel):
             if self.mode == "scale" and not all(_is_number(v) for v in self.values):
                 raise ValueError(f'mode = "scale" needs numeric values (vary key {self.key!r})')
             return self
+        lengths = sorted(
+            {len(v) for v in (self.low, self.high, self.mean, self.std) if isinstance(v, list)}
+        )
+        if len(lengths) > 1:  # before any arithmetic: numpy's broadcast error names no key
+            raise ValueError(
+                f"parameter lists of different lengths {lengths} (vary key {self.key!r})"
+            )
         low, high = _arr(self.low), _arr(self.high)
         if low is not None and high is not None and np.any(low >= high):
             raise ValueError(f"low must be below high (vary key {self.key!r})")
@@ -171,9 +178,7 @@ class Vary(FrozenModel):
         lengths = {
             len(v) for v in (self.low, self.high, self.mean, self.std) if isinstance(v, list)
         }
-        if len(lengths) > 1:
-            raise ConfigError(f"vary {self.key}: parameter lists of different lengths {lengths}")
-        return lengths.pop() if lengths else None
+        return lengths.pop() if lengths else None  # one length at most: checked when built
 
 
 def _is_number(v: object) -> bool:
@@ -333,8 +338,7 @@ class CampaignPlan:
         raw = copy.deepcopy(self.base_raw)
         for v, d in zip(self.vary, flight.draws, strict=True):
             _set(raw, v.path, v.apply(d))
-        if "seed" in Scenario.model_fields:
-            raw["seed"] = flight.seed
+        raw["seed"] = flight.seed
         raw["name"] = f"{self.base_raw['name']}#{flight.flight}"
         return raw
 

@@ -1,0 +1,153 @@
+"""Command-line options and exits not driven elsewhere: ``run --report --animate``, ``tune``'s
+outputs and its exit 1, ``campaign --flight``, a campaign whose workers were lost or that was
+interrupted. The library calls behind ``tune`` and ``campaign`` are replaced where the test is
+about the command line only."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+import tomli_w
+from typer.testing import CliRunner
+
+from cadc import campaign as campaign_pkg
+from cadc import load_scenario
+from cadc.campaign.run import MANIFEST, CampaignOutcome
+from cadc.cli import app
+from cadc.errors import ConfigError
+from cadc.inner.synthesis import load_gains, paper_gains
+from cadc.tune import command as tune_command
+
+runner = CliRunner()
+
+CAMPAIGN = """
+name = "tiny"
+flights = 3
+seed = 3
+controllers = ["chadc"]
+
+[scenario]
+extends = "paper-step20"
+duration = 0.3
+
+[[vary]]
+key = "plant.mass"
+mode = "scale"
+distribution = "uniform"
+low = 0.9
+high = 1.1
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(CAMPAIGN, encoding="utf-8")
+    return path
+
+
+def test_run_writes_the_report_and_a_gif(tmp_path):
+    raw = load_scenario("paper-step20").model_dump(mode="json", exclude_none=True)
+    raw["duration"] = 0.3
+    path = tmp_path / "s.toml"
+    with path.open("wb") as f:
+        tomli_w.dump(raw, f)
+    out = tmp_path / "o"
+    res = runner.invoke(
+        app,
+        ["run", str(path), "--no-figures", "--log", "none", "--report", "--animate",
+         "--animate-format", "gif", "--animate-seconds", "0.4", "--animate-fps", "5",
+         "--out", str(out)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["flight.gif", "metrics.json", "report.html"]
+    assert (out / "flight.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert "paper-step20" in page and "position_rmse_m" in page
+
+
+def test_tune_exits_1_when_no_design_completes(tmp_path, monkeypatch):
+    seen = {}
+
+    def no_design(controller, source, **kw):
+        seen.update(kw, controller=controller, source=source)
+        return {"command": kw["command"], "trials": []}, None
+
+    monkeypatch.setattr(tune_command, "run_tune", no_design)
+    record, gains = tmp_path / "r" / "record.json", tmp_path / "g.toml"
+    res = runner.invoke(app, ["tune", "--max-gain", "50", "--flights", "3", "--record",
+                              str(record), "--out", str(gains)])  # fmt: skip
+    assert res.exit_code == 1
+    assert "no design within the budgets completed its training flights" in res.output
+    assert seen["max_gain"] == 50.0 and seen["flights"] == 3 and seen["controller"] == "chadc"
+    assert seen["source"] == "robustness-square-ideal"
+    assert not record.exists() and not gains.exists()  # nothing written on failure
+
+
+def test_tune_writes_the_record_and_the_best_gains(tmp_path, monkeypatch):
+    best = paper_gains()
+    doc = {"command": "cadc tune (test)", "trials": [{"note": "a"}], "best": {"gain_budget": 1.0}}
+    monkeypatch.setattr(tune_command, "run_tune", lambda *a, **kw: (doc, best))
+    record, gains = tmp_path / "r" / "record.json", tmp_path / "g.toml"
+    res = runner.invoke(app, ["tune", "--controller", "chadc", "--record", str(record),
+                              "--out", str(gains)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert json.loads(record.read_text()) == doc
+    back = load_gains(gains)
+    assert (back.K == best.K).all() and (back.L == best.L).all()
+    assert f"wrote {gains}" in res.output
+
+
+def test_tune_rejects_a_negative_validation_count():
+    with pytest.raises(ConfigError, match="--validate-flights: expected >= 0, got -1"):
+        tune_command.run_tune(
+            "chadc", "robustness-square-ideal", flights=1, seed=1, candidates=1, search_seed=0,
+            max_gain=154.0, max_noise=None, validate_flights=-1, validate_seed=2, command="t",
+        )  # fmt: skip
+
+
+def test_campaign_flight_k_writes_its_rows_only(tiny, tmp_path):
+    out = tmp_path / "one"
+    res = runner.invoke(app, ["campaign", str(tiny), "--flight", "2", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "flight 2: rows written to" in res.output
+    d = pq.read_table(out / "flights.parquet").to_pydict()
+    assert d["flight"] == [2] and d["controller"] == ["chadc"] and d["status"] == ["completed"]
+    assert 0.9 <= d["vary.plant.mass"][0] <= 1.1  # the draw: a scale of the base mass
+    assert not (out / "summary.json").exists()
+    res = runner.invoke(app, ["campaign", str(tiny), "--flight", "3", "--out", str(out)])
+    assert res.exit_code == 2 and "--flight 3: expected 0 <= K < 3" in res.output
+
+
+def test_campaign_flight_k_refuses_a_whole_campaigns_folder(tiny, tmp_path):
+    (tmp_path / MANIFEST).write_text("{}")
+    res = runner.invoke(app, ["campaign", str(tiny), "--flight", "0", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "holds a whole campaign; give --flight another --out" in res.output
+
+
+def test_campaign_with_lost_workers_exits_1(tiny, tmp_path, monkeypatch):
+    def lost(plan, out, **kw):
+        return CampaignOutcome(Path(out), plan.flights, 1, 0, 2, 0.1, lost=[1, 2],
+                               lost_message="worker killed")  # fmt: skip
+
+    monkeypatch.setattr(campaign_pkg, "run_campaign", lost)
+    res = runner.invoke(app, ["campaign", str(tiny), "--out", str(tmp_path / "c")])
+    assert res.exit_code == 1
+    assert "2 flights lost with their workers (worker killed)" in res.output
+    assert "run again with --resume" in res.output
+    assert not (tmp_path / "c" / "summary.json").exists()
+
+
+def test_interrupted_campaign_exits_130_and_says_resume(tiny, tmp_path, monkeypatch):
+    def interrupted(plan, out, **kw):
+        kw["progress"](1, plan.flights)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign_pkg, "run_campaign", interrupted)
+    res = runner.invoke(app, ["campaign", str(tiny), "--out", str(tmp_path / "c")])
+    assert res.exit_code == 130
+    assert "interrupted" in res.output and "--resume" in res.output

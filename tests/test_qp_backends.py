@@ -1,0 +1,83 @@
+"""The QP backends' error paths (SPEC §5): a bad name or interface, a missing package, an
+infeasible problem, a solver that raises. Each is a status or a one-line error, never a crash
+in the loop."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from cadc.errors import ConfigError, SolverUnavailableError
+from cadc.outer.qp import INFINITY, DaqpBackend, QpStatus, available_backends, make_backend
+
+H = np.eye(2)
+A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+LOWER = np.array([1.0, 1.0, -INFINITY])  # x1 >= 1, x2 >= 1
+TIGHT = np.array([INFINITY, INFINITY, 1.0])  # x1 + x2 <= 1: infeasible with LOWER
+LOOSE = np.array([INFINITY, INFINITY, 5.0])
+
+
+def _without(monkeypatch, *packages):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name in packages else real(name, *a)
+    )
+
+
+def test_bad_names_are_config_errors():
+    with pytest.raises(ConfigError, match="daqp interface must be auto, c or python, not 'rust'"):
+        DaqpBackend(H, A, interface="rust")
+    with pytest.raises(ConfigError, match=r"mpc\.solver: unknown QP solver 'qp-oases'"):
+        make_backend("qp-oases", H, A)
+    with pytest.raises(SolverUnavailableError, match="'nosuchsolver' is not installed; available:"):
+        make_backend("NoSuchSolver", H, A)  # names are case-insensitive
+
+
+def test_missing_packages_say_which_extra_to_install(monkeypatch):
+    _without(monkeypatch, "qpsolvers", "casadi")
+    with pytest.raises(SolverUnavailableError, match=r"qpsolvers: pip install 'cadc\[solvers\]'"):
+        make_backend("osqp", H, A)
+    with pytest.raises(SolverUnavailableError, match=r"needs CasADi: pip install 'cadc\[bench\]'"):
+        make_backend("qpoases", H, A)
+    assert available_backends() == ["daqp"]
+
+
+def test_python_daqp_has_no_compiled_handle():
+    assert DaqpBackend(H, A, interface="python").compiled_handle() is None
+
+
+@pytest.mark.parametrize("name", ["quadprog", "qpoases"])
+def test_infeasible_is_a_status_and_the_next_problem_is_solved(name):
+    if name not in available_backends():
+        pytest.skip(f"{name} not installed")
+    backend = make_backend(name, H, A)
+    bad = backend.solve(np.zeros(2), TIGHT, LOWER)
+    assert bad.status is QpStatus.INFEASIBLE and bad.x is None and bad.detail
+    good = backend.solve(np.array([-1.0, -1.0]), LOOSE, LOWER)
+    assert good.status is QpStatus.OPTIMAL
+    np.testing.assert_allclose(good.x, [1.0, 1.0], atol=1e-8)  # the bound holds at the optimum
+
+
+def test_a_solver_that_raises_is_a_solver_error(monkeypatch):
+    if "quadprog" not in available_backends():
+        pytest.skip("quadprog not installed")
+    backend = make_backend("quadprog", H, A)
+
+    def boom(*args, **kwargs):
+        raise ArithmeticError("matrix G is not positive definite")
+
+    monkeypatch.setattr(backend._qps, "solve_qp", boom)
+    sol = backend.solve(np.zeros(2), LOOSE, LOWER)
+    assert sol.status is QpStatus.SOLVER_ERROR and sol.x is None
+    assert sol.detail == "quadprog: matrix G is not positive definite"
+
+
+def test_a_non_finite_answer_is_no_solution(monkeypatch):
+    if "quadprog" not in available_backends():
+        pytest.skip("quadprog not installed")
+    backend = make_backend("quadprog", H, A)
+    monkeypatch.setattr(backend._qps, "solve_qp", lambda *a, **k: np.array([np.nan, 1.0]))
+    sol = backend.solve(np.zeros(2), LOOSE, LOWER)
+    assert sol.status is QpStatus.INFEASIBLE and sol.detail == "quadprog found no solution"

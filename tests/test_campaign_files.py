@@ -199,3 +199,52 @@ def test_verdict_of_a_single_controller():
     assert doc["verdict"] == "CHADC completed 2 of 3 flights, median tracking RMSE 0.200 m."
     bad = summarize(_table([(0, "hinf-integral", "error", None)]), ["hinf-integral"], 0)
     assert bad["verdict"] == "the integral H∞ baseline completed 0 of 1 flights."
+
+
+# -- the driver's checks and a flight's failures, without flying -----------------------------
+
+
+def test_output_folder_of_another_campaign_and_unflown_parts(tmp_path):
+    from cadc.campaign import run as campaign_run
+    from cadc.errors import CadcError
+
+    a = _load(tmp_path, _uniform("plant.mass"))
+    b = _load(tmp_path, _uniform("plant.mass"), flights=5)
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match="--workers: expected at least 1, got 0"):
+        campaign_run.run_campaign(a, out, workers=0)
+    assert campaign_run._prepare_out(a, out, resume=False) == set()  # writes the manifest
+    with pytest.raises(ConfigError, match="holds another campaign \\(or other --flights\\)"):
+        campaign_run._prepare_out(b, out, resume=True)
+    with pytest.raises(CadcError, match="3 flights not flown yet; complete them with --resume"):
+        campaign_run.collect(a, out)
+
+
+def test_a_draw_the_scenario_rejects_and_a_failed_synthesis_are_rows(tmp_path, monkeypatch):
+    from cadc.campaign import run as campaign_run
+    from cadc.campaign.spec import CampaignPlan
+    from cadc.errors import SynthesisError
+
+    head = HEAD.replace("flights = 3", "flights = 2") + 'controllers = ["hinf-integral"]\n'
+    plan = _load(tmp_path, '[[vary]]\nkey = "vehicle.mass"\ndistribution = "choice"\n'
+                           "values = [0.5]\n", head)  # fmt: skip
+    real = CampaignPlan.scenario
+
+    def rejects_flight_1(self, flight):
+        if flight.flight == 1:
+            raise ConfigError("invalid Scenario: plant.mass: too heavy")
+        return real(self, flight)
+
+    def no_gains(inner, vehicle):
+        raise SynthesisError("LMIs infeasible")
+
+    monkeypatch.setattr(CampaignPlan, "scenario", rejects_flight_1)
+    monkeypatch.setattr(campaign_run, "resolve_gains", no_gains)
+    gains = campaign_run.resolve_campaign_gains(plan, [0, 1])
+    assert list(gains.values()) == ["SynthesisError: LMIs infeasible"]  # one model, solved once
+    (row0,) = campaign_run.fly_flight(plan, 0, gains)
+    assert row0["status"] == "error" and row0["flight"] == 0
+    assert row0["message"] == "CadcError: gains: SynthesisError: LMIs infeasible"
+    (row1,) = campaign_run.fly_flight(plan, 1, gains)
+    assert row1["status"] == "error" and row1["vary.vehicle.mass"] == 0.5
+    assert row1["message"] == "CadcError: ConfigError: invalid Scenario: plant.mass: too heavy"

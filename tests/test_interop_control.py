@@ -98,3 +98,16 @@ def test_broken_loops_give_margins():
         assert pm > 30.0, channel
     with pytest.raises(ValueError, match="channel"):
         broken_loop(g, P, "u_x")
+
+
+def test_loops_name_the_gains_they_expect():
+    chadc, base = paper_gains(P), _lqr_baseline(P)
+    with pytest.raises(ValueError, match="gains: expected ChadcGains, got IntegralHinfGains"):
+        chadc_loop(base, P)
+    with pytest.raises(ValueError, match="gains: expected IntegralHinfGains, got ChadcGains"):
+        baseline_loop(chadc, P)
+    with pytest.raises(ValueError, match="expected ChadcGains or IntegralHinfGains, got dict"):
+        broken_loop({"K": chadc.K}, P)
+    # the baseline's loop opened at one input: its margins are read the same way
+    _gm, pm, *_ = ct.stability_margins(broken_loop(base, P, "u_theta"))
+    assert pm > 30.0

@@ -65,6 +65,11 @@ def test_params_from_the_hummingbird():
         params_from_rotorpy({**quad_params, "Ixy": 1e-4})
     with pytest.raises(ConfigError, match="mass"):
         params_from_rotorpy({**quad_params, "mass": float("nan")})
+    with pytest.raises(ConfigError, match="num_rotors: cadc models 4 rotors, got 6"):
+        params_from_rotorpy({**quad_params, "num_rotors": 6})
+    lifted = {**quad_params["rotor_pos"], "r1": np.array([0.12, 0.12, 0.02])}
+    with pytest.raises(ConfigError, match="rotor_pos: expected 4 finite hub positions in the body"):
+        params_from_rotorpy({**quad_params, "rotor_pos": lifted})
 
 
 def test_controller_interface_never_raises():

@@ -159,3 +159,43 @@ def test_tune_cli_writes_the_best_design(tmp_path):
     doc = json.loads(rec.read_text())
     assert len(doc["trials"]) == 2 and doc["training"]["seed"] == 1
     assert math.isfinite(doc["best"]["median_tracking_rmse_m"])
+
+
+def test_search_screens_designs_by_budget_before_flying(monkeypatch):
+    from cadc.campaign import load_campaign
+    from cadc.errors import SynthesisError
+    from cadc.tune import search
+
+    plan = load_campaign("robustness-square-ideal")
+    flown = []
+    monkeypatch.setattr(search, "fly_designs", lambda *a: flown.append(a) or [0.1])
+    over_gain = search.tune("chadc", plan, flights=1, candidates=1, max_gain=1.0)
+    assert [t.note for t in over_gain] == ["over the gain budget"]
+    assert over_gain[0].gain_budget > 1.0 and over_gain[0].median_rmse == math.inf
+    seen = []
+    over_noise = search.tune(
+        "chadc", plan, flights=1, candidates=1, max_gain=1e9, max_noise=1e-6, progress=seen.append
+    )
+    assert [t.note for t in over_noise] == ["over the noise budget"] and seen == over_noise
+    assert over_noise[0].noise_budget > 1e-6 and flown == []  # neither design flew
+
+    def fails(family, design, params, max_gain):
+        raise SynthesisError("LMIs infeasible at gamma = 0.8")
+
+    monkeypatch.setattr(search, "synthesize_design", fails)
+    failed = search.tune("chadc", plan, flights=1, candidates=2, max_gain=154.0)
+    assert [t.note for t in failed] == ["synthesis failed: LMIs infeasible at gamma = 0.8"] * 2
+    assert all(t.gains is None for t in failed) and flown == []
+
+
+def test_search_arguments_are_checked():
+    from cadc.campaign import load_campaign
+    from cadc.tune import search
+
+    plan = load_campaign("robustness-square-ideal")
+    with pytest.raises(ConfigError, match="family: expected one of"):
+        search.draw_designs("pid", 2, 0)
+    with pytest.raises(ConfigError, match=r"max_gain: expected > 0, got 0\.0"):
+        search.tune("chadc", plan, flights=1, candidates=1, max_gain=0.0)
+    with pytest.raises(ConfigError, match="flights and candidates: expected positive numbers"):
+        search.tune("chadc", plan, flights=0, candidates=1, max_gain=154.0)

@@ -159,11 +159,8 @@ def load_gains(
     design = _file_design(where, data.get("design", {}))
     mass = _file_float(where, "mass", data["mass"])
     gamma = _file_float(where, "gamma", data["gamma"])
-    if params is None:
-        try:
-            params = QuadrotorParams(mass=mass)
-        except ConfigError as exc:
-            raise ConfigError(f"{where}: key 'mass': {exc}") from None
+    if params is None:  # any finite mass > 0 (checked just above) is a valid vehicle
+        params = QuadrotorParams(mass=mass)
     if kind == "chadc":
         lam = _file_float(where, "lam", data["lam"])
         K = _file_matrix(where, "K", data["K"], (4, 12))

@@ -248,3 +248,21 @@ def test_a_draw_the_scenario_rejects_and_a_failed_synthesis_are_rows(tmp_path, m
     (row1,) = campaign_run.fly_flight(plan, 1, gains)
     assert row1["status"] == "error" and row1["vary.vehicle.mass"] == 0.5
     assert row1["message"] == "CadcError: ConfigError: invalid Scenario: plant.mass: too heavy"
+
+
+def test_campaign_figures_and_report_without_sampled_parameters(tmp_path):
+    from cadc.report.campaign import write_figures, write_report
+
+    # nothing varied, and one controller never completed: one CDF, no parameter figures
+    table = _table([
+        (0, "chadc", "completed", 0.1), (0, "hinf-integral", "diverged", None),
+        (1, "chadc", "completed", 0.3), (1, "hinf-integral", "diverged", None),
+    ])  # fmt: skip
+    paths = write_figures(table, C2, tmp_path)
+    assert [p.name for p in paths] == ["cdf_tracking_rmse.png"] and paths[0].stat().st_size > 0
+    doc = summarize(table, C2, 0)
+    page = write_report(table, doc, C2, "no <vary>", tmp_path / "report.html").read_text()
+    assert "<title>no &lt;vary&gt;</title>" in page
+    assert "CHADC tracked better than the integral H∞ baseline in 100 % of 2" in page
+    assert "each metric against each sampled parameter" not in page
+    assert "where the failures are" not in page

@@ -215,3 +215,22 @@ def test_settings_from_dicts():
     )  # fmt: skip
     ctl.reset(0.0, np.zeros(12))
     assert np.all(np.isfinite(ctl.update(0.0, np.zeros(12)).rotor_speeds))
+
+
+def test_a_reference_that_fails_or_gives_nan_and_a_bad_time_are_named():
+    class Raises:
+        def evaluate_many(self, ts):
+            raise KeyError("no such waypoint")
+
+    class Nan:
+        def evaluate_many(self, ts):
+            return np.full((len(ts), 4), np.nan)
+
+    with pytest.raises(ConfigError, match="reference: evaluate_many failed: KeyError"):
+        _controller(reference=Raises())
+    with pytest.raises(ConfigError, match="evaluate_many returned non-finite values at t = 0, 1"):
+        _controller(reference=Nan())
+    with pytest.raises(ConfigError, match="mpc: expected MpcSettings or a dict of its keys, got 3"):
+        _controller(mpc=3)
+    with pytest.raises(ConfigError, match="t: expected a finite time"):
+        _controller().reset(float("inf"), np.zeros(12))

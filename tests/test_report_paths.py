@@ -90,3 +90,40 @@ def test_settings_take_arrays_and_check_the_motor_speeds():
     with pytest.raises(ConfigError, match=r"must exceed min_speed \(500.0 rad/s\)"):
         MotorSettings(min_speed=500.0, max_speed=400.0)
     assert MotorSettings(min_speed=100.0, max_speed=400.0).max_speed == 400.0
+
+
+def test_summary_page_with_runs_only_or_without_runs(tmp_path):
+    from cadc.report.html import write_summary_report
+
+    runs = {"step": {"status": "completed", "mpc": {"failures": 0}}}
+    page = write_summary_report([], runs, tmp_path / "a.html", title="T <x>").read_text()
+    assert "<h1>T &lt;x&gt;</h1>" in page and '<table class="metrics">' in page
+    assert "<th>mpc.failures</th>" in page and "<pre>" not in page
+    other = write_summary_report([], {"wall_time_s": 12.5}, tmp_path / "b.html").read_text()
+    assert '<table class="metrics">' not in other
+    assert "<pre>" in other and "wall_time_s" in other and "12.5" in other
+
+
+def test_bench_print_leaves_out_what_was_not_measured():
+    from rich.console import Console
+
+    from cadc.report.console import print_bench
+
+    stat = {"median": 10.0, "p99": 12.0, "max_plan_difference_m": 0.0}
+    res = {
+        "machine": {"cpu": "test cpu", "cores": 2, "python": "3.11"},
+        "mpc_replan_us": {"daqp": stat, "osqp": {**stat, "median": 30.0}},
+        "mpc_replan_default_us": {"daqp": stat},
+        "inner_step_us": {"median": 1.5, "p99": 2.0, "python": {"median": 40.0}},
+        "closed_loop_realtime_factor": 90.0,
+        "scaling": [{"control_points": 8, "constraint_rows": 100, "median_us": 20.0}],
+        "notes": {"nmpc": "CasADi missing: not measured"},
+    }
+    out = Console(record=True, width=200)
+    print_bench(out, res)
+    text = out.export_text()
+    assert "test cpu, 2 cores" in text and "3.0x" in text  # osqp against daqp
+    assert "closed loop paper-square: 90x real time" in text
+    assert "note: nmpc: CasADi missing: not measured" in text
+    for absent in ("NMPC (CasADi", "Controller.update", "windy-square", "ratio "):
+        assert absent not in text

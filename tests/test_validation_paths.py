@@ -117,3 +117,39 @@ def test_synthesis_refuses_arguments(call, words):
 def test_lam_beyond_the_margin_is_refused_before_solving():
     with pytest.raises(SynthesisError, match="cannot hold"):
         synthesize_chadc(QuadrotorParams(), gamma=0.8, lam=2000.0)
+
+
+def test_more_refusals_name_what_is_wrong(tmp_path):
+    import cadc
+    from cadc.inner.observer import DisturbanceObserver
+    from cadc.inner.synthesis import paper_gains
+    from cadc.models import hover_linearisation
+    from cadc.sim.logfile import read_log
+    from cadc.tune import noise_budget
+
+    s = MpcSettings(degree=4, continuity=2, interior_knots=())  # the fewest control points
+    assert s.n_control_points == 5 > s.continuity + 1
+    with pytest.raises(ConfigError, match=r"duration: expected > 1\.0 s, got 0\.5"):
+        noise_budget(paper_gains(), duration=0.5)
+    A, B, Bd = hover_linearisation(QuadrotorParams())
+    with pytest.raises(ShapeError, match=r"L: expected \(6, 12\), got \(4, 12\)"):
+        DisturbanceObserver(np.zeros((4, 12)), A, B, Bd, 0.001)
+    with pytest.raises(ConfigError, match=r"expected a \.parquet or \.csv log"):
+        read_log(tmp_path / "log.txt")
+    (tmp_path / "old.csv").write_text("time,x\n0.0,1.5\n0.001,2.5\n")
+    log = read_log(tmp_path / "old.csv")  # a log without the flags column reads as it is
+    assert sorted(log) == ["time", "x"] and log["x"].tolist() == [1.5, 2.5]
+    assert cadc.Controller.__name__ == "Controller" and cadc.flat.__name__ == "cadc.flat"
+    with pytest.raises(AttributeError, match="module 'cadc' has no attribute 'simulte'"):
+        cadc.simulte  # noqa: B018
+
+
+def test_an_mpc_for_a_vehicle_that_cannot_hover_is_refused():
+    from cadc.outer.mpc import FlatnessMPC
+
+    sc = load_scenario("paper-step20")
+    weak = QuadrotorParams(max_rotor_speed=300.0)
+    with pytest.raises(ConfigError) as info:
+        FlatnessMPC(sc.mpc, weak, sc.reference)
+    assert "cannot hold hover inside the MPC's constraints" in str(info.value)
+    assert "raise vehicle.max_rotor_speed" in str(info.value)

@@ -80,12 +80,8 @@ class MpcSettings(FrozenModel):
             raise ValueError(
                 f"continuity {self.continuity} needs a B-spline degree above it, got {self.degree}"
             )
-        n_ctrl = self.degree + 1 + len(self.interior_knots)
-        if n_ctrl <= self.continuity + 1:
-            raise ValueError(
-                f"{n_ctrl} control points leave nothing to optimise after fixing "
-                f"{self.continuity + 1} by the initial condition: add interior knots"
-            )
+        # so degree + 1 + len(interior_knots) control points always exceed the continuity + 1
+        # that the initial condition fixes: something is left to optimise
         return self
 
     @property

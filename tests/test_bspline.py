@@ -97,7 +97,7 @@ def test_construction_refuses_bad_degree_and_knots():
         BSplineBasis(2, [0, 0, 0, 1, 1])
     with pytest.raises(ValueError, match="expected at least 6 knots for degree 2, got 6"):
         BSplineBasis(2, np.zeros((2, 3)))  # not a vector
-    with pytest.raises(ValueError, match="^knots must be finite and non-decreasing$"):
+    with pytest.raises(ValueError, match=r"^knots must be finite and non-decreasing$"):
         BSplineBasis(1, [0, 0, 0.6, 0.5, 1, 1])
     with pytest.raises(ValueError, match="knots must be finite and non-decreasing"):
         BSplineBasis(1, [0, 0, np.nan, 1, 1])

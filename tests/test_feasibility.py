@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from cadc.flags import StepFlag
+from cadc.flat.plan import reference_at
 from cadc.outer.build import BOUND_MARGIN, build_qp
-from cadc.outer.mpc import SOLVED_STATUSES, FlatnessMPC, MpcStatus
-from cadc.outer.recovery import project_start
+from cadc.outer.mpc import PROJECTION_MARGIN, SOLVED_STATUSES, FlatnessMPC, MpcStatus
+from cadc.outer.recovery import EASE_BACKOFF, eased_start, plan_violation, project_start
 from cadc.outer.rows import constraint_rows, constraint_violation
 from cadc.scenario import Scenario, load_scenario
 from cadc.settings import MpcSettings
@@ -60,6 +61,85 @@ def test_a_plan_that_met_the_constraints_leaves_the_next_replan_solvable():
             assert plain_status is MpcStatus.INFEASIBLE_START
             assert res.slack <= 1e-6  # the bounds were met on the flown grid (LP tolerance)
     assert relaxed >= 1 and mpc.stats.failures == 0 and mpc.stats.relaxed == relaxed
+
+
+# Flight 4 of docs/scripts/feasible_flights.py (seed 14, "measured", windy-square's sensors,
+# inner.gains = "paper"): the scenario and what the simulator passed to its first two re-plans.
+# Before the eased start, the second re-plan was relaxed with slack 0.151 m/s^2 and the plan
+# flown left the tilt bound by 0.151 m/s^2 in [1.0, 1.1] s.
+FLIGHT4 = {
+    "duration": 25.841,
+    "reference": {
+        "kind": "step",
+        "position": [163.72430869410383, 27.978993108037187, -2.1289582812840706],
+        "yaw_deg": -73.4852510810356,
+    },
+    "mpc": {"initial_condition": "measured"},
+}
+FLIGHT4_X0 = [
+    0.022029667211211485, -0.03150910012777235, -0.0007818362367628126, -0.07799265517462894,
+    -0.0152485121342942, 0.0889254235312385, -0.004337171952763621, -0.001382285890569201,
+    0.0035168845766739417, -0.011852293840427078, -0.010011532423833363, -0.0075897967007525335,
+]  # fmt: skip
+FLIGHT4_X1 = [
+    2.440987271966644, 2.87173801467145, -1.0116838304775273, 8.981666315604667,
+    9.299297584526636, -4.003486523172725, 0.4605739462072157, -0.7733422131727824,
+    -0.19337156415218554, -0.9030754074873879, 0.1234279982282141, -0.5740154228748375,
+]  # fmt: skip
+FLIGHT4_THRUST = (4.905, 15.298007893791448)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_noisy_start_whose_relaxed_plan_leaves_the_bounds_is_eased(compiled):
+    sc = _scenario(**FLIGHT4)
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, compiled=compiled, grid_dt=sc.dt)
+    assert mpc.step(0.0, np.array(FLIGHT4_X0), FLIGHT4_THRUST[0]).status is MpcStatus.OPTIMAL
+    x1 = np.array(FLIGHT4_X1)
+    sigma0 = mpc.initial_condition(1.0, x1, FLIGHT4_THRUST[1])
+    res = mpc.step(1.0, x1, FLIGHT4_THRUST[1])
+    # the measured acceleration is inside set (20): nothing to project, nothing to report ...
+    assert res.start_violation == 0.0
+    # ... but the jerk and snap it takes from the previous plan drive the fixed part of the new
+    # plan out of it: the relaxed plan would leave the tilt bound by 0.151 m/s^2 where it is
+    # flown (and by more later in its horizon, where the hull rows on them were softened)
+    assert res.status is MpcStatus.RELAXED and res.eased and not res.fallback
+    assert "(slack 0.151 m/s^2" in res.detail, res.detail
+    rest, step, share = eased_start(
+        sigma0, mpc.A, mpc._R_sigma, mpc._b_rows, mpc._C6, mpc._b6, PROJECTION_MARGIN
+    )
+    assert np.all(rest[:3, 3:] == 0.0) and np.array_equal(step[:3, 3:], sigma0[:3, 3:])
+    assert 0.0 < share < EASE_BACKOFF  # a share of them is kept, not all
+    start = res.plan.evaluate(1.0)[:, :5]
+    assert np.allclose(start[:3, :2], sigma0[:3, :2]) and np.allclose(start[:3, 2], sigma0[:3, 2])
+    assert np.allclose(start[:3, 3:], share * sigma0[:3, 3:])
+    # the plan keeps the bounds on the dt grid over its whole horizon (flown, or by a fallback)
+    grid = 1.0 + np.arange(0.0, mpc.horizon, sc.dt)
+    assert plan_violation(res.plan, grid, mpc._C6, mpc._b6) == 0.0
+    assert mpc.stats.eased == 1 and mpc.stats.slack_max == 0.0
+
+
+def test_noisy_measured_starts_at_the_tilt_bound_fly_plans_that_keep_it():
+    # the property: the 300 m step rides the tilt bound; every re-plan starts from the plan's
+    # own state with a noisy attitude (up to a few degrees) and thrust, as a noisy sensor reads
+    # them; every plan keeps set (20) on the dt grid over its whole horizon
+    sc = _scenario(**STEP300, mpc={"initial_condition": "measured"})
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, grid_dt=sc.dt)
+    rng = np.random.default_rng(1)  # before the eased start: a flown plan 6.18 m/s^2 outside
+    x, thrust = sc.initial_state(), sc.vehicle.hover_thrust
+    for k in range(12):
+        t = float(k)
+        if mpc.plan is not None:
+            x, u, _, _ = reference_at(mpc.plan, t, sc.vehicle)
+            x = x.copy()
+            x[6:8] += np.radians(rng.normal(0.0, 2.0, 2))
+            thrust = float(u[0] * (1.0 + rng.normal(0.0, 0.02)))
+        res = mpc.step(t, x, thrust)
+        assert res.status in SOLVED_STATUSES and not res.fallback, res.detail
+        grid = t + np.arange(0.0, mpc.horizon, sc.dt)
+        assert plan_violation(res.plan, grid, mpc._C6, mpc._b6) == 0.0, (t, res.detail)
+    st = mpc.stats
+    assert st.failures == 0 and st.slack_max <= 1e-6 and st.start_violation_max > 0.0
+    assert st.eased >= 1
 
 
 @pytest.mark.parametrize("compiled", [True, False])

@@ -274,6 +274,7 @@ def test_compute_metrics_every_key_by_hand():
             "fallbacks": {"previous": 0, "hold": 0},
             "start_violation_max": 0.0,
             "slack_max": 0.0,
+            "eased": 0,
         },
         "disturbance_events": [
             {

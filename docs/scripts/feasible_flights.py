@@ -9,6 +9,7 @@ writes the per-flight rows.
 
     python docs/scripts/feasible_flights.py --flights 500 --workers 2
     python docs/scripts/feasible_flights.py --flights 500 --mode measured --noise
+    python docs/scripts/feasible_flights.py --flights 500 --mode measured --noise --gains paper
     python docs/scripts/feasible_flights.py --flights 100 --nan-probability 1e-3
     python docs/scripts/feasible_flights.py --flights 100 --qp-failures 0.3 --json faulty.json
     python docs/scripts/feasible_flights.py --flights 100 --rotor-scale 0.7
@@ -42,6 +43,7 @@ def draw_flight(
     nan_probability: float = 0.0,
     qp_failures: float = 0.0,
     rotor_scale: float | None = None,
+    gains: str | None = None,
 ) -> dict[str, Any]:
     """The raw scenario of flight ``i`` (a plain dict for :meth:`Scenario.model_validate`)."""
     rng = np.random.default_rng([seed, i])
@@ -69,6 +71,8 @@ def draw_flight(
         "mpc": {"initial_condition": mode},
         "seed": seed * 100_000 + i,
     }
+    if gains is not None:
+        raw["inner"] = {"gains": gains}
     if noise:
         raw["sensors"] = dict(REALISTIC_SENSORS)
     faults: dict[str, Any] = {}
@@ -103,6 +107,7 @@ def fly(args: tuple[Any, ...]) -> dict[str, Any]:
         "failures": m.mpc.failures,
         "relaxed": m.mpc.relaxed,
         "slack_max": m.mpc.slack_max,
+        "eased": m.mpc.eased,
         "fallbacks": m.mpc.fallbacks.previous + m.mpc.fallbacks.hold,
         "start_violation_max": m.mpc.start_violation_max,
         "violation": m.reference_constraint_violation,
@@ -121,9 +126,10 @@ def main() -> None:
     ap.add_argument("--nan-probability", type=float, default=0.0, help="[faults] per channel")
     ap.add_argument("--qp-failures", type=float, default=0.0, help="[faults] per re-plan")
     ap.add_argument("--rotor-scale", type=float, default=None, help="one rotor from t = 2 s")
+    ap.add_argument("--gains", default=None, help="inner.gains (default: the scenario default)")
     ap.add_argument("--json", default=None, help="write the per-flight rows here")
     a = ap.parse_args()
-    world = (a.noise, a.nan_probability, a.qp_failures, a.rotor_scale)
+    world = (a.noise, a.nan_probability, a.qp_failures, a.rotor_scale, a.gains)
     jobs = [(i, a.seed, a.mode, *world) for i in range(a.flights)]
     if a.workers > 1:
         with ProcessPoolExecutor(a.workers) as pool:
@@ -138,6 +144,7 @@ def main() -> None:
         f"mpc_failures={sum(r['failures'] for r in rows)} "
         f"relaxed={sum(r['relaxed'] for r in rows)} "
         f"slack_max={max(r['slack_max'] for r in rows):.3g} "
+        f"eased={sum(r['eased'] for r in rows)} "
         f"fallbacks={sum(r['fallbacks'] for r in rows)} "
         f"violation_max={max(r['violation'] for r in rows):.3g} "
         f"flights_with_violation={sum(r['violation'] > 0 for r in rows)} "

@@ -31,7 +31,7 @@ from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
 from cadc.outer.build import build_qp
 from cadc.outer.qp import DaqpBackend, QpBackend, QpStatus, make_backend
-from cadc.outer.recovery import RelaxedQp, project_start, sample_rows
+from cadc.outer.recovery import RelaxedQp, eased_start, plan_violation, projected, sample_rows
 from cadc.outer.replan import (
     BAD_INPUT,
     BAD_SOLUTION,
@@ -89,6 +89,7 @@ class MpcResult(NamedTuple):
     hold: bool = False  # ``plan`` is a hover-and-hold plan (no previous plan covers the interval)
     start_violation: float = 0.0  # [m/s^2] how far outside set (20) the start was (projected)
     slack: float = 0.0  # [m/s^2] relaxation of the rows on the fixed control points (RELAXED)
+    eased: bool = False  # RELAXED from an eased start: its jerk and snap scaled toward rest
 
     @property
     def step_flags(self) -> int:
@@ -105,6 +106,7 @@ class MpcStats:
     fallbacks_hold: int = 0  # failed re-plans that flew a hover-and-hold plan
     start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
     slack_max: float = 0.0  # [m/s^2] largest relaxation of a RELAXED re-plan
+    eased: int = 0  # RELAXED re-plans flown from an eased start (jerk and snap scaled down)
     relaxations: list[tuple[float, str]] = field(default_factory=list)  # (t, detail)
     solve_times_s: list[float] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, status, detail)
@@ -446,14 +448,38 @@ class FlatnessMPC:
             self._relaxer = RelaxedQp(self.A, hull_sigma, *grid, self._solver_name, self.H)
         sol = self._relaxer.solve(f[:nv3], rows[:n_qp], sigma0)
         if sol.x is None:
-            return failed._replace(detail=f"{failed.detail}; {sol.detail}")
+            failed = failed._replace(detail=f"{failed.detail}; {sol.detail}")
+            return self._eased(t, sigma0, failed, math.inf)
         plan = self._assemble(t, np.ascontiguousarray(sigma0), sol.x, f[nv3:])
         elapsed = failed.solve_time_s + time.perf_counter() - start
         detail = (
             f"{failed.detail}; re-solved on the flown grid (slack {sol.slack:.3g} m/s^2, "
             f"later hull rows {sol.slack_hull:.3g} m/s^2)"
         )
-        return MpcResult(plan, MpcStatus.RELAXED, False, elapsed, 0, detail, slack=sol.slack)
+        relaxed = MpcResult(plan, MpcStatus.RELAXED, False, elapsed, 0, detail, slack=sol.slack)
+        # the whole horizon on the dt grid: its flown interval, and the rest that a fallback flies
+        dt_grid = t + np.arange(0.0, self.horizon, self.grid_dt)
+        leaves = plan_violation(plan, dt_grid, self._C6, self._b6)
+        return relaxed if leaves == 0.0 else self._eased(t, sigma0, relaxed, leaves)
+
+    def _eased(self, t: float, sigma0: FloatArray, relaxed: MpcResult, leaves: float) -> MpcResult:
+        """The plain QP from the start with its jerk and snap eased (the largest share of them
+        it honours, :func:`cadc.outer.recovery.eased_start`), when the relaxed re-plan found no
+        plan or one that leaves set (20) by ``leaves`` on the dt grid; else ``relaxed``."""
+        start = time.perf_counter()
+        rows = (self.A, self._R_sigma, self._b_rows, self._C6, self._b6, PROJECTION_MARGIN)
+        rest, step, share = eased_start(sigma0, *rows)
+        res = self.solve(t, rest + share * step)
+        if res.status is not MpcStatus.OPTIMAL and share > 0.0:  # at rest the QP is feasible
+            share, res = 0.0, self.solve(t, rest)
+        if res.status is not MpcStatus.OPTIMAL:
+            return relaxed
+        detail = (
+            f"{relaxed.detail}; that plan leaves the bounds by {leaves:.3g} m/s^2 on the dt grid:"
+            f" the start's jerk and snap eased to {share:.3g} of theirs (the plain QP)"
+        )
+        el = relaxed.solve_time_s + time.perf_counter() - start
+        return res._replace(status=MpcStatus.RELAXED, solve_time_s=el, detail=detail, eased=True)
 
     # ------------------------------------------------------------------ receding horizon
     def initial_condition(self, t: float, x: FloatArray, thrust: float) -> FloatArray:
@@ -477,26 +503,16 @@ class FlatnessMPC:
 
     def projected_start(self, sigma0: FloatArray) -> tuple[FloatArray, float]:
         """``sigma0`` with its acceleration projected onto set (20) when it lies outside, and
-        how far outside it was [m/s^2] (:func:`cadc.outer.recovery.project_start`)."""
-        acc = sigma0[0:3, 2]
-        if not np.isfinite(acc).all():
-            return sigma0, 0.0
-        projected, violation = project_start(acc, self._C6, self._b6, PROJECTION_MARGIN)
-        if violation > 0.0:
-            # on the boundary, a jerk or snap that points outward would leave the set at once:
-            # the projected start begins at rest in its higher derivatives (x, y, z)
-            sigma0 = sigma0.copy()
-            sigma0[0:3, 2] = projected
-            sigma0[0:3, 3:] = 0.0
-        return sigma0, violation
+        how far outside it was [m/s^2] (:func:`cadc.outer.recovery.projected`)."""
+        return projected(sigma0, self._C6, self._b6, PROJECTION_MARGIN)
 
     def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
         """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N].
 
-        The receding horizon never loses the plan: a start outside set (20) is projected onto
-        it; an infeasible QP is re-solved with the rows on the fixed control points relaxed;
-        a failed re-plan flies the previous plan while it covers the next interval, then a
-        hover-and-hold plan at the measured position. Counts solves, failures, fallbacks.
+        Never loses the plan: a start outside set (20) is projected onto it; an infeasible QP
+        is re-solved with the rows on the fixed control points relaxed (from an eased start if
+        that plan leaves the set); a failed re-plan flies the previous plan while it covers the
+        next interval, then a hover-and-hold plan at the measured position. Counts all that.
         """
         x = np.asarray(x, dtype=float)
         self._position = x[0:3].copy() if x.shape == (12,) else None
@@ -519,6 +535,7 @@ class FlatnessMPC:
         if result.status is MpcStatus.RELAXED:
             st.relaxed += 1
             st.slack_max = max(st.slack_max, result.slack)
+            st.eased += result.eased
             st.relaxations.append((t, result.detail))
         elif result.status is not MpcStatus.OPTIMAL:
             st.failures += 1

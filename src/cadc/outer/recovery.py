@@ -1,6 +1,6 @@
-"""Keeping the MPC's QP feasible: the projected start and the relaxed re-plan.
+"""Keeping the MPC's QP feasible: the projected start, the relaxed re-plan, the eased start.
 
-Two pure pieces the receding horizon (:meth:`cadc.outer.mpc.FlatnessMPC.step`) uses when the
+Three pure pieces the receding horizon (:meth:`cadc.outer.mpc.FlatnessMPC.step`) uses when the
 plain QP cannot be solved (``docs/recursive-feasibility.md`` gives the argument):
 
 - :func:`project_start` pulls a start acceleration that lies outside set (20) back onto it,
@@ -10,7 +10,10 @@ plain QP cannot be solved (``docs/recursive-feasibility.md`` gives the argument)
   the fixed points alone may violate while the curve is within the bounds) by set (20) on the
   plan's own acceleration on the inner loop's grid over the flown interval, finds the least
   slack that makes the rows feasible (stage 1, a linear program) and solves the MPC's cost
-  under the rows relaxed by it (stage 2).
+  under the rows relaxed by it (stage 2);
+- :func:`eased_start` scales the start's jerk and snap (which no sensor measures) by the
+  largest share in [0, 1] with which the plain QP is feasible, when the relaxed plan would
+  leave set (20) on the dt grid of its horizon (:func:`plan_violation`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from scipy.optimize import linprog
 
 from cadc._typing import FloatArray
 from cadc.flat.bspline import BSplineBasis
+from cadc.flat.plan import Plan
 from cadc.outer.build import BOUND_MARGIN
 from cadc.outer.qp import INFINITY, QpStatus, make_backend
 
@@ -32,6 +36,9 @@ GRID_PRIORITY = 1e3
 #: [m/s^2] added to the stage-1 slacks in stage 2, tried in turn: the LP solver's feasibility
 #: tolerance (1e-7) can leave stage 2 just infeasible at the LP's slack
 SLACK_MARGINS = (1e-7, 1e-5, 1e-3)
+#: an eased start takes this fraction of the largest feasible share (strictly feasible, so the
+#: QP solver's tolerance cannot turn it infeasible; docs/recursive-feasibility.md)
+EASE_BACKOFF = 0.99
 
 
 def project_start(
@@ -51,6 +58,86 @@ def project_start(
         return a.copy(), violation
     scale = float(np.min((b[over] - margin) / lhs[over]))
     return a * min(max(scale, 0.0), 1.0), violation
+
+
+def projected(
+    sigma0: FloatArray, C: FloatArray, b: FloatArray, margin: float
+) -> tuple[FloatArray, float]:
+    """The start ``sigma0`` (4, c) with its acceleration projected ``margin`` inside set (20)
+    when it lies outside (:func:`project_start`), and how far outside it was [m/s^2].
+
+    On the boundary, a jerk or snap that points outward would leave the set at once: a
+    projected start begins at rest in its higher derivatives (x, y, z).
+    """
+    acc = sigma0[0:3, 2]
+    if not np.isfinite(acc).all():
+        return sigma0, 0.0
+    inside, violation = project_start(acc, C, b, margin)
+    if violation > 0.0:
+        sigma0 = sigma0.copy()
+        sigma0[0:3, 2] = inside
+        sigma0[0:3, 3:] = 0.0
+    return sigma0, violation
+
+
+def eased_start(
+    sigma0: FloatArray,
+    A: FloatArray,
+    R_sigma: FloatArray,
+    b_rows: FloatArray,
+    C: FloatArray,
+    b: FloatArray,
+    margin: float,
+) -> tuple[FloatArray, FloatArray, float]:
+    """``sigma0`` (4, c) at rest in its x, y, z jerk and snap, those jerk and snap, and the
+    share ``lam`` of them that the eased start ``rest + lam * step`` takes: the largest share
+    in [0, 1] with which the plain QP is feasible, times :data:`EASE_BACKOFF`.
+
+    The acceleration is first pulled ``margin`` inside set (20) (:func:`project_start`, which
+    leaves a start that deep inside as it is). At ``lam = 0`` the constant-acceleration
+    continuation is a point of the QP: every control point of its acceleration spline is the
+    start's, so every row holds with ``margin - BOUND_MARGIN`` to spare. The rows are affine in
+    ``(v, lam)``, so the feasible shares are an interval ``[0, lam*]``, ``lam*`` a linear
+    program, and every share below ``lam*`` is strictly feasible.
+
+    ``A`` (rows, 3 nv): the QP's rows; ``R_sigma`` (all rows, 4 c) on ``sigma0.ravel()`` and
+    ``b_rows`` (all rows,): the QP's rows first, then those no free control point reaches.
+    """
+    base = np.array(sigma0, dtype=float)
+    base[0:3, 2] = project_start(base[0:3, 2], C, b, margin)[0]
+    step = np.zeros_like(base)
+    step[0:3, 3:] = base[0:3, 3:]
+    base[0:3, 3:] = 0.0
+    rows = b_rows - R_sigma @ base.ravel()  # the rows' slack at lam = 0
+    per_share = R_sigma @ step.ravel()
+    m, n = A.shape
+    A_lp = np.zeros((rows.size, n + 1))
+    A_lp[:m, :n] = A
+    A_lp[:, n] = per_share
+    cost = np.zeros(n + 1)
+    cost[n] = -1.0
+    bounds = [(None, None)] * n + [(0.0, 1.0)]
+    share = 0.0
+    if np.isfinite(A_lp).all() and np.isfinite(rows).all():
+        try:
+            lp = linprog(cost, A_ub=A_lp, b_ub=rows, bounds=bounds, method="highs")
+        except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - defensive
+            lp = None
+        if lp is not None and lp.status == 0 and lp.x is not None and np.isfinite(lp.x[n]):
+            share = EASE_BACKOFF * float(min(max(lp.x[n], 0.0), 1.0))
+    return base, step, share
+
+
+def plan_violation(plan: Plan, times: FloatArray, C: FloatArray, b: FloatArray) -> float:
+    """Largest violation [m/s^2] of set (20) (``C`` (6, 4), ``b`` (6,)) by ``plan``'s
+    acceleration at ``times`` [s] (vectorised over the spans, as :meth:`Plan.evaluate`)."""
+    t = np.asarray(times, dtype=float)
+    k = np.clip(np.searchsorted(plan.breaks, t, side="right") - 1, 0, plan.coeffs.shape[0] - 1)
+    tau = np.maximum(t - plan.breaks[k], 0.0)
+    j = np.arange(2, plan.coeffs.shape[1])
+    weights = j * (j - 1) * tau[:, None] ** (j - 2)  # d^2/dt^2 of tau^j
+    acc = np.einsum("kj,kjo->ko", weights, plan.coeffs[k][:, 2:, :3])
+    return float(max((acc @ C[:, :3].T - b).max(initial=0.0), 0.0))
 
 
 def sample_rows(

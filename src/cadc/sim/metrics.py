@@ -82,6 +82,7 @@ class MpcMetrics:
     fallbacks: MpcFallbacks = MpcFallbacks()
     start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
     slack_max: float = 0.0  # [m/s^2] largest relaxation of a relaxed re-plan
+    eased: int = 0  # relaxed re-plans flown from an eased start (its jerk and snap scaled down)
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,4 +268,5 @@ def _mpc_extra(stats: Any) -> dict[str, Any]:
         "fallbacks": MpcFallbacks(int(stats.fallbacks_previous), int(stats.fallbacks_hold)),
         "start_violation_max": float(stats.start_violation_max),
         "slack_max": float(stats.slack_max),
+        "eased": int(stats.eased),
     }

@@ -258,12 +258,15 @@ def _flights_script():
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["plan", "measured"])
 def test_random_feasible_flights_never_fail_a_replan(mode):
-    # six of the 500 flights of docs/scripts/feasible_flights.py (steps and fast waypoints)
+    # six of the 500 flights of docs/scripts/feasible_flights.py (steps and fast waypoints),
+    # "measured" with windy-square's sensor noise; every plan returned keeps set (20) on the dt
+    # grid over its whole horizon, not only where it is flown
     script = _flights_script()
     for i in (0, 1, 3, 5, 7, 9):
-        row = script.fly((i, 14, mode))
+        row = script.fly((i, 14, mode, mode == "measured"))
         assert row["failures"] == 0, row["events"]
         assert row["violation"] == 0.0 and row["fallbacks"] == 0
+        assert row["horizon_violation"] == 0.0
 
 
 def test_an_infinite_measurement_before_the_first_plan_holds_a_finite_plan():

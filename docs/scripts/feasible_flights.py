@@ -3,9 +3,10 @@
 Draws ``--flights`` scenarios from ``--seed``: long steps (20-300 m, any direction, up to 30 m
 of climb or descent, random yaw) and waypoint tours whose legs are too fast for the vehicle
 (the plan rides the tilt and thrust bounds), and flies each with the default MPC. Prints per
-mode the flights, the MPC failures, the relaxed re-plans (largest slack), the fallbacks, the
-largest constraint violation of the flown plan on the dt grid and the statuses; ``--json``
-writes the per-flight rows.
+mode the flights, the MPC failures, the relaxed re-plans (largest slack), the eased starts, the
+fallbacks, the largest constraint violation of the flown plan on the dt grid, that of every
+plan a re-plan returned over its whole horizon (``horizon_violation_max``: what a fallback
+would fly) and the statuses; ``--json`` writes the per-flight rows.
 
     python docs/scripts/feasible_flights.py --flights 500 --workers 2
     python docs/scripts/feasible_flights.py --flights 500 --mode measured --noise
@@ -88,12 +89,29 @@ def draw_flight(
 
 
 def fly(args: tuple[Any, ...]) -> dict[str, Any]:
+    from cadc.outer.mpc import FlatnessMPC
+    from cadc.outer.recovery import plan_violation
     from cadc.scenario import Scenario
     from cadc.sim.simulator import simulate
 
+    # every plan a re-plan returns (new, relaxed, eased, previous or hold), checked on the dt
+    # grid of its whole horizon [m/s^2]: what a fallback would fly
+    horizon: list[float] = []
+    step = FlatnessMPC.step
+
+    def watched(self: Any, t: float, x: Any, thrust: float) -> Any:
+        res = step(self, t, x, thrust)
+        grid = t + np.arange(0.0, res.plan.t_end - t, self.grid_dt)
+        horizon.append(plan_violation(res.plan, grid, self._C6, self._b6))
+        return res
+
     i, seed, mode, *world = args
     raw = draw_flight(i, seed, mode, *world)
-    r = simulate(Scenario.model_validate(raw))
+    FlatnessMPC.step = watched  # type: ignore[method-assign]
+    try:
+        r = simulate(Scenario.model_validate(raw))
+    finally:
+        FlatnessMPC.step = step  # type: ignore[method-assign]
     m = r.metrics
     commands = np.concatenate([r.u_cmd.ravel(), r.u_applied.ravel(), r.rotor_speeds.ravel()])
     return {
@@ -111,6 +129,7 @@ def fly(args: tuple[Any, ...]) -> dict[str, Any]:
         "fallbacks": m.mpc.fallbacks.previous + m.mpc.fallbacks.hold,
         "start_violation_max": m.mpc.start_violation_max,
         "violation": m.reference_constraint_violation,
+        "horizon_violation": max(horizon, default=0.0),
         "tilt_max_deg": max(m.reference_attitude_max_deg.roll, m.reference_attitude_max_deg.pitch),
         "events": [(e.time_s, e.status, e.detail) for e in m.mpc.events],
     }
@@ -148,6 +167,7 @@ def main() -> None:
         f"fallbacks={sum(r['fallbacks'] for r in rows)} "
         f"violation_max={max(r['violation'] for r in rows):.3g} "
         f"flights_with_violation={sum(r['violation'] > 0 for r in rows)} "
+        f"horizon_violation_max={max(r['horizon_violation'] for r in rows):.3g} "
         f"tilt_max_deg={max(r['tilt_max_deg'] for r in rows):.2f} "
         f"start_violation_max={max(r['start_violation_max'] for r in rows):.3g} "
         f"nonfinite_measurements={sum(r['nonfinite_measurements'] for r in rows)} "

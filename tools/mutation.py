@@ -40,7 +40,7 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     "bspline": (["cadc/flat/bspline.py"], ["tests/test_bspline.py"], []),
     "flatness": (["cadc/flat/flatness.py"], ["tests/test_flatness.py"], []),
     "plan": (["cadc/flat/plan.py"], ["tests/test_plan.py"], []),
-    "qp-rows": (["cadc/outer/rows.py"], ["tests/test_mpc.py"], []),
+    "qp-rows": (["cadc/outer/rows.py"], ["tests/test_rows.py", "tests/test_mpc.py"], []),
     "norms": (
         ["cadc/inner/synthesis/norms.py"],
         [

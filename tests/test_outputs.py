@@ -71,6 +71,69 @@ def test_parquet_equals_csv_column_by_column(flight, tmp_path):
     assert _same(np.column_stack([pq[n] for n in log_columns()]), r.log_array())
 
 
+def test_parquet_row_groups_reuse_their_buffers_losslessly(flight, tmp_path, monkeypatch):
+    # each row group is copied into the same buffers: what was written must not change with them
+    import pyarrow.parquet as pq
+
+    import cadc.sim.logfile as logfile
+
+    _, r = flight
+    monkeypatch.setattr(logfile, "ROWS_PER_CHUNK", 1000)
+    for every in (1, 3):
+        path = write_parquet(r, tmp_path / f"log{every}.parquet", every=every)
+        assert pq.ParquetFile(path).metadata.num_row_groups == -(-len(r.t[::every]) // 1000)
+        log = read_log(path)
+        assert _same(np.column_stack([log[n] for n in log_columns()]), r.log_array()[::every])
+
+
+def test_without_sensors_the_measured_state_is_the_state_array():
+    # the controllers measure the truth: x_meas is x (one array, not a copy); with sensors not
+    import tomllib
+
+    sc = Scenario.validate_raw(tomllib.loads(SHORT.replace("duration = 6.0", "duration = 0.5")))
+    for engine in ("compiled", "numpy"):
+        r = cadc.simulate(sc, engine=engine)
+        assert np.shares_memory(r.x_meas, r.x) and _same(r.x_meas, r.x)
+        assert np.all(r.wind == 0.0)
+    noisy = sc.model_copy(update={"sensors": cadc.world.SensorSettings()})
+    r = cadc.simulate(noisy)
+    assert not np.shares_memory(r.x_meas, r.x)
+
+
+def test_figures_have_the_pixels_savefig_draws(flight, tmp_path):
+    # plots.save lays a figure out once and pins its "best" legends: the pixels stay the same
+    import matplotlib.image as mpimg
+
+    from cadc.report import plots
+
+    sc, r = flight
+    for name, draw in (
+        ("pitch", lambda: plots.plot_attitude(r, "pitch", sc.mpc.max_tilt_deg)),
+        ("disturbance", lambda: plots.plot_disturbance_estimate(r)),
+    ):
+        fig = draw()
+        fig.savefig(tmp_path / f"{name}-plain.png", dpi=plots.DPI)
+        plots.save(draw(), tmp_path / f"{name}.png")
+        plain = mpimg.imread(tmp_path / f"{name}-plain.png")
+        assert np.array_equal(mpimg.imread(tmp_path / f"{name}.png"), plain), name
+
+
+def test_run_outputs_write_the_log_beside_the_figures(flight, tmp_path):
+    from cadc.report.outputs import write_run_outputs
+
+    _, r = flight
+    paths = write_run_outputs(r, tmp_path, log="parquet", log_every=5, bound_deg=45.0)
+    assert {p.name for p in paths} == {p.name for p in tmp_path.iterdir()} == {
+        "metrics.json", "log.parquet", "pitch.png", "roll.png", "position.png", "inputs.png",
+        "disturbance.png",
+    }  # fmt: skip
+    assert _same(read_log(tmp_path / "log.parquet")["time"], r.t[::5])
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    with pytest.raises(ConfigError, match="log format"):  # the log thread's error reaches here
+        write_run_outputs(r, bad, log="xml", figures=False)
+
+
 def test_log_every_keeps_every_nth_step(flight, tmp_path):
     _, r = flight
     log = read_log(write_log(r, tmp_path / "log.parquet", every=250))

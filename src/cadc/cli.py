@@ -205,15 +205,18 @@ def run(
         finally:
             bar.close()
         with _staging(out_dir) as stage:
-            result.write_metrics(stage / "metrics.json")
-            if log is not LogFormat.none and not no_csv:
-                result.write_log(stage / f"log.{log.value}", log.value, every=log_every)
-            if figures:
-                from cadc.report.plots import run_figures
+            from cadc.report.outputs import write_run_outputs
 
-                # a PNG is ~800 px wide: 20000 samples per line are plenty (views, no copies)
-                view = result.decimated(max(1, len(result.t) // 20000))
-                run_figures(view, stage, sc.mpc.max_tilt_deg, sc.wind)
+            # metrics.json, the log (in a second thread) and the figures
+            write_run_outputs(
+                result,
+                stage,
+                log=None if log is LogFormat.none or no_csv else log.value,
+                log_every=log_every,
+                figures=figures,
+                bound_deg=sc.mpc.max_tilt_deg,
+                wind=sc.wind,
+            )
             if report:
                 from cadc.report.html import scenario_to_toml, write_flight_report
 

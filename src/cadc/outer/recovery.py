@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import linprog
 
 from cadc._typing import FloatArray
 from cadc.flat.bspline import BSplineBasis
@@ -141,6 +140,9 @@ class RelaxedQp:
         upper = np.concatenate([upper_hull, self.b_grid - self.R_grid @ sigma0.ravel()])
         if not np.isfinite(upper).all():
             return RelaxedSolution(None, 0.0, 0.0, "non-finite rows")
+        # imported here: scipy.optimize costs 0.4 s and 20 MB, and most flights never relax
+        from scipy.optimize import linprog
+
         try:
             lp = linprog(
                 self._c_lp, A_ub=self._A_lp, b_ub=np.minimum(upper, INFINITY),

@@ -6,6 +6,7 @@ cadc imports this module except the command line. Axes carry units, constraint b
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -197,9 +198,45 @@ def plot_disturbance_estimate(r: SimulationResult) -> Figure:
     return fig
 
 
+#: [dots per inch] of the PNG figures
+DPI = 110
+
+
+def _settle(fig: Figure) -> None:
+    """Lay ``fig`` out once, at the resolution it is saved at, and fix what the layout decided.
+
+    What ``savefig`` does with a layout engine, in fewer passes: it draws the figure once
+    without rendering, only to run the layout, then draws it again; a legend at ``loc="best"``
+    searches all its lines' vertices for the emptiest corner at every pass (six times a figure).
+    Here the layout runs once, each "best" legend is placed once and pinned where it went, and
+    the engine is switched off, so ``savefig`` draws once. The pixels are the same.
+    """
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    fig.set_dpi(DPI)
+    engine.execute(fig)
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        # 0: "best"; a 3-D axes projects its lines only as it draws them: left to the draw
+        if legend is None or getattr(legend, "_loc", None) != 0 or ax.name == "3d":
+            continue
+        box, anchor = legend.get_window_extent(renderer), legend.get_bbox_to_anchor()
+        legend.set_loc(((box.x0 - anchor.x0) / anchor.width, (box.y0 - anchor.y0) / anchor.height))
+    # no engine at all ("none" leaves a placeholder, for which savefig still draws twice)
+    with matplotlib.rc_context(
+        {"figure.autolayout": False, "figure.constrained_layout.use": False}
+    ):
+        fig.set_layout_engine(None)
+
+
 def save(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as a PNG at :data:`DPI` and close it."""
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    _settle(fig)
+    # zlib level 1: the same pixels, encoded in a third of the time, files ~15 % larger
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 
@@ -208,15 +245,37 @@ def run_figures(
     r: SimulationResult, out: Path, bound_deg: float, wind: WindSettings | None = None
 ) -> list[Path]:
     """The figures ``cadc run`` writes for one run; ``wind.png`` when the flight had wind
-    (``wind``: the scenario's ``[wind]``): the wind felt and its spectrum against Dryden's."""
+    (``wind``: the scenario's ``[wind]``): the wind felt and its spectrum against Dryden's.
+
+    A closed figure is a web of reference cycles (artists, transforms, callbacks) that only the
+    cyclic garbage collector frees: each is collected before the next is drawn, so the figures
+    need the memory of the largest, not of all five. What existed before is frozen out of the
+    collections (``gc.freeze``), so each walks only the figures' objects (milliseconds).
+    """
+    gc.freeze()
+    try:
+        return _run_figures(r, out, bound_deg, wind)
+    finally:
+        gc.unfreeze()
+
+
+def _saved(fig: Figure, path: Path) -> Path:
+    path = save(fig, path)
+    gc.collect()
+    return path
+
+
+def _run_figures(
+    r: SimulationResult, out: Path, bound_deg: float, wind: WindSettings | None
+) -> list[Path]:
     paths = [
-        save(plot_attitude(r, "pitch", bound_deg), out / "pitch.png"),
-        save(plot_attitude(r, "roll", bound_deg), out / "roll.png"),
-        save(plot_components([r]), out / "position.png"),
-        save(plot_inputs(r), out / "inputs.png"),
+        _saved(plot_attitude(r, "pitch", bound_deg), out / "pitch.png"),
+        _saved(plot_attitude(r, "roll", bound_deg), out / "roll.png"),
+        _saved(plot_components([r]), out / "position.png"),
+        _saved(plot_inputs(r), out / "inputs.png"),
     ]
     if np.any(np.isfinite(r.d_hat)):
-        paths.append(save(plot_disturbance_estimate(r), out / "disturbance.png"))
+        paths.append(_saved(plot_disturbance_estimate(r), out / "disturbance.png"))
     if wind is not None and np.any(r.wind != 0.0) and r.t.size >= 16:
         from cadc.models.wind import mean_wind_at, wind_airspeed
         from cadc.report.wind import plot_wind_series, wind_figure
@@ -230,5 +289,5 @@ def run_figures(
         else:
             fig, ax = plt.subplots()
             plot_wind_series(r.t, r.wind, ax=ax)
-        paths.append(save(fig, out / "wind.png"))
+        paths.append(_saved(fig, out / "wind.png"))
     return paths

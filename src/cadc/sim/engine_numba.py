@@ -247,8 +247,9 @@ def run_steps(  # pragma: no cover
         for i in range(12):
             log.meas[k, i] = x[i]
             log.x_ref[k, i] = xr[i]
-        for i in range(3):
-            log.wind[k, i] = wind[i]
+        if world.windy:  # else the row stays 0 (untouched, so never resident: StepLog.empty)
+            for i in range(3):
+                log.wind[k, i] = wind[i]
         for i in range(4):
             log.rotor_speed[k, i] = state.omega[i]
             log.u_cmd[k, i] = ucmd[i]

@@ -112,7 +112,8 @@ def run_numpy(
         log.ref_accel[k] = out.ref_accel
         log.flags[k] = flags
         log.meas[k] = y
-        log.wind[k] = wind
+        if world.windy:  # else the row stays 0 (StepLog.empty)
+            log.wind[k] = wind
         log.rotor_speed[k] = omega
         log.d_true[k] = true_lumped_disturbance(
             x, rotor_plant, out.u, force[k], torque[k], plant_params, params, rigid,

@@ -26,7 +26,7 @@ from cadc.indices import DIST_NAMES, INPUT_NAMES, STATE_NAMES
 LogFormat = Literal["parquet", "csv"]
 LOG_FORMATS: tuple[str, ...] = ("parquet", "csv")
 #: rows per Parquet row group and per block of CSV lines
-ROWS_PER_CHUNK = 65536
+ROWS_PER_CHUNK = 16384
 _CSV_ROWS_PER_BLOCK = 8192
 
 
@@ -92,24 +92,32 @@ def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 
 
     Float columns are written without dictionary encoding (it costs more than the whole rest of
     the write on float data and saves little); ``flags`` is int64 with a dictionary. Snappy.
+
+    Each row group's columns are copied into one contiguous buffer per column, allocated once
+    and reused (Arrow reads them in place), so the write allocates ``ROWS_PER_CHUNK`` rows of
+    the log, not a row group's worth of Arrow arrays each time (nor pandas, which ``pa.array``
+    imports).
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     fields = log_fields(result, every)
-    schema = pa.schema(
-        [(name, pa.int64() if view.dtype.kind in "iu" else pa.float64()) for name, view in fields]
-    )
+    types = [pa.int64() if view.dtype.kind in "iu" else pa.float64() for _, view in fields]
+    schema = pa.schema(list(zip((name for name, _ in fields), types, strict=True)))
     n = len(fields[0][1])
+    size = max(1, min(n, ROWS_PER_CHUNK))
+    buffers = [np.empty(size, np.int64 if t == pa.int64() else np.float64) for t in types]
     path = Path(path)
     with pq.ParquetWriter(
         path, schema, compression="snappy", use_dictionary=["flags"], write_statistics=False
     ) as writer:
         for rows in _chunks(n, ROWS_PER_CHUNK) if n else [slice(0, 0)]:
-            arrays = [
-                pa.array(view[rows], type=schema.field(i).type)
-                for i, (_, view) in enumerate(fields)
-            ]
+            m = rows.stop - rows.start
+            arrays = []
+            for buf, (_, view), typ in zip(buffers, fields, types, strict=True):
+                np.copyto(buf[:m], view[rows], casting="same_kind")
+                arrays.append(pa.Array.from_buffers(typ, m, [None, pa.py_buffer(buf[:m])]))
+            # written (encoded and copied into the file's pages) before the buffers are reused
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
     return path
 

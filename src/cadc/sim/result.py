@@ -46,11 +46,20 @@ class StepLog(NamedTuple):
     rotor_speed: FloatArray
 
     @classmethod
-    def empty(cls, n: int) -> StepLog:
+    def empty(cls, n: int, sensing: bool = True) -> StepLog:
+        """The log of ``n`` steps, NaN where a step leaves no entry (``flags`` and ``wind``: 0).
+
+        ``sensing`` False (the flight has no sensor model: the controllers measure the true
+        state): ``meas`` *is* ``x``, one array, instead of a copy equal to it bit for bit.
+        ``wind`` is allocated zeroed and untouched; a flight without wind never writes it, so
+        its pages are never made resident.
+        """
         nan = lambda *shape: np.full(shape, np.nan)  # noqa: E731
+        x = nan(n, 12)
         return cls(
-            nan(n, 12), nan(n, 12), nan(n, 4), nan(n, 4), nan(n, 6), nan(n, 6), nan(n, 3),
-            np.zeros(n, dtype=np.int64), np.zeros((n, 3)), nan(n, 12), nan(n, 4),
+            x, nan(n, 12), nan(n, 4), nan(n, 4), nan(n, 6), nan(n, 6), nan(n, 3),
+            np.zeros(n, dtype=np.int64), np.zeros((n, 3)), nan(n, 12) if sensing else x,
+            nan(n, 4),
         )  # fmt: skip
 
 
@@ -64,7 +73,8 @@ class SimulationResult:
     d_true, d_hat : (k, 6) lumped disturbance and its estimate (NaN without an observer);
     y_ref : (k, 4) the user's reference [m, rad]; ref_accel : (k, 3) plan acceleration [m/s^2];
     flags : (k,) int bitmask (:class:`cadc.flags.StepFlag`); wind : (k, 3) NED wind at the
-    vehicle [m/s]; x_meas : (k, 12) what the controllers measured (NaN where missing);
+    vehicle [m/s]; x_meas : (k, 12) what the controllers measured (NaN where missing; the
+    same array as ``x`` in a flight without a sensor model, where they measure the truth);
     rotor_speeds : (k, 4) actual rotor speeds [rad/s];
     metrics : :class:`~cadc.sim.metrics.Metrics`.
     """

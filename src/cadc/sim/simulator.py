@@ -73,8 +73,8 @@ def simulate(
     mpc = FlatnessMPC(scenario.mpc, params, scenario.reference, solver=solver, grid_dt=dt)
     inner = build_inner_controller(scenario.inner, params, dt, gains)
     y_ref = scenario.reference.evaluate_many(times)
-    log = StepLog.empty(n_steps)
     world = build_world(scenario)  # every random number of the flight, drawn from its seed
+    log = StepLog.empty(n_steps, sensing=world.sensing)
     if world.qp_failures.any():  # [faults] qp_failure_probability: those re-plans fail
         mpc.forced_failures = world.qp_failures
 

@@ -252,11 +252,14 @@ def run_figures(
     need the memory of the largest, not of all five. What existed before is frozen out of the
     collections (``gc.freeze``), so each walks only the figures' objects (milliseconds).
     """
-    gc.freeze()
+    ours = gc.get_freeze_count() == 0  # a caller's own freeze is left as it is
+    if ours:
+        gc.freeze()
     try:
         return _run_figures(r, out, bound_deg, wind)
     finally:
-        gc.unfreeze()
+        if ours:
+            gc.unfreeze()
 
 
 def _saved(fig: Figure, path: Path) -> Path:

@@ -118,6 +118,8 @@ def eased_start(
     bounds = [(None, None)] * n + [(0.0, 1.0)]
     share = 0.0
     if np.isfinite(A_lp).all() and np.isfinite(rows).all():
+        from scipy.optimize import linprog  # lazily, as in relaxed_replan: few flights ease
+
         try:
             lp = linprog(cost, A_ub=A_lp, b_ub=rows, bounds=bounds, method="highs")
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - defensive

@@ -52,7 +52,11 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         ],
         [],
     ),
-    "models": (["cadc/models/*.py"], ["tests/test_models.py"], []),
+    "models": (
+        ["cadc/models/*.py"],
+        ["tests/test_models.py", "tests/test_wind.py", "tests/test_plant_blocks.py"],
+        [],
+    ),
     "metrics": (["cadc/sim/metrics.py"], ["tests/test_metrics.py"], []),
 }
 

@@ -359,3 +359,65 @@ def test_events_sample_at_the_next_change_and_empty_windows():
     # two changes with no sample between them: the empty window is skipped, not the rest
     ev = disturbance_events(T, err, [0.301, 0.302, float(T[50])])
     assert [e["time_s"] for e in ev] == [0.302, T[50]]
+
+
+def test_compute_metrics_reads_the_mpc_stats():
+    from cadc.outer.mpc import MpcStats
+
+    kw = _synthetic()
+    stats = MpcStats(
+        relaxed=3, fallbacks_previous=4, fallbacks_hold=7, start_violation_max=0.25, slack_max=1.5
+    )
+    m = compute_metrics(**kw, mpc_stats=stats)
+    assert _as_dict(m)["mpc"] | {"events": None, "solve_time_us": None} == {
+        "solves": 5,
+        "failures": 2,
+        "solve_time_us": None,
+        "events": None,
+        "relaxed": 3,
+        "fallbacks": {"previous": 4, "hold": 7},
+        "start_violation_max": 0.25,
+        "slack_max": 1.5,
+    }
+    assert type(m.mpc.fallbacks.previous) is int and type(m.mpc.fallbacks.hold) is int
+
+
+def test_metrics_is_a_read_only_mapping_of_its_dict():
+    m = compute_metrics(**_synthetic())
+    d = m.to_dict()
+    assert list(m) == list(d) and len(m) == len(d) == 23
+    for key in d:
+        assert m[key] == d[key], key
+    assert m["mpc"]["fallbacks"] == {"previous": 0, "hold": 0}  # nested records as dicts
+    assert m["position_rmse_m"] == m.position_rmse_m
+    with pytest.raises(KeyError) as err:
+        m["no_such_key"]
+    assert err.value.args == ("no_such_key",)
+    with pytest.raises(KeyError):
+        m["to_dict"]  # an attribute, not an entry
+
+
+def test_reference_violation_reduced_block_by_block(monkeypatch):
+    # a long log is handed to constraint_violation in blocks of _BLOCK rows, each row once;
+    # the largest violation is that of the whole log
+    from cadc.sim import metrics as mod
+
+    seen = []
+    real = mod.constraint_violation
+
+    def spy(acc, settings, params):
+        seen.append(len(acc))
+        return real(acc, settings, params)
+
+    monkeypatch.setattr(mod, "constraint_violation", spy)
+    monkeypatch.setattr(mod, "_BLOCK", 4)
+    kw = _synthetic(k=10)
+    kw["ref_accel"][8, 0] = 40.0  # in the last block
+    m = compute_metrics(**kw)
+    assert seen == [4, 4, 2]
+    g = QuadrotorParams().gravity
+    assert m.reference_constraint_violation == pytest.approx(40.0 - g, abs=1e-5)
+    monkeypatch.setattr(mod, "_BLOCK", 1)  # one row: one block of one row
+    seen.clear()
+    compute_metrics(**_synthetic(k=1))
+    assert seen == [1]

@@ -100,3 +100,65 @@ def test_hold_hands_float_arrays_to_the_kernels():
     h = Plan.hold(2, 6, np.array([1, 2, 3]), 0)  # integers in
     assert h.breaks.dtype == np.float64 and h.coeffs.dtype == np.float64
     assert isinstance(h.t0, float) and isinstance(h.horizon, float)
+
+
+# ------------------------------------------------------------- reference_at: the inner loop's pair
+
+
+def _reference_nb(plan, t, params):
+    from cadc.flat.plan import reference_at_nb
+
+    sig, xr, ur = np.empty((4, 5)), np.empty(12), np.empty(4)
+    flags = reference_at_nb(
+        plan.breaks, plan.coeffs, float(t), params.mass, params.gravity, sig, xr, ur
+    )
+    return xr, ur, sig[0:3, 2], flags
+
+
+@pytest.mark.parametrize("t", [1.0, 1.2, 2.5, 7.0])
+def test_reference_at_is_the_flat_map_of_the_plan(t):
+    from cadc import QuadrotorParams
+    from cadc.flat.flatness import flat_to_state_input
+    from cadc.flat.plan import reference_at
+
+    params = QuadrotorParams()
+    sigma = _expected(t)
+    x_exp, u_exp = flat_to_state_input(sigma, params)
+    x_ref, u_ref, acc, flags = reference_at(_plan(), t, params)
+    assert flags == 0 and x_ref.shape == (12,) and u_ref.shape == (4,) and acc.shape == (3,)
+    np.testing.assert_allclose(x_ref, x_exp, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(u_ref, u_exp, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(acc, sigma[0:3, 2], rtol=1e-12, atol=1e-12)
+    for a, b in zip((x_ref, u_ref, acc, flags), _reference_nb(_plan(), t, params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+def test_reference_at_holds_position_and_yaw_where_the_plan_falls_freely():
+    from cadc import QuadrotorParams
+    from cadc.flags import FLAG_REFERENCE_SINGULAR
+    from cadc.flat.plan import reference_at
+
+    params = QuadrotorParams()
+    g = params.gravity
+    coeffs = np.zeros((1, 8, 4))  # at tau = 0: x'' = 0 and z'' = g (free fall), other terms not 0
+    coeffs[0, :4, 0] = [0.3, 0.7, 0.0, 0.2]  # x' = 0.7, x''' = 1.2
+    coeffs[0, :4, 1] = [-0.4, 0.5, 1.5, -0.3]  # y'' = 3
+    coeffs[0, :4, 2] = [-2.0, -0.6, g / 2, 0.1]  # z'' = g, z''' = 0.6
+    coeffs[0, :2, 3] = [0.25, 0.9]  # psi' = 0.9
+    plan = Plan(0.0, 1.0, np.array([0.0, 1.0]), coeffs)
+    x_ref, u_ref, acc, flags = reference_at(plan, 0.0, params)
+    expected = np.zeros(12)
+    expected[[0, 1, 2, 8]] = [0.3, -0.4, -2.0, 0.25]  # x, y, z, psi; level, at rest
+    np.testing.assert_array_equal(x_ref, expected)
+    np.testing.assert_array_equal(u_ref, [params.mass * g, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(acc, [0.0, 3.0, g], rtol=1e-15, atol=1e-15)
+    assert flags == FLAG_REFERENCE_SINGULAR != 0
+    for a, b in zip((x_ref, u_ref, acc, flags), _reference_nb(plan, 0.0, params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_a_nan_time_gives_nan_outputs_in_both_engines():
+    plan = _plan()  # NaN sorts past every break: the span index must still be clipped
+    for f in (plan.evaluate, plan.evaluate_numpy):
+        out = f(float("nan"))
+        assert out.shape == (4, 5) and np.isnan(out).all()

@@ -366,7 +366,12 @@ def test_compute_metrics_reads_the_mpc_stats():
 
     kw = _synthetic()
     stats = MpcStats(
-        relaxed=3, fallbacks_previous=4, fallbacks_hold=7, start_violation_max=0.25, slack_max=1.5
+        relaxed=3,
+        fallbacks_previous=4,
+        fallbacks_hold=7,
+        start_violation_max=0.25,
+        slack_max=1.5,
+        eased=2,
     )
     m = compute_metrics(**kw, mpc_stats=stats)
     assert _as_dict(m)["mpc"] | {"events": None, "solve_time_us": None} == {
@@ -378,8 +383,13 @@ def test_compute_metrics_reads_the_mpc_stats():
         "fallbacks": {"previous": 4, "hold": 7},
         "start_violation_max": 0.25,
         "slack_max": 1.5,
+        "eased": 2,
     }
-    assert type(m.mpc.fallbacks.previous) is int and type(m.mpc.fallbacks.hold) is int
+    assert (
+        type(m.mpc.eased) is int
+        and type(m.mpc.fallbacks.previous) is int
+        and type(m.mpc.fallbacks.hold) is int
+    )
 
 
 def test_metrics_is_a_read_only_mapping_of_its_dict():

@@ -17,6 +17,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from cadc import QuadrotorParams, SynthesisError
+from cadc.errors import ConfigError, ShapeError
 from cadc.synthesis import (
     PAPER_K,
     PAPER_L,
@@ -199,3 +200,107 @@ def test_post_solve_check_rejects_unstable_gains(monkeypatch):
 def test_gain_budget_search_gives_up_below_the_smallest_region():
     with pytest.raises(SynthesisError, match=r"max \|K\| <= 1 found.*raise max_gain"):
         synthesize_integral_hinf(QuadrotorParams(), max_gain=1.0)
+
+
+# ------------------------------------------------------------- hinf_norm: inputs, edges, its search
+# (names contain "hinf": tools/mutation.py selects this module's tests with -k "hinf or ...")
+
+
+def _lag():
+    """G = 1 / (s + 1): the peak 1 is at w = 0."""
+    return np.array([[-1.0]]), np.array([[1.0]]), np.array([[1.0]])
+
+
+def test_hinf_norm_reads_text_input_as_floats():
+    A, B, C, D = *_test_mimo(), np.array([[0.5, -0.25], [0.0, 1.0], [2.0, 0.0]])
+    expected = hinf_norm(A, B, C, D)
+
+    def text(M):
+        return [[repr(float(v)) for v in row] for row in M]
+
+    assert hinf_norm(text(A), text(B), text(C), text(D)) == expected
+
+
+def _test_mimo():
+    A = np.array([[-0.2, 3.0, 0.0], [-3.0, -0.2, 0.0], [0.0, 0.0, -1.0]])
+    B = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    C = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0], [1.0, -1.0, 0.0]])
+    return A, B, C
+
+
+def test_hinf_norm_errors():
+    shapes = (
+        r"^hinf_norm: inconsistent shapes A \(1,\), B \(1, 1\), C \(1, 1\); "
+        r"expected A \(n, n\), B \(n, m\), C \(p, n\)$"
+    )
+    with pytest.raises(ShapeError, match=shapes):
+        hinf_norm(np.array([-1.0]), np.ones((1, 1)), np.ones((1, 1)))  # A a vector
+    with pytest.raises(ShapeError, match=r"^hinf_norm: expected D of shape \(1, 1\), got \(2,\)$"):
+        hinf_norm(*_lag(), np.zeros(2))
+    with pytest.raises(ConfigError, match=r"^hinf_norm: A, B, C must be finite$"):
+        hinf_norm(np.array([[np.nan]]), np.ones((1, 1)), np.ones((1, 1)))
+
+
+def test_hinf_norm_of_poles_on_the_imaginary_axis_is_infinite():
+    assert hinf_norm(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1))) == np.inf  # integrator
+    osc = np.array([[0.0, 1.0], [-1.0, 0.0]])  # undamped oscillator
+    assert hinf_norm(osc, np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])) == np.inf
+
+
+def test_hinf_norm_without_inputs_or_outputs_is_zero():
+    A = np.array([[-1.0]])
+    assert hinf_norm(A, np.zeros((1, 0)), np.ones((1, 1))) == 0.0
+    assert hinf_norm(A, np.ones((1, 1)), np.zeros((0, 1))) == 0.0
+
+
+def test_hinf_norm_of_a_zero_transfer_with_nonzero_b_and_c():
+    # input to state 1 only, output from state 2 only: G = 0, though B and C are not zero
+    A = np.diag([-1.0, -2.0])
+    h = hinf_norm(A, np.array([[1.0], [0.0]]), np.array([[0.0, 1.0]]))
+    assert 0.0 < h < 1e-11
+
+
+def test_hinf_norm_first_bound_at_the_peak_gives_one_hamiltonian_check(monkeypatch):
+    from cadc.inner.synthesis import norms
+
+    seen = []
+    real = norms._sigma_max
+
+    def spy(A, B, C, D, w):
+        seen.append(w)
+        return real(A, B, C, D, w)
+
+    monkeypatch.setattr(norms, "_sigma_max", spy)
+    # the peak 1 of the lag is its DC gain: H at gamma = (1 + 2 tol) has real eigenvalues only
+    assert hinf_norm(*_lag(), tol=0.01) == pytest.approx(1.02, rel=1e-14)
+    assert seen == [0.0, 1.0]  # w = 0 and the pole's |p|; no midpoint evaluated
+
+
+def test_hinf_norm_first_bound_at_the_least_damped_pole(monkeypatch):
+    from cadc.inner.synthesis import norms
+
+    seen = []
+    real = norms._sigma_max
+
+    def spy(A, B, C, D, w):
+        seen.append(w)
+        return real(A, B, C, D, w)
+
+    monkeypatch.setattr(norms, "_sigma_max", spy)
+
+    def pair(wn, zeta):
+        return np.array(
+            [[-zeta * wn, wn * np.sqrt(1 - zeta**2)], [-wn * np.sqrt(1 - zeta**2), -zeta * wn]]
+        )
+
+    # a real pole first, then a lightly damped pair at 2 rad/s, then a damped one at 20 rad/s
+    A = np.zeros((5, 5))
+    A[0, 0] = -1.0
+    A[1:3, 1:3] = pair(2.0, 0.05)
+    A[3:5, 3:5] = pair(20.0, 0.5)
+    B, C = np.ones((5, 1)), np.ones((1, 5))
+    assert abs(np.abs(np.linalg.eigvals(A)[0]) - 2.0) > 0.5  # not the first pole numpy returns
+    h = hinf_norm(A, B, C, tol=1e-8)
+    assert seen[:2] == [0.0, pytest.approx(2.0, rel=1e-12)]
+    peak, _ = _peak(A, B, C, np.zeros((1, 1)))
+    assert h == pytest.approx(peak, rel=1e-6)

@@ -304,3 +304,92 @@ def test_hinf_norm_first_bound_at_the_least_damped_pole(monkeypatch):
     assert seen[:2] == [0.0, pytest.approx(2.0, rel=1e-12)]
     peak, _ = _peak(A, B, C, np.zeros((1, 1)))
     assert h == pytest.approx(peak, rel=1e-6)
+
+
+def _resonance():
+    """wn^2 / (s^2 + 2 zeta wn s + wn^2), wn 4, zeta 0.1; its peak 1 / (2 zeta sqrt(1 - zeta^2))."""
+    wn, zeta = 4.0, 0.1
+    A = np.array([[0.0, 1.0], [-(wn**2), -2 * zeta * wn]])
+    return A, np.array([[0.0], [wn**2]]), np.array([[1.0, 0.0]]), 1.0 / (0.2 * np.sqrt(0.99))
+
+
+def _spy_sigma(monkeypatch, fake=None):
+    from cadc.inner.synthesis import norms
+
+    seen = []
+    real = norms._sigma_max
+
+    def spy(A, B, C, D, w):
+        seen.append(real(A, B, C, D, w) if fake is None else fake(len(seen)))
+        return seen[-1]
+
+    monkeypatch.setattr(norms, "_sigma_max", spy)
+    return seen
+
+
+def test_hinf_norm_stops_when_a_midpoint_no_longer_raises_the_bound(monkeypatch):
+    # tol = 1e-13: near the peak H's eigenvalues are judged imaginary only numerically; the
+    # search stops there and returns (1 + 2 tol) times the largest gain it evaluated
+    A, B, C, peak = _resonance()
+    seen = _spy_sigma(monkeypatch)
+    tol = 1e-13
+    h = hinf_norm(A, B, C, tol=tol)
+    assert h == (1.0 + 2.0 * tol) * max(seen)
+    assert seen[-1] <= max(seen[:-1]) * (1.0 + tol)  # the last midpoint did not raise it
+    assert peak * (1.0 - 1e-15) <= h <= peak * (1.0 + 2.5 * tol)
+
+
+def test_hinf_norm_search_stops_after_100_steps(monkeypatch):
+    # every gain evaluated 1 % above the last and far below the peak: the search never
+    # converges and returns the bound after its 100th Hamiltonian step
+    A, B, C, peak = _resonance()
+    seen = _spy_sigma(monkeypatch, fake=lambda k: 1e-3 * 1.01**k)
+    h = hinf_norm(A, B, C, tol=1e-3)
+    assert len(seen) == 2 + 100  # w = 0 and the pole, then one midpoint per step
+    assert h == (1.0 + 2e-3) * seen[-1] and h < peak
+
+
+def test_hinf_norm_stops_at_a_gain_within_tol_of_the_bound(monkeypatch):
+    # made-up gains: w = 0 and the pole give a; the first midpoint gives a (1 + tol), which does
+    # not raise the bound by more than tol: the search stops there
+    A, B, C, _ = _resonance()
+    a, tol = 1e-3, 1e-3
+    seen = _spy_sigma(monkeypatch, fake=lambda k: [a, a, a * (1.0 + tol)][k] if k < 3 else 2 * a)
+    h = hinf_norm(A, B, C, tol=tol)
+    assert len(seen) == 3 and h == (1.0 + 2.0 * tol) * (a * (1.0 + tol))
+    seen.clear()
+    half = [a, a, a * (1.0 + tol / 2)]
+    _spy_sigma(monkeypatch, fake=lambda k: half[k] if k < 3 else 2 * a)
+    assert hinf_norm(A, B, C, tol=tol) == (1.0 + 2.0 * tol) * (a * (1.0 + tol / 2))
+
+
+def test_hinf_norm_evaluates_the_midpoints_of_consecutive_crossings(monkeypatch):
+    from cadc.inner.synthesis import norms
+
+    freqs = []
+    real = norms._sigma_max
+
+    def spy(A, B, C, D, w):
+        freqs.append(w)
+        return real(A, B, C, D, w)
+
+    monkeypatch.setattr(norms, "_sigma_max", spy)
+
+    def pair(wn, zeta):
+        wd = wn * np.sqrt(1 - zeta**2)
+        return np.array([[-zeta * wn, wd], [-wd, -zeta * wn]])
+
+    # the least damped pair (2 rad/s) starts the search below the higher peak at 20 rad/s:
+    # gamma then crosses the gain twice near each peak, and the midpoints are near 2, between
+    # the peaks, and near 20
+    A = np.zeros((4, 4))
+    A[0:2, 0:2] = pair(2.0, 0.04)
+    A[2:4, 2:4] = pair(20.0, 0.05)
+    B, C = np.ones((4, 1)), np.array([[1.0, 0.0, 20.0, 0.0]])
+    h = hinf_norm(A, B, C, tol=1e-8)
+    assert freqs[1] == pytest.approx(2.0, rel=1e-12)
+    first = freqs[2:5]  # the first step's three midpoints
+    assert first[0] == pytest.approx(2.0, rel=0.05) and first[2] == pytest.approx(20.0, rel=0.05)
+    assert 5.0 < first[1] < 15.0
+    peak, _ = _peak(A, B, C, np.zeros((1, 1)))
+    assert h == pytest.approx(peak, rel=1e-6)

@@ -393,3 +393,52 @@ def test_hinf_norm_evaluates_the_midpoints_of_consecutive_crossings(monkeypatch)
     assert 5.0 < first[1] < 15.0
     peak, _ = _peak(A, B, C, np.zeros((1, 1)))
     assert h == pytest.approx(peak, rel=1e-6)
+
+
+def _threshold_point(y):
+    """x with x == 1e-8 * 1.0 * (1.0 + |x + iy|) in floating point (the lag's scale is 1)."""
+    x = 1e-8 * (1.0 + y)
+    for _ in range(50):
+        x = 1e-8 * 1.0 * (1.0 + np.abs(complex(x, y)))
+    assert np.abs(x) == 1e-8 * 1.0 * (1.0 + np.abs(np.array([complex(x, y)])))[0]
+    return x
+
+
+@pytest.mark.parametrize(
+    ("eig", "imaginary"),
+    [
+        (1.5e-8 + 0.1j, False),  # |Re| 1.5e-8 above 1e-8 (1 + 0.1): a genuine off-axis pair
+        (0.5e-8 + 0.1j, True),  # below it: on the axis, numerically
+        (0.5e-8 + 0.0j, True),  # a real pair that small: a crossing at w = 0
+        (_threshold_point(0.1) + 0.1j, False),  # exactly on the threshold: not below it
+    ],
+)
+def test_hinf_norm_imaginary_eigenvalue_threshold(monkeypatch, eig, imaginary):
+    # the lag (max|A| = 1) with H's eigenvalues replaced: which count as imaginary decides
+    # whether the search evaluates their midpoint
+    real_eigvals = np.linalg.eigvals
+
+    def eigvals(M):
+        if M.shape == (2, 2):  # H
+            if eig.imag == 0.0:  # a real pair
+                return np.array([eig, -eig])
+            return np.array([eig, -eig.conjugate(), eig.conjugate(), -eig])  # a quadruple
+        return real_eigvals(M)
+
+    monkeypatch.setattr(np.linalg, "eigvals", eigvals)
+    freqs = []
+    _spy_frequencies(monkeypatch, freqs)
+    hinf_norm(*_lag(), tol=1e-6)
+    assert freqs == ([0.0, 1.0, eig.imag] if imaginary else [0.0, 1.0])
+
+
+def _spy_frequencies(monkeypatch, freqs):
+    from cadc.inner.synthesis import norms
+
+    real = norms._sigma_max
+
+    def spy(A, B, C, D, w):
+        freqs.append(w)
+        return real(A, B, C, D, w)
+
+    monkeypatch.setattr(norms, "_sigma_max", spy)

@@ -213,3 +213,42 @@ def test_plants_agree_with_held_rotor_speeds():
         nom.step(out.rotor_sq_applied, force, torque, 1e-3)
     # the two differ only in what is held over a step (rotor speeds vs pseudo-controls)
     assert np.max(np.abs(rb.x[0:3] - nom.x[0:3])) < 1e-4
+
+
+def test_actuate_unsaturated_reports_every_stage():
+    # rotor speeds^2 (0.5, 4e5, 5e5, 6e5): inside [0, w_max^2] though one is below 1
+    x = np.zeros(12)
+    x[6:12] = [0.1, -0.2, 0.3, 0.5, -0.4, 0.2]
+    rotor = np.array([0.5, 4e5, 5e5, 6e5])
+    wrench = P.mixing @ rotor
+    u = wrench_to_pseudo(x, wrench, P)
+    out = actuate(x, u, P)
+    assert not out.saturated
+    np.testing.assert_allclose(out.rotor_sq_commanded, rotor, rtol=1e-9, atol=1e-6)
+    np.testing.assert_array_equal(out.rotor_sq_applied, out.rotor_sq_commanded)
+    np.testing.assert_allclose(out.wrench_commanded, wrench, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(out.wrench_applied, out.wrench_commanded)
+    np.testing.assert_array_equal(out.u_applied, u)
+    np.testing.assert_array_equal(out.u_commanded, u)
+    # integer commands come back as floats, copies of the input
+    ints = np.array([5, 0, 0, 0])
+    out = actuate(np.zeros(12), ints, P)
+    assert out.u_commanded.dtype == np.float64 and out.u_applied.dtype == np.float64
+    assert out.u_commanded is not ints and out.u_applied is not out.u_commanded
+
+
+def test_lumped_disturbance_is_six_long():
+    x = np.zeros(12)
+    d = lumped_disturbance(x, np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.2, 0.3]), P)
+    assert d.shape == (6,)
+    np.testing.assert_allclose(d, [2.0, 4.0, 6.0, *(np.array([0.1, 0.2, 0.3]) / np.diag(P.J))])
+
+
+def test_pseudo_controls_read_the_leading_entries_only():
+    # an augmented state (x then more) and longer inputs: only x[0:12], u[0:4], wrench[0:4] count
+    rng = np.random.default_rng(3)
+    x, u = rng.normal(size=12) * 0.4, rng.normal(size=4)
+    w = pseudo_to_wrench(x, u, P)
+    np.testing.assert_array_equal(pseudo_to_wrench(np.append(x, 9.0), np.append(u, 9.0), P), w)
+    back = wrench_to_pseudo(x, w, P)
+    np.testing.assert_array_equal(wrench_to_pseudo(np.append(x, 9.0), np.append(w, 9.0), P), back)

@@ -252,3 +252,49 @@ def test_pseudo_controls_read_the_leading_entries_only():
     np.testing.assert_array_equal(pseudo_to_wrench(np.append(x, 9.0), np.append(u, 9.0), P), w)
     back = wrench_to_pseudo(x, w, P)
     np.testing.assert_array_equal(wrench_to_pseudo(np.append(x, 9.0), np.append(w, 9.0), P), back)
+
+
+def _drag_case():
+    from cadc.models.drag import DragModel, rotor_positions
+
+    drag = DragModel(
+        np.array([5e-3, 5e-3, 1e-2]), np.array([1.19e-4, 1.19e-4, 2.32e-4]), rotor_positions(0.22)
+    )
+    x = np.array([0.1, -0.2, -1.0, 3.0, -2.0, 0.5, 0.1, -0.15, 0.4, 0.3, -0.2, 0.1])
+    F, M = np.array([0.2, -0.1, 0.3]), np.array([1e-3, -2e-3, 5e-4])
+    wind, speeds = np.array([4.0, 1.0, -0.5]), np.array([700.0, 720.0, 690.0, 710.0])
+    return drag, x, F, M, wind, speeds
+
+
+def test_plants_add_the_drag_of_the_airspeed_to_the_disturbance():
+    from cadc.models import from_flat_state
+    from cadc.models.drag import body_drag
+    from cadc.models.plants import held_drag, plant_derivative
+
+    drag, x, F, M, wind, speeds = _drag_case()
+    s = from_flat_state(x)
+    wrench = np.array([6.0, 1e-3, -1e-3, 2e-4])
+    for w, r in ((wind, speeds), (None, None)):
+        fd = body_drag(s, np.zeros(3) if w is None else w, np.zeros(4) if r is None else r, drag)
+        assert np.abs(fd).max() > 1e-3  # the drag is felt
+        expected = rigid_body_dynamics(s, wrench, F + fd[:3], M + fd[3:], P)
+        np.testing.assert_allclose(
+            plant_derivative(s, wrench, F, M, P, drag, w, r), expected, rtol=1e-14, atol=1e-15
+        )
+        force, torque = held_drag(x, F, M, drag, w, r)
+        np.testing.assert_allclose(np.concatenate([force, torque]), np.concatenate([F, M]) + fd)
+    # the plants carry their drag into the step
+    rotor_sq = np.full(4, 4e5)
+    wrench = wrench_from_rotors(rotor_sq, P)
+    rb = RigidBodyPlant(P, x, drag)
+    assert rb.drag is drag
+    f = lambda q: plant_derivative(q, wrench, F, M, P, drag, wind, speeds)  # noqa: E731
+    np.testing.assert_allclose(
+        rb.step(rotor_sq, F, M, 1e-3, wind, speeds), to_flat_state(rk4_step(f, s, 1e-3)), rtol=1e-13
+    )
+    nom = NominalPlant(P, x, drag)
+    force, torque = held_drag(x, F, M, drag, wind, speeds)
+    u = wrench_to_pseudo(x, wrench, P)
+    d = lumped_disturbance(x, force, torque, P)
+    expected = rk4_step(lambda q: nominal_dynamics(q, u, d, P), x, 1e-3)
+    np.testing.assert_allclose(nom.step(rotor_sq, F, M, 1e-3, wind, speeds), expected, rtol=1e-13)

@@ -261,43 +261,22 @@ def test_hinf_norm_of_a_zero_transfer_with_nonzero_b_and_c():
 
 
 def test_hinf_norm_first_bound_at_the_peak_gives_one_hamiltonian_check(monkeypatch):
-    from cadc.inner.synthesis import norms
-
     seen = []
-    real = norms._sigma_max
-
-    def spy(A, B, C, D, w):
-        seen.append(w)
-        return real(A, B, C, D, w)
-
-    monkeypatch.setattr(norms, "_sigma_max", spy)
+    _spy_frequencies(monkeypatch, seen)
     # the peak 1 of the lag is its DC gain: H at gamma = (1 + 2 tol) has real eigenvalues only
     assert hinf_norm(*_lag(), tol=0.01) == pytest.approx(1.02, rel=1e-14)
     assert seen == [0.0, 1.0]  # w = 0 and the pole's |p|; no midpoint evaluated
 
 
 def test_hinf_norm_first_bound_at_the_least_damped_pole(monkeypatch):
-    from cadc.inner.synthesis import norms
-
     seen = []
-    real = norms._sigma_max
-
-    def spy(A, B, C, D, w):
-        seen.append(w)
-        return real(A, B, C, D, w)
-
-    monkeypatch.setattr(norms, "_sigma_max", spy)
-
-    def pair(wn, zeta):
-        return np.array(
-            [[-zeta * wn, wn * np.sqrt(1 - zeta**2)], [-wn * np.sqrt(1 - zeta**2), -zeta * wn]]
-        )
+    _spy_frequencies(monkeypatch, seen)
 
     # a real pole first, then a lightly damped pair at 2 rad/s, then a damped one at 20 rad/s
     A = np.zeros((5, 5))
     A[0, 0] = -1.0
-    A[1:3, 1:3] = pair(2.0, 0.05)
-    A[3:5, 3:5] = pair(20.0, 0.5)
+    A[1:3, 1:3] = _pair(2.0, 0.05)
+    A[3:5, 3:5] = _pair(20.0, 0.5)
     B, C = np.ones((5, 1)), np.ones((1, 5))
     assert abs(np.abs(np.linalg.eigvals(A)[0]) - 2.0) > 0.5  # not the first pole numpy returns
     h = hinf_norm(A, B, C, tol=1e-8)
@@ -364,27 +343,15 @@ def test_hinf_norm_stops_at_a_gain_within_tol_of_the_bound(monkeypatch):
 
 
 def test_hinf_norm_evaluates_the_midpoints_of_consecutive_crossings(monkeypatch):
-    from cadc.inner.synthesis import norms
-
     freqs = []
-    real = norms._sigma_max
-
-    def spy(A, B, C, D, w):
-        freqs.append(w)
-        return real(A, B, C, D, w)
-
-    monkeypatch.setattr(norms, "_sigma_max", spy)
-
-    def pair(wn, zeta):
-        wd = wn * np.sqrt(1 - zeta**2)
-        return np.array([[-zeta * wn, wd], [-wd, -zeta * wn]])
+    _spy_frequencies(monkeypatch, freqs)
 
     # the least damped pair (2 rad/s) starts the search below the higher peak at 20 rad/s:
     # gamma then crosses the gain twice near each peak, and the midpoints are near 2, between
     # the peaks, and near 20
     A = np.zeros((4, 4))
-    A[0:2, 0:2] = pair(2.0, 0.04)
-    A[2:4, 2:4] = pair(20.0, 0.05)
+    A[0:2, 0:2] = _pair(2.0, 0.04)
+    A[2:4, 2:4] = _pair(20.0, 0.05)
     B, C = np.ones((4, 1)), np.array([[1.0, 0.0, 20.0, 0.0]])
     h = hinf_norm(A, B, C, tol=1e-8)
     assert freqs[1] == pytest.approx(2.0, rel=1e-12)
@@ -430,6 +397,12 @@ def test_hinf_norm_imaginary_eigenvalue_threshold(monkeypatch, eig, imaginary):
     _spy_frequencies(monkeypatch, freqs)
     hinf_norm(*_lag(), tol=1e-6)
     assert freqs == ([0.0, 1.0, eig.imag] if imaginary else [0.0, 1.0])
+
+
+def _pair(wn, zeta):
+    """A lightly damped 2 x 2 block with poles -zeta wn +- j wn sqrt(1 - zeta^2)."""
+    wd = wn * np.sqrt(1 - zeta**2)
+    return np.array([[-zeta * wn, wd], [-wd, -zeta * wn]])
 
 
 def _spy_frequencies(monkeypatch, freqs):

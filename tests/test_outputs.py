@@ -100,22 +100,217 @@ def test_without_sensors_the_measured_state_is_the_state_array():
     assert not np.shares_memory(r.x_meas, r.x)
 
 
-def test_figures_have_the_pixels_savefig_draws(flight, tmp_path):
-    # plots.save lays a figure out once and pins its "best" legends: the pixels stay the same
+def test_a_3d_figure_keeps_the_pixels_savefig_draws(flight, tmp_path):
+    # a figure that keeps its layout engine (3-D axes): plots.save lays it out once and pins
+    # its "best" legends, and the pixels are those of a plain savefig
     import matplotlib.image as mpimg
 
     from cadc.report import plots
 
+    _, r = flight
+    plots.plot_trajectory_3d([r]).savefig(tmp_path / "plain.png", dpi=plots.DPI)
+    plots.save(plots.plot_trajectory_3d([r]), tmp_path / "saved.png")
+    plain = mpimg.imread(tmp_path / "plain.png")
+    assert np.array_equal(mpimg.imread(tmp_path / "saved.png"), plain)
+
+
+def _figures(sc, r):
+    from cadc.report import plots
+    from cadc.report.wind import wind_figure
+
+    t = np.arange(4096) * 0.01
+    gust = np.column_stack([np.sin(t), 1e-4 * np.cos(3 * t), -1234.5 + t])  # long tick labels
+    return {
+        "pitch": plots.plot_attitude(r, "pitch", sc.mpc.max_tilt_deg),
+        "position": plots.plot_components([r], events=[1.0]),
+        "inputs": plots.plot_inputs(r),
+        "disturbance": plots.plot_disturbance_estimate(r),
+        "positions": plots.plot_positions([r, r], axis=2),
+        "xy": plots.plot_trajectory_xy([r]),
+        "wind": wind_figure(t, gust, np.array([5.0, 0.0, 0.0]), 3.0, 5.0, 5.0),
+    }
+
+
+def test_grid_figures_have_every_text_inside_and_clear_of_the_other_axes(flight):
+    # the fixed margins of plots._fixed_layout replace a layout engine's measurements: every
+    # text (titles, axis and tick labels, legends) lies inside the canvas, and no axes' texts
+    # reach into another axes' frame
+    from cadc.report import plots
+
     sc, r = flight
-    for name, draw in (
-        ("pitch", lambda: plots.plot_attitude(r, "pitch", sc.mpc.max_tilt_deg)),
-        ("disturbance", lambda: plots.plot_disturbance_estimate(r)),
-    ):
-        fig = draw()
-        fig.savefig(tmp_path / f"{name}-plain.png", dpi=plots.DPI)
-        plots.save(draw(), tmp_path / f"{name}.png")
-        plain = mpimg.imread(tmp_path / f"{name}-plain.png")
-        assert np.array_equal(mpimg.imread(tmp_path / f"{name}.png"), plain), name
+    for name, fig in _figures(sc, r).items():
+        assert plots._fixed_layout(fig), name
+        fig.set_dpi(plots.DPI)
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        canvas = fig.bbox
+        boxes = {
+            f"{ax.get_title()}{ax.get_ylabel()}": ax.get_tightbbox(renderer) for ax in fig.axes
+        }
+        if fig._suptitle is not None:
+            boxes["suptitle"] = fig._suptitle.get_window_extent(renderer)
+        for what, box in boxes.items():  # ticks, labels, titles, legends: all drawn texts
+            inside = (
+                box.x0 >= canvas.x0 - 0.5
+                and box.x1 <= canvas.x1 + 0.5
+                and box.y0 >= canvas.y0 - 0.5
+                and box.y1 <= canvas.y1 + 0.5
+            )
+            assert inside, (name, what, box, canvas.bounds)
+        for ax in fig.axes:
+            mine = ax.get_tightbbox(renderer)
+            for other in fig.axes:
+                assert other is ax or not mine.overlaps(other.bbox), (name, ax.get_ylabel())
+        plots.plt.close(fig)
+
+
+def test_figures_drawn_in_a_forked_process_are_those_drawn_here(flight, tmp_path):
+    from cadc.report.outputs import can_fork, write_run_outputs
+
+    if not can_fork():
+        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    _, r = flight
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    forked = write_run_outputs(r, tmp_path / "a", log="csv", fork=True)
+    here = write_run_outputs(r, tmp_path / "b", log="csv", fork=False)
+    assert [p.name for p in forked] == [p.name for p in here]
+    assert [p.parent for p in forked] == [tmp_path / "a"] * len(forked)
+    for a, b in zip(forked, here, strict=True):
+        if a.suffix in (".png", ".csv"):  # metrics.json holds the flight's wall time
+            assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_a_failing_figure_process_raises_its_error_here(flight, tmp_path, monkeypatch):
+    # what the child raised comes back (an OSError stays one: the CLI reports it, exit 2);
+    # an exception that will not pickle comes back in words
+    import multiprocessing
+    import os
+
+    from cadc.report import outputs
+
+    if not outputs.can_fork():
+        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    _, r = flight
+    parent, draw = os.getpid(), outputs._draw
+
+    def failing_in_the_child(failure):
+        def fails(*args):
+            if os.getpid() != parent:
+                raise failure
+            return draw(*args)
+
+        return fails
+
+    full = OSError(28, "No space left on device", "pitch.png")
+    monkeypatch.setattr(outputs, "_draw", failing_in_the_child(full))
+    with pytest.raises(OSError, match="No space left") as err:
+        outputs.write_run_outputs(r, tmp_path, log="csv", fork=True)
+    assert err.value.errno == 28 and err.value.filename == "pitch.png"
+
+    class UnpicklableError(Exception):
+        def __reduce__(self):
+            raise TypeError("no")
+
+    monkeypatch.setattr(outputs, "_draw", failing_in_the_child(UnpicklableError("odd failure")))
+    with pytest.raises(RuntimeError, match="UnpicklableError: odd failure"):
+        outputs.write_run_outputs(r, tmp_path, log="csv", fork=True)
+    assert not multiprocessing.active_children()
+
+
+def test_the_two_processes_share_the_figures_costliest_first(flight, tmp_path, monkeypatch):
+    # each figure is drawn once, by one of the two; the count hands them out by cost
+    import os
+
+    from cadc.report import outputs, plots
+
+    if not outputs.can_fork():
+        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    _, r = flight
+    log = tmp_path / "who.txt"
+    save = plots.save
+
+    def noting(fig, path):
+        with log.open("a") as f:
+            f.write(f"{os.getpid()} {Path(path).name}\n")
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "save", noting)
+    paths = outputs.write_run_outputs(r, tmp_path, log="csv", fork=True)
+    drawn = [line.split() for line in log.read_text().splitlines()]
+    names = [name for _, name in drawn]
+    assert sorted(names) == sorted(p.name for p in paths if p.suffix == ".png")
+    assert len(set(names)) == len(names)  # none twice
+    assert [p.name for p in paths if p.suffix == ".png"] == [
+        "pitch.png", "roll.png", "position.png", "inputs.png", "disturbance.png",
+    ]  # fmt: skip
+    assert drawn[0][1] == "disturbance.png" and drawn[0][0] != str(os.getpid())  # the child's
+
+    # one process alone draws them in file order, costliest first with a count
+    count = iter(range(100))
+    (tmp_path / "b").mkdir()
+    alone = plots.run_figures(r, tmp_path / "b", 45.0, take=lambda: next(count))
+    assert [p.name for p in alone] == [p.name for p in paths if p.suffix == ".png"]
+
+
+def test_a_figure_process_that_dies_is_logged_and_the_figures_drawn_here(
+    flight, tmp_path, monkeypatch, caplog
+):
+    import os
+
+    from cadc.report import outputs
+
+    if not outputs.can_fork():
+        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    _, r = flight
+    parent, draw = os.getpid(), outputs._draw
+
+    def dies_in_the_child(*args):
+        if os.getpid() != parent:
+            os._exit(3)  # killed, say: no word back
+        return draw(*args)
+
+    monkeypatch.setattr(outputs, "_draw", dies_in_the_child)
+    with caplog.at_level("WARNING", logger="cadc"):
+        paths = outputs.write_run_outputs(r, tmp_path, log="csv", fork=True)
+    assert "exit code 3" in caplog.text
+    assert {p.name for p in paths} >= {"pitch.png", "disturbance.png"}
+    assert all(p.exists() for p in paths)
+
+
+def test_a_failing_log_stops_the_figure_process(flight, tmp_path, monkeypatch):
+    import multiprocessing
+
+    from cadc.report import outputs
+
+    if not outputs.can_fork():
+        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    _, r = flight
+
+    def broken(*args, **kw):
+        raise OSError(5, "Input/output error", "log.parquet")
+
+    monkeypatch.setattr(type(r), "write_log", broken)
+    with pytest.raises(OSError, match="Input/output"):
+        outputs.write_run_outputs(r, tmp_path, log="parquet", fork=True)
+    assert not multiprocessing.active_children()
+
+
+def test_no_fork_beside_other_threads():
+    import threading
+
+    from cadc.report.outputs import can_fork
+
+    before = can_fork()
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert not can_fork()  # a fork would copy this thread's locks, not the thread
+    finally:
+        stop.set()
+        other.join()
+    assert can_fork() == before
 
 
 def test_run_outputs_write_the_log_beside_the_figures(flight, tmp_path):

@@ -195,6 +195,8 @@ def run(
     bar = _LazyProgress()
     with _errors():
         sc = load_scenario(scenario)
+        if figures:  # imported now, its pages are shared with the process that draws them
+            import cadc.report.plots  # noqa: F401
         try:
             result = simulate(
                 sc,

@@ -7,7 +7,7 @@ cadc imports this module except the command line. Axes carry units, constraint b
 from __future__ import annotations
 
 import gc
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -202,19 +202,117 @@ def plot_disturbance_estimate(r: SimulationResult) -> Figure:
 DPI = 110
 
 
+#: margins [in] of a grid of 2-D axes laid out by :func:`_fixed_layout`: the x tick labels and
+#: label (bottom), the last x tick label's overhang (right), and a first guess for the y axes'
+#: tick labels and label (left), which are then measured
+_LEFT, _RIGHT, _BOTTOM, _TOP = 0.9, 0.25, 0.55, 0.15
+#: [in] the height of an axes title, or of a figure's title, with its padding
+_TITLE = 0.3
+#: [in] between two rows of axes; a row above that shows its x tick labels needs the bottom
+#: margin's room as well
+_ROW_GAP = 0.15
+#: [in] between the widest y axis and the edge (or the column to its left)
+_PAD = 0.06
+
+
+def _grid_axes(fig: Figure) -> list[tuple[Axes, int, int]] | None:
+    """(axes, row, column) of each of ``fig``'s axes, or None unless they are one grid of 2-D
+    axes, each in one cell."""
+    cells, grids = [], set()
+    for ax in fig.axes:
+        spec = ax.get_subplotspec()
+        if spec is None or ax.name != "rectilinear":
+            return None
+        grids.add(id(spec.get_gridspec()))
+        rows, cols = spec.rowspan, spec.colspan
+        if len(rows) != 1 or len(cols) != 1:
+            return None
+        cells.append((ax, rows.start, cols.start))
+    return cells if len(grids) == 1 else None
+
+
+def _fixed_layout(fig: Figure) -> bool:
+    """Lay a grid of 2-D axes out with set margins [in]; False (nothing done) for others.
+
+    A layout engine measures every tick label, axis label, title and legend, twice, to fit
+    the margins to them: a third of what a figure costs (``benchmarks/outputs.py``). cadc's
+    figures have titles of one line and legends inside their axes, so every margin but the
+    left is set in inches (:data:`_TOP` ...); on the left, the y axes' tick labels and labels
+    (whose width depends on the data) are measured once, by matplotlib, and the columns are
+    placed to fit them. The figure is then drawn once, when it is saved. ``tests/test_outputs``
+    checks that every text of the figures lands inside the canvas, clear of the other axes.
+    """
+    cells = _grid_axes(fig)
+    if not cells:
+        return False
+    spec = cells[0][0].get_subplotspec()
+    assert spec is not None  # _grid_axes checked it
+    nrows, ncols = spec.get_gridspec().get_geometry()
+    width, height = fig.get_size_inches()
+
+    def titled(row: int) -> bool:
+        return any(ax.get_title() or ax.get_title(loc="left") for ax, r, _ in cells if r == row)
+
+    def shows_x_labels(row: int) -> bool:
+        return any(
+            ax.xaxis.get_label_text() or any(t.get_visible() for t in ax.get_xticklabels())
+            for ax, r, _ in cells
+            if r == row
+        )
+
+    top = _TOP + _TITLE * titled(0) + _TITLE * (getattr(fig, "_suptitle", None) is not None)
+    gap = max(
+        (
+            _ROW_GAP + _TITLE * titled(r) + (_BOTTOM - _TOP) * shows_x_labels(r - 1)
+            for r in range(1, nrows)
+        ),
+        default=0.0,
+    )
+    cell_h = (height - _BOTTOM - top - gap * (nrows - 1)) / nrows
+    with matplotlib.rc_context(
+        {"figure.autolayout": False, "figure.constrained_layout.use": False}
+    ):
+        fig.set_layout_engine(None)
+
+    def place(left: float, col_gap: float) -> None:
+        cell_w = (width - left - _RIGHT - col_gap * (ncols - 1)) / ncols
+        fig.subplots_adjust(
+            left=left / width,
+            right=1.0 - _RIGHT / width,
+            bottom=_BOTTOM / height,
+            top=1.0 - top / height,
+            hspace=gap / cell_h,
+            wspace=col_gap / cell_w,
+        )
+
+    place(_LEFT, _LEFT + _RIGHT)  # the heights are final: the y ticks the locator picks too
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    dpi = fig.dpi
+    reach = [0.0] * ncols  # [in] how far each column's y axes reach left of their frames
+    for ax, _, col in cells:
+        box = ax.yaxis.get_tightbbox(renderer)
+        if box is not None:
+            reach[col] = max(reach[col], (ax.bbox.x0 - box.x0) / dpi)
+    place(reach[0] + _PAD, max(reach[1:], default=0.0) + _PAD + _RIGHT)
+    return True
+
+
 def _settle(fig: Figure) -> None:
     """Lay ``fig`` out once, at the resolution it is saved at, and fix what the layout decided.
 
-    What ``savefig`` does with a layout engine, in fewer passes: it draws the figure once
-    without rendering, only to run the layout, then draws it again; a legend at ``loc="best"``
-    searches all its lines' vertices for the emptiest corner at every pass (six times a figure).
-    Here the layout runs once, each "best" legend is placed once and pinned where it went, and
-    the engine is switched off, so ``savefig`` draws once. The pixels are the same.
+    A grid of 2-D axes gets fixed margins (:func:`_fixed_layout`): no layout pass at all.
+    Other figures (3-D axes) keep their layout engine, run here once: ``savefig`` with an
+    engine draws the figure once without rendering, only to run the layout, then draws it
+    again; a legend at ``loc="best"`` searches all its lines' vertices for the emptiest corner
+    at every pass. Here the layout runs once, each "best" legend is placed once and pinned where
+    it went, and the engine is switched off, so ``savefig`` draws once, with the same pixels.
     """
     engine = fig.get_layout_engine()
     if engine is None:
         return
     fig.set_dpi(DPI)
+    if _fixed_layout(fig):
+        return
     engine.execute(fig)
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
     for ax in fig.axes:
@@ -241,56 +339,87 @@ def save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
+#: a figure of :func:`run_figures`: its file name, what draws it, and about what it costs
+#: (relative): the costliest are drawn first, so that two processes sharing them end together
+FigureJob = tuple[str, Callable[[], Figure], float]
+
+
+def run_figure_jobs(
+    r: SimulationResult, bound_deg: float, wind: WindSettings | None = None
+) -> list[FigureJob]:
+    """The figures ``cadc run`` writes for one run, in file order, not yet drawn.
+
+    ``pitch``, ``roll``, ``position``, ``inputs``; ``disturbance`` when the controller
+    estimates one; ``wind`` when the flight had wind (``wind``: the scenario's ``[wind]``):
+    the wind felt and its spectrum against Dryden's (the series alone for a steady wind).
+    """
+    jobs: list[FigureJob] = [
+        ("pitch.png", lambda: plot_attitude(r, "pitch", bound_deg), 1.0),
+        ("roll.png", lambda: plot_attitude(r, "roll", bound_deg), 1.0),
+        ("position.png", lambda: plot_components([r]), 1.6),
+        ("inputs.png", lambda: plot_inputs(r), 1.6),
+    ]
+    if np.any(np.isfinite(r.d_hat)):
+        jobs.append(("disturbance.png", lambda: plot_disturbance_estimate(r), 2.6))
+    if wind is not None and np.any(r.wind != 0.0) and r.t.size >= 16:
+        jobs.append(("wind.png", lambda: _wind_figure(r, wind), 2.0))
+    return jobs
+
+
+def _wind_figure(r: SimulationResult, wind: WindSettings) -> Figure:
+    from cadc.models.wind import mean_wind_at, wind_airspeed
+    from cadc.report.wind import plot_wind_series, wind_figure
+
+    h = max(float(np.median(-r.x[:, 2])), 0.0)  # a typical height of the flight [m]
+    mean = mean_wind_at(np.asarray(wind.mean, float), h, wind.shear == "log")
+    if wind.turbulent:
+        v = float(np.median(np.linalg.norm(r.x[:, 3:6] - mean, axis=1)))
+        airspeed = wind_airspeed(np.array([v, 0.0, 0.0]), np.zeros(3), wind.min_airspeed)
+        return wind_figure(r.t, r.wind, mean, wind.w20_mps, h, airspeed)
+    fig, ax = plt.subplots()
+    plot_wind_series(r.t, r.wind, ax=ax)
+    return fig
+
+
+def _taken(take: Callable[[], int], order: list[int]) -> Iterator[int]:
+    while (rank := take()) < len(order):
+        yield order[rank]
+
+
 def run_figures(
-    r: SimulationResult, out: Path, bound_deg: float, wind: WindSettings | None = None
+    r: SimulationResult,
+    out: Path,
+    bound_deg: float,
+    wind: WindSettings | None = None,
+    take: Callable[[], int] | None = None,
 ) -> list[Path]:
-    """The figures ``cadc run`` writes for one run; ``wind.png`` when the flight had wind
-    (``wind``: the scenario's ``[wind]``): the wind felt and its spectrum against Dryden's.
+    """Draw and save the figures of :func:`run_figure_jobs` into ``out``.
+
+    ``take`` shares them with another process: each call returns the next number of a count
+    the two share (0, 1, 2, ...), and the figure of that rank in the jobs' costs (costliest
+    first) is drawn here, until the count passes the last; None draws all of them, in file
+    order. Returns the paths of the figures drawn here, in file order.
 
     A closed figure is a web of reference cycles (artists, transforms, callbacks) that only the
     cyclic garbage collector frees: each is collected before the next is drawn, so the figures
     need the memory of the largest, not of all five. What existed before is frozen out of the
     collections (``gc.freeze``), so each walks only the figures' objects (milliseconds).
     """
+    jobs = run_figure_jobs(r, bound_deg, wind)
+    if take is None:
+        picks: Iterator[int] = iter(range(len(jobs)))
+    else:
+        picks = _taken(take, sorted(range(len(jobs)), key=lambda i: -jobs[i][2]))
     ours = gc.get_freeze_count() == 0  # a caller's own freeze is left as it is
     if ours:
         gc.freeze()
     try:
-        return _run_figures(r, out, bound_deg, wind)
+        done = {}
+        for i in picks:
+            name, draw, _ = jobs[i]
+            done[i] = save(draw(), Path(out) / name)
+            gc.collect()
+        return [done[i] for i in sorted(done)]
     finally:
         if ours:
             gc.unfreeze()
-
-
-def _saved(fig: Figure, path: Path) -> Path:
-    path = save(fig, path)
-    gc.collect()
-    return path
-
-
-def _run_figures(
-    r: SimulationResult, out: Path, bound_deg: float, wind: WindSettings | None
-) -> list[Path]:
-    paths = [
-        _saved(plot_attitude(r, "pitch", bound_deg), out / "pitch.png"),
-        _saved(plot_attitude(r, "roll", bound_deg), out / "roll.png"),
-        _saved(plot_components([r]), out / "position.png"),
-        _saved(plot_inputs(r), out / "inputs.png"),
-    ]
-    if np.any(np.isfinite(r.d_hat)):
-        paths.append(_saved(plot_disturbance_estimate(r), out / "disturbance.png"))
-    if wind is not None and np.any(r.wind != 0.0) and r.t.size >= 16:
-        from cadc.models.wind import mean_wind_at, wind_airspeed
-        from cadc.report.wind import plot_wind_series, wind_figure
-
-        h = max(float(np.median(-r.x[:, 2])), 0.0)  # a typical height of the flight [m]
-        mean = mean_wind_at(np.asarray(wind.mean, float), h, wind.shear == "log")
-        if wind.turbulent:
-            v = float(np.median(np.linalg.norm(r.x[:, 3:6] - mean, axis=1)))
-            airspeed = wind_airspeed(np.array([v, 0.0, 0.0]), np.zeros(3), wind.min_airspeed)
-            fig = wind_figure(r.t, r.wind, mean, wind.w20_mps, h, airspeed)
-        else:
-            fig, ax = plt.subplots()
-            plot_wind_series(r.t, r.wind, ax=ax)
-        paths.append(_saved(fig, out / "wind.png"))
-    return paths

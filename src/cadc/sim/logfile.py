@@ -87,11 +87,23 @@ def _chunks(n: int, size: int) -> Iterator[slice]:
         yield slice(start, min(start + size, n))
 
 
+def _looks_constant(view: np.ndarray) -> bool:
+    """Whether 4096 rows spread over the column hold one value (a hint: a dictionary of a
+    column that then changes is still right, only less small)."""
+    sample = view[:: max(1, len(view) // 4096)]
+    return bool(len(sample) == 0 or np.all(sample == sample[0]))
+
+
 def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:
     """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows.
 
-    Float columns are written without dictionary encoding (it costs more than the whole rest of
-    the write on float data and saves little); ``flags`` is int64 with a dictionary. Snappy.
+    Float columns are written plain, without compression: a flight's floats do not repeat, so
+    a dictionary costs more than the whole rest of the write, and Snappy saves a sixth of the
+    file for two fifths more time (``benchmarks/outputs.py``'s 600 s circle, medians of three
+    on one machine: 255 MB in 0.94 s with Snappy, 307 MB in 0.65 s without). The columns that
+    hold one value all along (a sample of 4096 rows says so: no wind, a fixed yaw) and
+    ``flags`` (int64) are written with a dictionary, which leaves them a few bytes a row group
+    (the circle: 283 MB).
 
     Each row group's columns are copied into one contiguous buffer per column, allocated once
     and reused (Arrow reads them in place), so the write allocates ``ROWS_PER_CHUNK`` rows of
@@ -108,8 +120,9 @@ def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 
     size = max(1, min(n, ROWS_PER_CHUNK))
     buffers = [np.empty(size, np.int64 if t == pa.int64() else np.float64) for t in types]
     path = Path(path)
+    dictionary = [name for name, view in fields if name == "flags" or _looks_constant(view)]
     with pq.ParquetWriter(
-        path, schema, compression="snappy", use_dictionary=["flags"], write_statistics=False
+        path, schema, compression="none", use_dictionary=dictionary, write_statistics=False
     ) as writer:
         for rows in _chunks(n, ROWS_PER_CHUNK) if n else [slice(0, 0)]:
             m = rows.stop - rows.start

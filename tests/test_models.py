@@ -298,3 +298,128 @@ def test_plants_add_the_drag_of_the_airspeed_to_the_disturbance():
     d = lumped_disturbance(x, force, torque, P)
     expected = rk4_step(lambda q: nominal_dynamics(q, u, d, P), x, 1e-3)
     np.testing.assert_allclose(nom.step(rotor_sq, F, M, 1e-3, wind, speeds), expected, rtol=1e-13)
+
+
+def _flight_derivative(plant, rotor_sq, F, M, wind, speeds, h=1e-4):
+    """x_dot of eq. (6) of a plant at its state, by a central difference of two RK4 steps of +-h
+    from that state (everything held over the steps, as the plants hold it)."""
+    x0 = plant.x
+    ahead = type(plant)(plant.params, x0, plant.drag).step(rotor_sq, F, M, h, wind, speeds)
+    back = type(plant)(plant.params, x0, plant.drag).step(rotor_sq, F, M, -h, wind, speeds)
+    return (ahead - back) / (2 * h)
+
+
+def test_true_lumped_disturbance_is_what_the_plants_accelerate_by():
+    """d = (the plant's eq. (6) accelerations) - (eq. (6) of the controller's model with u_applied),
+    the plant's taken from its own trajectory: a different vehicle, drag, wind, a force and torque.
+    """
+    from cadc.models.plants import true_lumped_disturbance
+
+    drag, x, F, M, wind, speeds = _drag_case()
+    plant_p = QuadrotorParams(mass=0.6, inertia=(6e-3, 4e-3, 1e-2))
+    rotor_sq = np.array([4.1e5, 3.9e5, 4.3e5, 4.0e5])
+    u_applied = np.array([5.5, 0.4, -0.3, 0.2])
+    nominal = nominal_dynamics(x, u_applied, np.zeros(6), P)
+    for rigid, cls in ((True, RigidBodyPlant), (False, NominalPlant)):
+        for w, r in ((wind, speeds), (None, None)):
+            plant = cls(plant_p, x, drag)
+            xdot = _flight_derivative(plant, rotor_sq, F, M, w, r)
+            want = np.concatenate([xdot[3:6] - nominal[3:6], xdot[9:12] - nominal[9:12]])
+            got = true_lumped_disturbance(
+                x, rotor_sq, u_applied, F, M, plant_p, P, rigid, drag, w, r
+            )
+            assert np.abs(want).max() > 0.5
+            np.testing.assert_allclose(got, want, rtol=0, atol=2e-6)
+            np.testing.assert_allclose(xdot[0:3], x[3:6], atol=1e-7)  # p' = v: the x used
+
+
+def test_true_lumped_disturbance_vanishes_for_the_model_itself():
+    """Plant = model, the input the rotors give, no force, no drag: d = 0 for both plants (the
+    rigid body through Remark 1 is eq. (6)); a force alone gives lumped_disturbance's d."""
+    from cadc.models.plants import true_lumped_disturbance
+
+    _, x, F, M, _, _ = _drag_case()
+    rotor_sq = np.array([4.1e5, 3.9e5, 4.3e5, 4.0e5])
+    u = wrench_to_pseudo(x, wrench_from_rotors(rotor_sq, P), P)
+    for rigid in (True, False):
+        np.testing.assert_allclose(
+            true_lumped_disturbance(x, rotor_sq, u, ZERO3, ZERO3, P, P, rigid), 0.0, atol=1e-11
+        )
+        np.testing.assert_allclose(
+            true_lumped_disturbance(x, rotor_sq, u, F, M, P, P, rigid),
+            lumped_disturbance(x, F, M, P),
+            rtol=1e-10,
+            atol=1e-12,
+        )
+
+
+def test_output_matrix_reads_the_flat_outputs_back():
+    """C x of the state the flat map builds from sigma is sigma's values (x, y, z, psi)."""
+    from cadc.flat.flatness import flat_to_state_input
+    from cadc.models import output_matrix
+
+    sigma = np.random.default_rng(11).normal(0.0, 0.7, (4, 5))
+    x, _ = flat_to_state_input(sigma, P)
+    C = output_matrix()
+    assert C.shape == (4, 12)
+    np.testing.assert_array_equal(C @ x, sigma[:, 0])
+    np.testing.assert_array_equal(np.abs(C).sum(), 4.0)  # a selection: nothing else enters
+
+
+def test_plant_work_holds_separate_arrays_of_the_sizes_the_twins_index():
+    """The compiled plant step indexes its work arrays without bounds checks: each must have the
+    size its docstring gives (12-states, (3,) vectors, the (3, 3) R, (6,) wrenches) and none may
+    share memory with another (the twins write several of them in one pass)."""
+    from cadc.models.plants import plant_work
+
+    pw = plant_work()
+    sizes = {"k2": 12, "k3": 12, "k4": 12, "st": 12, "tmp": 3, "va": 3, "fd": 6, "fm": 6, "sr": 12}
+    assert pw._fields == ("k2", "k3", "k4", "st", "tmp", "R", "va", "fd", "fm", "sr")
+    for name, n in sizes.items():
+        assert getattr(pw, name).shape == (n,), name
+    assert pw.R.shape == (3, 3)
+    for i, a in enumerate(pw):
+        assert a.dtype == np.float64 and a.flags.c_contiguous
+        assert not any(np.shares_memory(a, b) for b in pw[i + 1 :])
+
+
+def test_models_read_the_leading_entries_of_longer_inputs():
+    """As the pseudo-control maps: a state with more after it (an observer's [x, d]), longer
+    wrenches, inputs and disturbances give the results of their leading 12, 4, 6 and 3 entries."""
+    from cadc.models.drag import DragModel, body_drag, rotor_positions
+    from cadc.models.sensors import measure
+
+    rng = np.random.default_rng(13)
+    x, u, d = rng.normal(size=12) * 0.4, rng.normal(size=4), rng.normal(size=6)
+    wrench, F, M = np.array([6.0, 0.01, -0.02, 0.005]), rng.normal(size=3), rng.normal(size=3)
+    more = lambda a: np.append(a, 9.0)  # noqa: E731
+    np.testing.assert_array_equal(
+        nominal_dynamics(more(x), more(u), more(d), P), nominal_dynamics(x, u, d, P)
+    )
+    s = from_flat_state(x)
+    np.testing.assert_array_equal(
+        rigid_body_dynamics(more(s), more(wrench), F, M, P), rigid_body_dynamics(s, wrench, F, M, P)
+    )
+    np.testing.assert_array_equal(from_flat_state(more(x))[:12], s)
+    np.testing.assert_array_equal(to_flat_state(more(s))[:12], to_flat_state(s))
+    noise, bias = rng.normal(size=12) * 0.01, rng.normal(size=12) * 0.01
+    np.testing.assert_array_equal(
+        measure(more(x), more(noise), more(bias), False), measure(x, noise, bias, False)
+    )
+    drag = DragModel(np.full(3, 5e-3), np.full(3, 1e-4), rotor_positions(0.2))
+    wind, speeds = rng.normal(size=3), np.full(4, 600.0)
+    np.testing.assert_array_equal(
+        body_drag(more(s), wind, speeds, drag), body_drag(s, wind, speeds, drag)
+    )
+
+
+def test_plants_built_from_an_integer_state_hold_its_floats():
+    x0 = np.array([1, 2, -3, 0, 0, 0, 1, 0, 1, 1, 1, 1])  # a roll and yaw of 1 rad, rates of 1
+    rotor_sq = np.full(4, 4e5)
+    for cls in (RigidBodyPlant, NominalPlant):
+        a, b = cls(P, x0), cls(P, x0.astype(float))
+        assert a.x.dtype == np.float64
+        np.testing.assert_allclose(a.x, x0, rtol=1e-15, atol=1e-15)
+        np.testing.assert_array_equal(
+            a.step(rotor_sq, ZERO3, ZERO3, 1e-3), b.step(rotor_sq, ZERO3, ZERO3, 1e-3)
+        )

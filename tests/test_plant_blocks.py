@@ -11,8 +11,10 @@ from cadc import QuadrotorParams
 from cadc.models.drag import (
     HUMMINGBIRD_PARASITIC,
     HUMMINGBIRD_ROTOR,
+    DragModel,
     airspeed_body,
     airspeed_body_nb,
+    body_drag,
     drag_wrench,
     drag_wrench_nb,
     rotor_positions,
@@ -26,6 +28,7 @@ from cadc.models.sensors import (
     measure_nb,
     measure_series,
     sensor_noise,
+    sensor_reading,
 )
 
 TOL = 1e-12
@@ -97,7 +100,36 @@ def test_drag_by_hand_at_hover():
     va = np.array([4.0, 0.0, 0.0])
     F = drag_wrench(va, np.zeros(3), speeds, C, K, POS)
     assert F[0] == pytest.approx(-(C[0] * 16.0 + 4 * 639.0 * K[0] * 4.0))
-    np.testing.assert_allclose(F[1:], 0.0, atol=1e-15)  # symmetric: no moment either
+    # symmetric, the hubs in the plane of the centre of mass: no side force and no moment either
+    np.testing.assert_allclose(F[1:], 0.0, atol=1e-15)
+
+
+def test_hubs_lie_in_the_rotor_plane_at_the_arm_length():
+    pos = rotor_positions(0.22)
+    np.testing.assert_array_equal(pos[:, 2], 0.0)
+    np.testing.assert_allclose(np.linalg.norm(pos, axis=1), 0.22, rtol=1e-15)
+    # a climb through still air (axial airspeed -3 m/s) with rotor 3 spinning faster: parasitic
+    # plus inflow drag down, and the extra inflow drag of the hub ahead pitches the nose down by
+    # ell k_z (omega_3 - omega_1) |v_z| (by hand)
+    speeds = np.array([600.0, 600.0, 700.0, 600.0])
+    W = drag_wrench(np.array([0.0, 0.0, -3.0]), np.zeros(3), speeds, C, K, POS)
+    np.testing.assert_allclose(W[2], C[2] * 9.0 + K[2] * 3.0 * speeds.sum(), rtol=1e-14)
+    np.testing.assert_allclose(W[3:], [0.0, -0.22 * K[2] * 3.0 * 100.0, 0.0], atol=1e-16)
+
+
+def test_body_drag_is_the_drag_of_the_body_airspeed_and_rates():
+    """body_drag(s) = drag_wrench(R(eta)^T (v - w), Omega) with R written out (Ry Rx Rz)."""
+    drag = DragModel(C, K, POS)
+    s = np.array([1.0, 2.0, -3.0, 4.0, -1.0, 0.5, 0.2, -0.3, 0.7, 0.4, -0.6, 0.9])
+    wind, speeds = np.array([-2.0, 3.0, 0.5]), np.array([610.0, 650.0, 590.0, 700.0])
+    f, t, p = s[6:9]
+    Rx = np.array([[1, 0, 0], [0, math.cos(f), -math.sin(f)], [0, math.sin(f), math.cos(f)]])
+    Ry = np.array([[math.cos(t), 0, math.sin(t)], [0, 1, 0], [-math.sin(t), 0, math.cos(t)]])
+    Rz = np.array([[math.cos(p), -math.sin(p), 0], [math.sin(p), math.cos(p), 0], [0, 0, 1]])
+    va = (Ry @ Rx @ Rz).T @ (s[3:6] - wind)
+    np.testing.assert_allclose(
+        body_drag(s, wind, speeds, drag), drag_wrench(va, s[9:12], speeds, C, K, POS), rtol=1e-13
+    )
 
 
 # -- motors ----------------------------------------------------------------------------------------
@@ -137,6 +169,14 @@ def test_ideal_motor_and_limits():
     )
 
 
+def test_integer_commands_and_limits_give_float_speeds():
+    for tau in (0.0, 0.02):
+        w = motor_step(np.zeros(4), np.array([0, 50, 900, 5000]), tau, 0.001, 10, 1200)
+        assert w.dtype == np.float64
+        want = np.array([10.0, 50.0, 900.0, 1200.0]) * (1.0 - (math.exp(-0.05) if tau else 0.0))
+        np.testing.assert_allclose(w, want, rtol=1e-15)
+
+
 @settings(deadline=None)
 @given(
     w=rotor_speeds,
@@ -168,6 +208,18 @@ def test_thrust_scales_and_twin(t):
     np.testing.assert_allclose(
         thrust_scales_at_nb(t, base, rot, at, sc, np.empty(4)), got, rtol=TOL
     )
+
+
+def test_a_fault_acts_from_its_onset_on_and_integer_scales_work():
+    rot, at, sc = np.array([1, 1], dtype=np.int64), np.array([2.0, 3.0]), np.array([0.5, 0.5])
+    base = np.array([1, 1, 1, 1])  # integers, as a TOML file may give them
+    for t, want in ((1.999, 1.0), (2.0, 0.5), (2.5, 0.5), (3.0, 0.25)):
+        got = thrust_scales_at(t, base, rot, at, sc)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, [1.0, want, 1.0, 1.0])
+        np.testing.assert_array_equal(
+            thrust_scales_at_nb(t, base.astype(float), rot, at, sc, np.empty(4)), got
+        )
 
 
 # -- sensors ---------------------------------------------------------------------------------------
@@ -259,3 +311,90 @@ def test_measured_roll_at_90_degrees_gives_no_rates_in_both():
 def test_measure_series_checks_its_shapes():
     with pytest.raises(ValueError, match=r"expected \(n, 12\), \(n, 12\), \(n,\), got \(3, 12\)"):
         measure_series(np.zeros((3, 12)), np.zeros((3, 12)), np.zeros(2, bool), np.zeros(12), 0)
+
+
+@pytest.mark.parametrize(("k", "delay"), [(0, 0), (4, 0), (4, 1), (4, 3), (4, 4), (2, 5)])
+def test_sensor_reading_is_the_delayed_measurement_with_this_steps_errors(k, delay):
+    """Step k reads the true state of step max(k - d, 0) (x_true itself when that is k), with
+    step k's noise, dropout and channel faults and the bias (SPEC §9)."""
+    n = 6
+    rng = np.random.default_rng(k + 10 * delay)
+    history = rng.normal(0.0, 0.3, (n, 12))
+    x_true = rng.normal(0.0, 0.3, 12)
+    zeros, noise = np.zeros((n, 12)), rng.normal(0.0, 0.01, (n, 12))
+    bias = rng.normal(0.0, 0.01, 12)
+    j = max(k - delay, 0)
+    seen = x_true if j == k else history[j]
+    # no noise, no bias: the state read back exactly in p, v, eta and to rounding in the rates
+    clean = sensor_reading(k, x_true, history, zeros, np.zeros(12), np.zeros(n, bool), zeros, delay)
+    np.testing.assert_array_equal(clean[0:9], seen[0:9])
+    np.testing.assert_allclose(clean[9:12], seen[9:12], rtol=1e-12, atol=1e-15)
+    # noise of step k (not of step j) and the bias, as measure() adds them
+    got = sensor_reading(k, x_true, history, noise, bias, np.zeros(n, bool), zeros, delay)
+    np.testing.assert_array_equal(got[0:9], seen[0:9] + noise[k, 0:9] + bias[0:9])
+    np.testing.assert_array_equal(got, measure(seen, noise[k], bias, False))
+    # step k's dropout and faults, and only those
+    dropped = np.zeros(n, bool)
+    dropped[k] = True
+    assert np.all(np.isnan(sensor_reading(k, x_true, history, noise, bias, dropped, zeros, delay)))
+    others = np.ones(n, bool)
+    others[k] = False
+    read = sensor_reading(k, x_true, history, noise, bias, others, zeros, delay)
+    assert np.all(np.isfinite(read))
+    faults = np.zeros((n, 12))
+    faults[k, 3], faults[k, 10] = np.inf, np.nan
+    faults[(k + 1) % n, 0] = np.nan
+    bad = sensor_reading(k, x_true, history, noise, bias, np.zeros(n, bool), faults, delay)
+    assert np.isposinf(bad[3]) and np.isnan(bad[10])
+    np.testing.assert_array_equal(np.delete(bad, [3, 10]), np.delete(got, [3, 10]))
+
+
+class _Draws:
+    """A stand-in for numpy's Generator whose uniform draws are all ``value``: numpy's
+    ``random()`` lies in [0, 1) and can return exactly 0.0."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def random(self, size):
+        return np.full(size, self.value)
+
+    def integers(self, low, high=None, size=None):
+        return np.zeros(size, dtype=np.int64)
+
+
+def test_a_probability_is_a_strict_bound_on_the_uniform_draw():
+    """P(r < p) = p for r uniform on [0, 1): probability 0 never drops a step or a channel, even
+    for a draw of exactly 0.0, and a draw equal to p is not a hit."""
+    for p in (0.0, 0.25):
+        assert not dropouts(_Draws(p), 50, p).any()
+        np.testing.assert_array_equal(channel_faults(_Draws(p), 5, p), 0.0)
+    assert dropouts(_Draws(0.0), 50, 0.25).all()
+    assert np.isnan(channel_faults(_Draws(0.0), 5, 0.25)).all()
+
+
+def test_measure_series_names_every_bad_shape():
+    good = (np.zeros((3, 12)), np.zeros((3, 12)), np.zeros(3, bool))
+    for i, bad in ((0, np.zeros((3, 11))), (1, np.zeros((3, 11))), (1, np.zeros((2, 12)))):
+        args = list(good)
+        args[i] = bad
+        with pytest.raises(ValueError, match="expected") as err:
+            measure_series(*args, np.zeros(12), 0)
+        shapes = [np.shape(a) for a in args]
+        assert str(err.value).endswith(f"got {shapes[0]}, {shapes[1]}, {shapes[2]}")
+
+
+def test_roll_threshold_is_strict_as_in_the_twin(monkeypatch):
+    """|cos(roll)| below 1e-9 has no rates; exactly 1e-9 is still measured (measure_nb's test is
+    ``abs(cf) < 1e-9`` too): the maths module is replaced to put cos there exactly."""
+    import types
+
+    from cadc.models import sensors
+
+    x = np.zeros(12)
+    x[9:12] = (0.1, 0.2, 0.3)
+    zeros = np.zeros(12)
+    for c, finite in ((1e-9, True), (0.99e-9, False)):
+        fake = types.SimpleNamespace(cos=lambda _, c=c: c)
+        monkeypatch.setattr(sensors, "math", fake)
+        assert np.isfinite(sensors.measure(x, zeros, zeros, False)[9:12]).all() == finite

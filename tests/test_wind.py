@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.special
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import welch
@@ -48,6 +49,13 @@ def test_height_is_floored_at_10_ft_and_capped_at_1000_ft():
     np.testing.assert_array_equal(
         wm.dryden_parameters(1e4, 5.0), wm.dryden_parameters(1000 * wm.FT, 5.0)
     )
+
+
+def test_integer_mean_wind_gives_float_wind():
+    for shear in (False, True):
+        w = wm.mean_wind_at(np.array([3, 4, 0]), 20 * wm.FT, shear)
+        assert w.dtype == np.float64
+        np.testing.assert_allclose(w, [3.0, 4.0, 0.0], rtol=1e-14)
 
 
 def test_log_shear_profile():
@@ -106,6 +114,22 @@ def test_step_is_the_exact_zero_order_discretisation(x):
         np.testing.assert_allclose(Phi_f, Phi, rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(Lc @ Lc.T, Q, rtol=1e-7, atol=1e-15)
         np.testing.assert_allclose(Phi @ Phi.T + Q, np.eye(n), atol=1e-10)
+
+
+@pytest.mark.parametrize("y", [0.0, 1e-6, 1e-3, 0.2, 0.999, 1.0, 1.5, 8.0, 60.0])
+def test_p3_is_the_regularised_gamma(y):
+    """``_p3(y) = P(3, y)`` (scipy's regularised lower incomplete gamma) on both sides of its
+    switch at y = 1, the series to full relative precision; the twin agrees bit for bit."""
+    want = scipy.special.gammainc(3, y)
+    assert wm._p3(y) == pytest.approx(want, rel=1e-14, abs=0.0)
+    assert wm._p3_nb(y) == wm._p3(y)
+
+
+def test_a_step_of_zero_length_keeps_the_state_and_ignores_the_noise():
+    z, xi, lens = np.arange(1.0, 6.0), np.full(5, 7.0), np.array([30.0, 20.0, 5.0])
+    for V, dt in ((10.0, 0.0), (0.0, 0.01)):
+        np.testing.assert_array_equal(wm.dryden_step(z, xi, lens, V, dt), z)
+        np.testing.assert_array_equal(wm.dryden_step_nb(z, xi, lens, V, dt, np.empty(5)), z)
 
 
 # -- twins -----------------------------------------------------------------------------------------
@@ -178,6 +202,18 @@ def test_series_twin(seed, dt, V):
         rtol=1e-11,
         atol=1e-12,
     )
+
+
+def test_series_of_integer_inputs_are_the_series_of_their_floats():
+    n = 30
+    rng = np.random.default_rng(5)
+    noise, h, Vs = rng.integers(-2, 3, (n + 1, 5)), rng.integers(0, 40, n), rng.integers(1, 9, n)
+    m = np.array([3, -1, 0])
+    floats = (noise.astype(float), 0.05, h.astype(float), Vs.astype(float), 15.0, 1.0 * m)
+    want = wm.dryden_series(*floats)
+    assert np.abs(want).max() > 0.5
+    for series in (wm.dryden_series, wm.dryden_series_nb):
+        np.testing.assert_allclose(series(noise, 0.05, h, Vs, 15, m), want, rtol=1e-12, atol=1e-13)
 
 
 # -- statistics (what it must show) ----------------------------------------------------------------
@@ -276,3 +312,5 @@ def test_bad_psd_axis_and_series_shapes_are_named():
             series(noise[:, :4], 0.01, ok, ok, 15.4, np.zeros(3))
         with pytest.raises(ValueError, match=r"airspeeds: expected \(10,\) to match noise, got"):
             series(noise, 0.01, ok, ok[:9], 15.4, np.zeros(3))
+        with pytest.raises(ValueError, match=r"^heights: expected \(10,\) to match noise, got"):
+            series(noise, 0.01, ok[:9], ok, 15.4, np.zeros(3))

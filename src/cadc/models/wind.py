@@ -258,7 +258,20 @@ def _p3(y: float) -> float:
     return 1.0 - math.exp(-y) * (1.0 + y + 0.5 * y * y)
 
 
-_p3_nb = twin(_p3)
+@twin
+def _p3_nb(y: float) -> float:
+    """Twin of :func:`_p3` (written out: mutation testing wraps ``_p3``, which numba cannot
+    compile)."""
+    if y < 1.0:
+        term = y * y * y / 6.0
+        total = term
+        k = 3
+        while term > 1e-18 * total:
+            k += 1
+            term *= y / k
+            total += term
+        return math.exp(-y) * total
+    return 1.0 - math.exp(-y) * (1.0 + y + 0.5 * y * y)
 
 
 def dryden_step(

@@ -117,7 +117,7 @@ def test_step_is_the_exact_zero_order_discretisation(x):
 
 
 @pytest.mark.parametrize("y", [0.0, 1e-6, 1e-3, 0.2, 0.999, 1.0, 1.5, 8.0, 60.0])
-def test_p3_is_the_regularised_gamma(y):
+def test_p3_and_its_twin_are_the_regularised_gamma(y):
     """``_p3(y) = P(3, y)`` (scipy's regularised lower incomplete gamma) on both sides of its
     switch at y = 1, the series to full relative precision; the twin agrees bit for bit."""
     want = scipy.special.gammainc(3, y)

@@ -87,3 +87,62 @@ def test_violation_is_the_largest_positive_excess_per_sample():
     np.testing.assert_allclose(v, by_hand, atol=1e-12)
     assert (v == 0).any() and (v > 0).any()
     np.testing.assert_array_equal(constraint_violation(acc[:, :3], settings, params), v)
+
+
+# exact numbers for one vehicle, worked by hand (moved from tests/test_mpc.py)
+
+
+def _heavy_rows_case():
+    """A vehicle heavy enough that the thrust ceiling, not -g, bounds z'' from below; tilt 30 deg
+    (tan^2 = 1/3, so t * t, t / t and 2 / t * t all differ)."""
+    params = QuadrotorParams(mass=0.9)
+    settings = MpcSettings(max_tilt_deg=30.0, vertical_accel_margin=0.75)
+    g, t = params.gravity, 1.0 / np.sqrt(3.0)
+    u_max = 4.0 * params.thrust_coefficient * params.max_rotor_speed**2
+    z_min = g - u_max / (0.9 * np.sqrt(1.0 + 2.0 / 3.0))
+    assert -g < z_min < 0.0
+    return params, settings, g, t, z_min
+
+
+def test_constraint_rows_by_hand():
+    params, settings, g, t, z_min = _heavy_rows_case()
+    C, b = constraint_rows(settings, params)
+    C_hand = [
+        [1.0, 0.0, t, 0.0],
+        [-1.0, 0.0, t, 0.0],
+        [0.0, 1.0, t, 0.0],
+        [0.0, -1.0, t, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, -1.0, 0.0],
+    ]
+    np.testing.assert_allclose(C, C_hand, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(b, [t * g] * 4 + [g - 0.75, -z_min], rtol=1e-14)
+    # the default vehicle can pull more than 2 g at full tilt: the floor -g binds
+    _, b = constraint_rows(MpcSettings(), QuadrotorParams())
+    assert b[5] == QuadrotorParams().gravity
+
+
+def test_constraint_violation_per_sample_by_hand():
+    params, settings, g, t, z_min = _heavy_rows_case()
+    tg = t * g
+    acc = np.array(
+        [
+            [0.0, 0.0, 0.0, 100.0],  # inside; the yaw column is never read
+            [tg + 0.3, 0.0, 0.0, -50.0],  # x+z tilt row by 0.3
+            [-(tg + 0.1), 0.5, 0.0, 7.0],  # -x+z tilt row by 0.1 (y inside)
+            [0.0, tg + 0.6, 0.0, 0.0],  # y+z tilt row by 0.6
+            [0.0, -(tg + 0.2), 0.0, 0.0],  # -y+z tilt row by 0.2
+            [0.0, 0.0, g, 0.0],  # thrust floor by the margin, 0.75; on the tilt rows
+            [0.5, 0.3, z_min - 0.4, 0.0],  # thrust ceiling by 0.4 (x and y inside)
+        ]
+    )
+    expected = [0.0, 0.3, 0.1, 0.6, 0.2, 0.75, 0.4]
+    v = constraint_violation(acc, settings, params)
+    assert v.shape == (7,) and v.dtype == np.float64
+    np.testing.assert_allclose(v, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        constraint_violation(acc[:, :3], settings, params), expected, atol=1e-12
+    )
+    # rows read as text (a csv reader's strings) are parsed as floats
+    text = [[repr(float(a)) for a in row] for row in acc]
+    np.testing.assert_allclose(constraint_violation(text, settings, params), expected, atol=1e-12)

@@ -81,3 +81,30 @@ def test_a_non_finite_answer_is_no_solution(monkeypatch):
     monkeypatch.setattr(backend._qps, "solve_qp", lambda *a, **k: np.array([np.nan, 1.0]))
     sol = backend.solve(np.zeros(2), LOOSE, LOWER)
     assert sol.status is QpStatus.INFEASIBLE and sol.detail == "quadprog found no solution"
+
+
+#: x1 in [0.2, 1] (two-sided), x2 >= 0.5 (lower only), x1 + x2 <= 1.5 (upper only)
+A3 = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+LO3 = np.array([0.2, 0.5, -INFINITY])
+UP3 = np.array([1.0, INFINITY, 1.5])
+
+
+@pytest.mark.parametrize("name", ["quadprog", "clarabel", "cvxopt"])
+@pytest.mark.parametrize(
+    ("f", "x"),
+    [
+        ([-3.0, 0.0], [1.0, 0.5]),  # the upper bound of x1 and the lower of x2
+        ([-0.5, 2.0], [0.5, 0.5]),  # the lower of x2 alone
+        ([1.0, -0.6], [0.2, 0.6]),  # the lower of x1 alone
+        ([-3.0, -3.0], [0.75, 0.75]),  # the sum's upper bound alone
+    ],
+)
+def test_qpsolvers_backends_honour_each_side_of_each_row(name, f, x):
+    # min 1/2 |v|^2 + f.v: the projection of -f onto the box and half-plane, by hand
+    if name not in available_backends():
+        pytest.skip(f"{name} not installed")
+    backend = make_backend(name, np.eye(2), A3)
+    sol = backend.solve(np.array(f), UP3, LO3)
+    assert sol.status is QpStatus.OPTIMAL and sol.detail == "" and sol.iterations == 0
+    assert sol.x.dtype == np.float64
+    np.testing.assert_allclose(sol.x, x, atol=1e-6)

@@ -20,6 +20,7 @@ Edit MODULES when modules move: the paths are relative to ``src/``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import fnmatch
 import json
 import os
@@ -81,6 +82,25 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         [],
     ),
     "metrics": (["cadc/sim/metrics.py"], ["tests/test_metrics.py"], []),
+    "outer": (
+        ["cadc/outer/build.py", "cadc/outer/recovery.py", "cadc/outer/qp.py"],
+        [
+            "tests/test_outer_qp.py",
+            "tests/test_rows.py",
+            "tests/test_mpc.py",
+            "tests/test_feasibility.py",
+            "tests/test_qp_backends.py",
+            "-m",
+            "not slow",
+            "-k",
+            "not injected_qp_failures",
+        ],
+        [
+            "cadc.outer.build.*",
+            "cadc.outer.recovery.*",
+            "cadc.outer.qp.xǁQpsolversBackendǁsolve__mutmut_*",
+        ],
+    ),
 }
 
 KILLED = {"killed", "timeout", "caught by type check"}
@@ -168,7 +188,12 @@ def run(name: str, max_children: int) -> dict[str, object]:
     env["CADC_HYPOTHESIS_PROFILE"] = "mutation"
     cmd = ["nice", "-n", "19", "mutmut", "run", "--max-children", str(max_children), *patterns]
     print(f"== {name}: {' '.join(cmd)} in {work}", flush=True)
-    subprocess.run(cmd, cwd=work, env=env, check=False)
+    # its own session, so its own scheduler autogroup: on Linux with autogroups, nice orders
+    # processes only within a group, so the group itself is niced too (where the kernel allows)
+    child = subprocess.Popen(cmd, cwd=work, env=env, start_new_session=True)
+    with contextlib.suppress(OSError):
+        Path(f"/proc/{child.pid}/autogroup").write_text("19\n", encoding="ascii")
+    child.wait()
     summary = summarise(name, results(work, patterns), equivalents())
     (work / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     return summary

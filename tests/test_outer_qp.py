@@ -64,13 +64,20 @@ def _gauss(basis, m=24):
     return nodes, weights
 
 
+def _reference(settings, r0, r1, t):
+    """``r(t) = r0 + r1 t + r1 (t / T)^(p + 1)``: the highest degree that (p + 1) Gauss points
+    per span integrate exactly against the basis."""
+    T = settings.horizon
+    return r0 + r1 * t + r1 * (t / T) ** (settings.degree + 1)
+
+
 def _cost(settings, basis, Pj, r0, r1, T):
-    """Cost (21)/(33) of one output, ``r(t) = r0 + r1 t`` [t in s], integrated in time."""
+    """Cost (21)/(33) of one output, reference :func:`_reference`, integrated in time."""
     tau, w = _gauss(basis)
     y = basis.evaluate(tau) @ Pj
     acc = basis.evaluate(tau, 2) @ Pj / T**2
-    r = r0 + r1 * tau * T
-    end = basis.evaluate(1.0) @ Pj - (r0 + r1 * T)
+    r = _reference(settings, r0, r1, tau * T)
+    end = basis.evaluate(1.0) @ Pj - _reference(settings, r0, r1, T)
     tracking = T * np.sum(w * (y - r) ** 2)  # dt = T dtau
     effort = T * np.sum(w * acc**2)
     return (
@@ -89,11 +96,15 @@ def test_the_qp_cost_is_cost_33_integrated_in_time(name):
     sigma0 = rng.normal(size=(4, c))
     v = rng.normal(size=4 * nv)
     r0, r1 = rng.normal(size=4), rng.normal(size=4)
-    # the reference sampled at the QP's nodes, [node, output]; linear in time, so the cost's
-    # Gauss nodes integrate it exactly
-    ref = r0[None, :] + r1[None, :] * q.node_times[:, None]
+    # the reference sampled at the QP's nodes, [node, output]
+    ref = _reference(settings, r0[None, :], r1[None, :], q.node_times[:, None])
     assert q.node_times[-1] == T and np.all(np.diff(q.node_times) > 0)
     assert q.node_times[0] > 0.0
+    # the nodes: p + 1 Gauss-Legendre points on each knot span, then the horizon's end
+    x, _ = np.polynomial.legendre.leggauss(settings.degree + 1)
+    spans = q.basis.spans
+    gauss = [(a + b) / 2 + (b - a) / 2 * x for a, b in itertools.pairwise(spans)]
+    assert np.allclose(q.node_times[:-1], T * np.concatenate(gauss), rtol=1e-12, atol=1e-12)
     f = q.Mf_sigma @ sigma0.ravel() + q.Mf_ref @ ref.ravel()
     H_yaw = np.linalg.inv(q.H_free_inv)
     assert np.allclose(q.H[:nv, :nv], H_yaw, rtol=1e-9, atol=1e-9 * np.abs(H_yaw).max())
@@ -292,6 +303,11 @@ def test_projected_zeroes_the_jerk_and_snap_of_a_start_it_moves():
     assert np.array_equal(moved[0:3, :2], out_start[0:3, :2])  # position and velocity kept
     assert np.array_equal(moved[3], out_start[3])  # yaw is not bounded
     assert out_start[0, 2] == 40.0 and out_start[0, 3] == sigma0[0, 3]  # a copy
+    near = sigma0.copy()  # outside by a little
+    near[0, 2] = b[0] + 0.05 - C[0, 2] * sigma0[2, 2]
+    moved, v = projected(near, C, b, 1e-3)
+    assert v == pytest.approx(0.05, abs=1e-12) and np.all(moved[0:3, 3:] == 0.0)
+    assert moved[0, 2] == pytest.approx(near[0, 2] * (b[0] - 1e-3) / (b[0] + 0.05), rel=1e-9)
     bad = out_start.copy()
     bad[1, 2] = np.nan
     kept, v = projected(bad, C, b, 1e-3)
@@ -319,7 +335,7 @@ def _acc_by_hand(t):
 def test_plan_violation_is_the_largest_excess_of_the_plans_acceleration():
     C, b = _rows()
     plan = _poly_plan()
-    times = np.array([1.0, 2.0, 2.5, 2.999, 3.0, 3.4, 4.0, 4.9])
+    times = np.array([1.0, 2.0, 2.5, 2.999, 3.0, 3.4, 4.0, 4.9, 5.0])  # to the plan's end
     want = max(max((C[:, :3] @ _acc_by_hand(t) - b).max(), 0.0) for t in times)
     assert want > 0.0
     # the break belongs to the span it starts, a time before t0 to the first span's start
@@ -419,13 +435,13 @@ def test_a_non_finite_start_is_not_eased():
     assert share == 0.0
 
 
-def _relaxed_case(jerk):
+def _relaxed_case(jerk, solver="daqp"):
     settings = MpcSettings()
     q = build_qp(settings, P)
     C, b = _rows()
     m, nv = q.n_qp_rows, q.n_free
     grid = sample_rows(q.basis, settings.horizon, q.E_inv, C, b, np.linspace(0.0, 1.0, 51))
-    relaxer = RelaxedQp(q.A, q.R_sigma[:m], *grid, "daqp", q.H)
+    relaxer = RelaxedQp(q.A, q.R_sigma[:m], *grid, solver, q.H)
     sigma0 = np.zeros((4, 5))
     sigma0[0, 2], sigma0[0, 3], sigma0[0, 4] = b[0] - 0.01, jerk, jerk  # at the tilt bound
     ref = np.zeros((q.node_times.size, 4))
@@ -436,11 +452,11 @@ def _relaxed_case(jerk):
     return q, grid, relaxer, sigma0, f, upper_hull, upper_grid
 
 
-@pytest.mark.parametrize("jerk", [0.0, 20.0, 100.0])
-def test_the_relaxed_qp_softens_only_the_rows_on_the_start_by_the_least_slack(jerk):
+@pytest.mark.parametrize(("jerk", "solver"), [(0.0, "daqp"), (20.0, "daqp"), (100.0, "quadprog")])
+def test_the_relaxed_qp_softens_only_the_rows_on_the_start_by_the_least_slack(jerk, solver):
     from scipy.optimize import linprog
 
-    q, grid, relaxer, sigma0, f, upper_hull, upper_grid = _relaxed_case(jerk)
+    q, grid, relaxer, sigma0, f, upper_hull, upper_grid = _relaxed_case(jerk, solver)
     A_grid = grid[0]
     m = q.n_qp_rows
     soft = np.linalg.norm(q.R_sigma[:m], axis=1) > 1e-12
@@ -495,4 +511,175 @@ def test_the_relaxed_qp_says_so_for_a_non_finite_start():
     _, _, relaxer, sigma0, f, upper_hull, _ = _relaxed_case(0.0)
     sigma0[1, 4] = np.nan
     sol = relaxer.solve(f, upper_hull, sigma0)
-    assert sol.x is None and sol.slack == 0.0 and sol.detail == "non-finite rows"
+    assert sol.x is None and sol.slack == 0.0 and sol.slack_hull == 0.0
+    assert sol.detail == "non-finite rows"
+
+
+class _Lp:
+    def __init__(self, status, x, message="fake"):
+        self.status, self.x, self.message = status, x, message
+
+
+def _true_lp_point(relaxer, f, upper_hull, sigma0):
+    """The stage-1 point (v, s, s_hull) of the real LP, spied on."""
+    import scipy.optimize
+
+    seen = []
+    real = scipy.optimize.linprog
+
+    def spy(*a, **k):
+        seen.append(real(*a, **k))
+        return seen[-1]
+
+    scipy.optimize.linprog = spy
+    try:
+        relaxer.solve(f, upper_hull, sigma0)
+    finally:
+        scipy.optimize.linprog = real
+    return seen[0].x
+
+
+def test_stage_2_takes_the_larger_of_the_lps_slack_and_the_excess_of_its_point(monkeypatch):
+    import scipy.optimize
+
+    q, grid, relaxer, sigma0, f, upper_hull, upper_grid = _relaxed_case(20.0)
+    x = _true_lp_point(relaxer, f, upper_hull, sigma0)
+    v = x[:-2]
+    soft = relaxer.soft
+    grid_excess = max((grid[0] @ v - upper_grid).max(), 0.0)
+    hull_excess = max((q.A[soft] @ v - upper_hull[soft]).max(), 0.0)
+    for reported, want in (
+        ((x[-2] + 1.0, x[-1] + 2.0), (x[-2] + 1.0, x[-1] + 2.0)),  # the LP's, when larger
+        ((0.0, 0.0), (grid_excess, hull_excess)),  # its point's excess, when the LP understates
+    ):
+        fake = np.concatenate([v, reported])
+        monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, _x=fake, **k: _Lp(0, _x))
+        sol = relaxer.solve(f, upper_hull, sigma0)
+        assert sol.x is not None
+        assert sol.slack == pytest.approx(want[0], rel=1e-12, abs=1e-12)
+        assert sol.slack_hull == pytest.approx(want[1], rel=1e-12, abs=1e-12)
+    assert grid_excess > 0.0 and hull_excess > 0.0
+
+
+def test_a_failed_or_non_finite_lp_is_no_relaxation(monkeypatch):
+    import scipy.optimize
+
+    _, _, relaxer, sigma0, f, upper_hull, _ = _relaxed_case(20.0)
+    n = relaxer.A_all.shape[1] + 2
+    for lp in (_Lp(0, np.full(n, np.nan)), _Lp(2, np.zeros(n), "infeasible"), _Lp(2, None)):
+        monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, _lp=lp, **k: _lp)
+        sol = relaxer.solve(f, upper_hull, sigma0)
+        assert sol.x is None and sol.slack == 0.0 and sol.slack_hull == 0.0
+        assert sol.detail == f"no relaxation found: {lp.message}"
+
+    def boom(*a, **k):
+        raise ValueError("bad bounds")
+
+    monkeypatch.setattr(scipy.optimize, "linprog", boom)
+    sol = relaxer.solve(f, upper_hull, sigma0)
+    assert sol.x is None and sol.slack == 0.0 and sol.slack_hull == 0.0
+    assert sol.detail == "relaxation failed: bad bounds"
+
+
+def test_stage_2_sees_unit_rows_relaxed_by_the_slacks_and_a_margin():
+    _, _, relaxer, sigma0, f, upper_hull, upper_grid = _relaxed_case(20.0)
+    calls = []
+    real = relaxer.backend.solve
+
+    def spy(f_, upper, lower):
+        calls.append((upper.copy(), lower))
+        return real(f_, upper, lower)
+
+    relaxer.backend.solve = spy
+    sol = relaxer.solve(f, upper_hull, sigma0)
+    assert sol.x is not None and len(calls) == 1
+    norms = np.linalg.norm(relaxer.A_all, axis=1)
+    soft = relaxer.soft
+    want = np.concatenate(
+        [
+            upper_hull + soft * (sol.slack_hull + SLACK_MARGINS[0]),
+            upper_grid + sol.slack + SLACK_MARGINS[0],
+        ]
+    )
+    upper, lower = calls[0]
+    assert np.allclose(upper * norms, want, rtol=1e-12, atol=1e-12)
+    assert lower.shape == upper.shape and np.all(lower <= -1e29)
+
+
+def test_stage_2_tries_each_margin_and_reports_the_last_failure():
+    from cadc.outer.qp import QpSolution
+
+    _, _, relaxer, sigma0, f, upper_hull, _ = _relaxed_case(20.0)
+    calls = []
+
+    def failing(f_, upper, lower):
+        calls.append(upper.copy())
+        return QpSolution(None, QpStatus.INFEASIBLE, 3, f"try {len(calls)}")
+
+    relaxer.backend.solve = failing
+    sol = relaxer.solve(f, upper_hull, sigma0)
+    assert len(calls) == len(SLACK_MARGINS)
+    assert sol.x is None and sol.slack > 0.0 and sol.slack_hull > 0.0
+    assert sol.detail == f"relaxed QP failed: try {len(SLACK_MARGINS)}"
+    # each try relaxes every softened row by the next margin
+    norms = np.linalg.norm(relaxer.A_all, axis=1)
+    steps = np.diff(np.array(calls) * norms, axis=0)
+    gaps = np.diff(SLACK_MARGINS)
+    m = upper_hull.size
+    soft = relaxer.soft
+    for k in range(len(gaps)):
+        assert np.allclose(steps[k][m:], gaps[k], rtol=1e-6, atol=1e-12)
+        assert np.allclose(steps[k][:m][soft], gaps[k], rtol=1e-6, atol=1e-12)
+        assert np.all(steps[k][:m][~soft] == 0.0)
+
+
+def test_without_soft_or_grid_rows_the_slacks_are_zero():
+    settings = MpcSettings()
+    q = build_qp(settings, P)
+    C, b = _rows()
+    m = q.n_qp_rows
+    hard = np.linalg.norm(q.R_sigma[:m], axis=1) <= 1e-12
+    A_grid, R_grid, b_grid = sample_rows(q.basis, settings.horizon, q.E_inv, C, b, [0.0])
+    assert A_grid.shape[0] == 0  # at t = 0 only the start: no grid rows
+    relaxer = RelaxedQp(q.A[hard], q.R_sigma[:m][hard], A_grid, R_grid, b_grid, "daqp", q.H)
+    assert not relaxer.soft.any()
+    sigma0 = np.zeros((4, 5))
+    f = np.zeros(3 * q.n_free)
+    f[0] = 1.0
+    sol = relaxer.solve(f, q.b_rows[:m][hard], sigma0)
+    assert sol.x is not None and sol.slack == 0.0 and sol.slack_hull == 0.0
+
+
+def test_an_integer_start_is_eased_as_its_floats():
+    q = build_qp(MpcSettings(), P)
+    C, b = _rows()
+    start = np.zeros((4, 5), dtype=np.int64)
+    start[0, 2], start[0, 3], start[0, 4] = 40, 50, 150  # outside, with jerk and snap
+    got = eased_start(start, q.A, q.R_sigma, q.b_rows, C, b, 1e-3)
+    want = eased_start(start.astype(float), q.A, q.R_sigma, q.b_rows, C, b, 1e-3)
+    assert got[0].dtype == np.float64
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert got[2] == want[2] and 0.0 < got[2] < EASE_BACKOFF
+
+
+def test_a_failed_or_non_finite_ease_lp_eases_nothing(monkeypatch):
+    import scipy.optimize
+
+    q = build_qp(MpcSettings(), P)
+    C, b = _rows()
+    sigma0 = np.zeros((4, 5))
+    sigma0[0, 2], sigma0[0, 3] = 5.0, 50.0
+    n = q.A.shape[1] + 1
+    half = np.full(n, 0.5)
+    for lp in (_Lp(2, half), _Lp(4, None), _Lp(0, np.full(n, np.nan)), _Lp(0, None)):
+        monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, _lp=lp, **k: _lp)
+        rest, step, share = eased_start(sigma0, q.A, q.R_sigma, q.b_rows, C, b, 1e-3)
+        assert share == 0.0 and np.all(rest[0:3, 3:] == 0.0) and step[0, 3] == 50.0
+    monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, **k: _Lp(0, half))
+    assert eased_start(sigma0, q.A, q.R_sigma, q.b_rows, C, b, 1e-3)[2] == 0.5 * EASE_BACKOFF
+
+    def boom(*a, **k):
+        raise ValueError("bad bounds")
+
+    monkeypatch.setattr(scipy.optimize, "linprog", boom)
+    assert eased_start(sigma0, q.A, q.R_sigma, q.b_rows, C, b, 1e-3)[2] == 0.0

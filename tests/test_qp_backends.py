@@ -70,7 +70,7 @@ def test_a_solver_that_raises_is_a_solver_error(monkeypatch):
 
     monkeypatch.setattr(backend._qps, "solve_qp", boom)
     sol = backend.solve(np.zeros(2), LOOSE, LOWER)
-    assert sol.status is QpStatus.SOLVER_ERROR and sol.x is None
+    assert sol.status is QpStatus.SOLVER_ERROR and sol.x is None and sol.iterations == 0
     assert sol.detail == "quadprog: matrix G is not positive definite"
 
 
@@ -81,6 +81,7 @@ def test_a_non_finite_answer_is_no_solution(monkeypatch):
     monkeypatch.setattr(backend._qps, "solve_qp", lambda *a, **k: np.array([np.nan, 1.0]))
     sol = backend.solve(np.zeros(2), LOOSE, LOWER)
     assert sol.status is QpStatus.INFEASIBLE and sol.detail == "quadprog found no solution"
+    assert sol.x is None and sol.iterations == 0
 
 
 #: x1 in [0.2, 1] (two-sided), x2 >= 0.5 (lower only), x1 + x2 <= 1.5 (upper only)
@@ -108,3 +109,24 @@ def test_qpsolvers_backends_honour_each_side_of_each_row(name, f, x):
     assert sol.status is QpStatus.OPTIMAL and sol.detail == "" and sol.iterations == 0
     assert sol.x.dtype == np.float64
     np.testing.assert_allclose(sol.x, x, atol=1e-6)
+
+
+def test_a_solver_without_tuned_options_is_called_with_none(monkeypatch):
+    if "quadprog" not in available_backends():
+        pytest.skip("quadprog not installed")
+    from cadc.outer.qp import QpsolversBackend
+
+    monkeypatch.setattr(QpsolversBackend, "_OPTIONS", {})  # as for a solver cadc does not know
+    sol = make_backend("quadprog", np.eye(2), A3).solve(np.array([-3.0, -3.0]), UP3, LO3)
+    assert sol.status is QpStatus.OPTIMAL
+    np.testing.assert_allclose(sol.x, [0.75, 0.75], atol=1e-9)
+
+
+def test_a_solvers_answer_comes_back_as_a_float_array(monkeypatch):
+    if "quadprog" not in available_backends():
+        pytest.skip("quadprog not installed")
+    backend = make_backend("quadprog", H, A)
+    monkeypatch.setattr(backend._qps, "solve_qp", lambda *a, **k: [1, 2])  # a list of ints
+    sol = backend.solve(np.zeros(2), LOOSE, LOWER)
+    assert sol.status is QpStatus.OPTIMAL and sol.x.dtype == np.float64
+    assert sol.x.tolist() == [1.0, 2.0]

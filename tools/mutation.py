@@ -12,7 +12,8 @@ git-ignored) at the lowest CPU priority (``nice -n 19``), so runs of different m
 share state and the working tree is never touched. The score is
 ``killed / (total - equivalent)``; mutants listed as equivalent in ``docs/mutation.md`` (a line
 ``- `mutant_name`: reason``) are taken out of the total. A timeout counts as killed (the mutant
-made the tests hang), "no tests" and "suspicious" count as survivors.
+made the tests hang), and so does a segfault (the tests crashed on it); "no tests" and
+"suspicious" count as survivors.
 
 Edit MODULES when modules move: the paths are relative to ``src/``.
 """
@@ -103,7 +104,9 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     ),
 }
 
-KILLED = {"killed", "timeout", "caught by type check"}
+#: a segfault is the tests crashing on the mutant (a compiled kernel reading a buffer the mutant
+#: sized wrongly): caught, as a timeout is
+KILLED = {"killed", "timeout", "caught by type check", "segfault"}
 EQUIVALENT_LINE = re.compile(r"^\s*[-*]\s*`([^`]+)`\s*:")
 
 

@@ -683,3 +683,43 @@ def test_a_failed_or_non_finite_ease_lp_eases_nothing(monkeypatch):
 
     monkeypatch.setattr(scipy.optimize, "linprog", boom)
     assert eased_start(sigma0, q.A, q.R_sigma, q.b_rows, C, b, 1e-3)[2] == 0.0
+
+
+def test_the_kernels_work_buffers_have_the_sizes_they_index():
+    # the compiled re-plan writes acc[i] for every point i of Ca_fixed without bounds checks,
+    # and upper[q] for each QP row: a buffer of the wrong size corrupts memory
+    q = build_qp(MpcSettings(), P)
+    assert q.acc.shape == (q.Ca_fixed.shape[0], 3)
+    assert q.row_point.max() < q.Ca_fixed.shape[0] and q.row_type.max() < q.C_rows.shape[0]
+    assert q.b_rows.shape == q.row_point.shape == q.row_type.shape == (q.R_sigma.shape[0],)
+    assert q.row_point.dtype == q.row_type.dtype == np.int64
+
+
+def test_a_relaxed_qp_by_hand():
+    # v in R^2, v >= 0 and v1 <= 1 (hard), v2 <= -5 (soft: the row touches the start),
+    # v1 + v2 <= -1 on the grid: the least slacks are s_hull = 5, s = 1 at v = 0
+    A = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
+    R = np.zeros((4, 4))
+    R[3, 0] = 1.0
+    relaxer = RelaxedQp(
+        A, R, np.array([[1.0, 1.0]]), np.zeros((1, 4)), np.array([-1.0]), "daqp", np.eye(2)
+    )
+    assert relaxer.soft.tolist() == [False, False, False, True]
+    calls = []
+    real = relaxer.backend.solve
+
+    def spy(f_, upper, lower):
+        calls.append((upper.copy(), lower.copy()))  # arrays, before DAQP reads them
+        return real(f_, upper, lower)
+
+    relaxer.backend.solve = spy
+    upper_hull = np.array([0.0, 0.0, 1.0, -5.0])
+    sol = relaxer.solve(np.array([-10.0, -10.0]), upper_hull, np.zeros((4, 1)))
+    assert sol.slack == pytest.approx(1.0, abs=1e-9)
+    assert sol.slack_hull == pytest.approx(5.0, abs=1e-9)
+    np.testing.assert_allclose(sol.x, [0.0, 0.0], atol=1e-6)
+    upper, lower = calls[0]  # unit rows, relaxed by the slacks and the first margin
+    norms = np.array([1.0, 1.0, 1.0, 1.0, np.sqrt(2.0)])
+    want = np.array([0.0, 0.0, 1.0, 0.0 + SLACK_MARGINS[0], SLACK_MARGINS[0]])
+    np.testing.assert_allclose(upper * norms, want, atol=1e-9)
+    assert np.all(np.asarray(lower) <= -1e29)

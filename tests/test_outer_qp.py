@@ -687,8 +687,9 @@ def test_a_failed_or_non_finite_ease_lp_eases_nothing(monkeypatch):
 
 def test_the_kernels_work_buffers_have_the_sizes_they_index():
     # the compiled re-plan writes acc[i] for every point i of Ca_fixed without bounds checks,
-    # and upper[q] for each QP row: a buffer of the wrong size corrupts memory
-    q = build_qp(MpcSettings(), P)
+    # and upper[q] for each QP row: a buffer of the wrong size corrupts memory (a small QP, so
+    # that mutmut, fastest test first, runs this before any test that runs the kernel)
+    q = build_qp(MpcSettings(degree=5, interior_knots=(0.5,), continuity=2, hull_refinement=1), P)
     assert q.acc.shape == (q.Ca_fixed.shape[0], 3)
     assert q.row_point.max() < q.Ca_fixed.shape[0] and q.row_type.max() < q.C_rows.shape[0]
     assert q.b_rows.shape == q.row_point.shape == q.row_type.shape == (q.R_sigma.shape[0],)

@@ -6,6 +6,7 @@ Short flights only; the 600 s circle's timings and memory are in benchmarks/outp
 import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,11 @@ def flight():
 
     sc = Scenario.validate_raw(tomllib.loads(SHORT))
     return sc, cadc.simulate(sc)
+
+
+#: the fork tests pass fork=True: they fork even where earlier tests left threads running (a
+#: Dask cluster's, say), where ``can_fork()`` would say no
+_FORKS = sys.platform.startswith("linux")
 
 
 def _same(a, b):
@@ -165,10 +171,10 @@ def test_grid_figures_have_every_text_inside_and_clear_of_the_other_axes(flight)
 
 
 def test_figures_drawn_in_a_forked_process_are_those_drawn_here(flight, tmp_path):
-    from cadc.report.outputs import can_fork, write_run_outputs
+    from cadc.report.outputs import write_run_outputs
 
-    if not can_fork():
-        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    if not _FORKS:
+        pytest.skip("no fork here (not Linux)")
     _, r = flight
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
@@ -189,8 +195,8 @@ def test_a_failing_figure_process_raises_its_error_here(flight, tmp_path, monkey
 
     from cadc.report import outputs
 
-    if not outputs.can_fork():
-        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    if not _FORKS:
+        pytest.skip("no fork here (not Linux)")
     _, r = flight
     parent, draw = os.getpid(), outputs._draw
 
@@ -224,8 +230,8 @@ def test_the_two_processes_share_the_figures_costliest_first(flight, tmp_path, m
 
     from cadc.report import outputs, plots
 
-    if not outputs.can_fork():
-        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    if not _FORKS:
+        pytest.skip("no fork here (not Linux)")
     _, r = flight
     log = tmp_path / "who.txt"
     save = plots.save
@@ -260,8 +266,8 @@ def test_a_figure_process_that_dies_is_logged_and_the_figures_drawn_here(
 
     from cadc.report import outputs
 
-    if not outputs.can_fork():
-        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    if not _FORKS:
+        pytest.skip("no fork here (not Linux)")
     _, r = flight
     parent, draw = os.getpid(), outputs._draw
 
@@ -283,8 +289,8 @@ def test_a_failing_log_stops_the_figure_process(flight, tmp_path, monkeypatch):
 
     from cadc.report import outputs
 
-    if not outputs.can_fork():
-        pytest.skip("this process cannot fork (not Linux, or other threads run)")
+    if not _FORKS:
+        pytest.skip("no fork here (not Linux)")
     _, r = flight
 
     def broken(*args, **kw):

@@ -250,7 +250,11 @@ def test_the_two_processes_share_the_figures_costliest_first(flight, tmp_path, m
     assert [p.name for p in paths if p.suffix == ".png"] == [
         "pitch.png", "roll.png", "position.png", "inputs.png", "disturbance.png",
     ]  # fmt: skip
-    assert drawn[0][1] == "disturbance.png" and drawn[0][0] != str(os.getpid())  # the child's
+    # each process took its figures costliest first (which process finishes first is a race)
+    rank = {"disturbance.png": 0, "position.png": 1, "inputs.png": 2, "pitch.png": 3, "roll.png": 4}
+    for pid in {who for who, _ in drawn}:
+        mine = [rank[name] for who, name in drawn if who == pid]
+        assert mine == sorted(mine), (pid, mine)
 
     # one process alone draws them in file order, costliest first with a count
     count = iter(range(100))

@@ -1,13 +1,17 @@
 """What a long flight's outputs cost, against the flight itself (issue 16).
 
-A circle flown for 600 s (1 kHz, defaults otherwise: 600 000 inner steps). In one process: the
-flight is simulated (after a 1 s flight that loads the compiled kernels), then the outputs that
-``cadc run`` writes by default (metrics.json, log.parquet, the PNG figures) are written as it
-writes them (:func:`cadc.report.outputs.write_run_outputs`: the figures in a forked process
-while this one writes the log, or the log in a second thread where it cannot fork) and timed,
-wall and CPU (this process's, all threads, and the figure process's), then each of them again
-alone, then the opt-in ones (log.csv, report.html, flight.mp4) one by one. The imports of the
-output libraries (pyarrow, matplotlib) are timed apart, as the flight's are not counted.
+A circle flown for 600 s (1 kHz, defaults otherwise: 600 000 inner steps). In one process, after
+a 1 s flight that loads the compiled kernels, the circle is flown twice, one flight after the
+other: once with no output at all (the flight's own time), and once as ``cadc run`` flies it,
+writing ``log.parquet`` while it flies (:class:`cadc.sim.logfile.ParquetStream`, a thread), then
+the rest of its default outputs (metrics.json, the PNG figures) as it writes them
+(:func:`cadc.report.outputs.write_run_outputs`: the figures shared by this process and a forked
+one). What the outputs cost is the second flight's wall time, outputs included, less the first
+flight's: the time they add to the run (``outputs_over_simulate``, which issue 16 bounds by 1);
+its parts, the streamed flight's slowdown and the time after it, are reported too, as is the CPU
+time of everything (this process's threads and its figure process). Then each output alone, one
+after the other, the opt-in ones (log.csv, report.html, flight.mp4) one by one. The imports of
+the output libraries (pyarrow, matplotlib) are timed apart, as the flight's are not counted.
 Memory: the log's arrays in memory (all its columns; and the distinct bytes, where a column
 shares another's array), the process's peak resident set plus the most its figure process held
 alone (sampled; it shares the flight's pages with this one), and the peak of what the writers
@@ -15,10 +19,13 @@ allocated (tracemalloc for Python and numpy, Arrow's pool for Parquet). Last, ``
 itself in a child process, end to end, with the peak memory of it and its figure process
 (:class:`_TreeSampler`). Every size is in MB of 10^6 bytes (resident sets too).
 
-The ratio of the outputs' time to the flight's is measured again on ``--pairs`` - 1 new
-flights (each flown, then its outputs written), and the median of all pairs is reported.
+Then ``--pairs`` pairs of flights (without outputs, then as ``cadc run``), the median ratio of
+which is reported (the machine is noisy; the first flight of a process, above, pays for the
+first touch of its memory, and is left out). Against code from
+before the stream (no ``ParquetStream``) the second flight writes no log and its outputs
+(``write_run_outputs``, the log included) follow it, as ``cadc run`` then did.
 
-    python benchmarks/outputs.py [--seconds 600] [--json FILE] [--skip-optin] [--pairs 3]
+    python benchmarks/outputs.py [--seconds 600] [--json FILE] [--skip-optin] [--pairs 5]
 """
 
 from __future__ import annotations
@@ -39,6 +46,9 @@ from pathlib import Path
 
 from _common import dump, header
 
+# as cadc.cli sets it (before pyarrow is imported): Arrow's allocator is malloc
+os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
+
 CIRCLE = """
 name = "circle-{seconds:g}s"
 description = "benchmark: a 10 m circle at 5 m up, 20 s a turn, {seconds:g} s"
@@ -55,6 +65,17 @@ period = 20.0
 
 def _maxrss_mb(who: int = resource.RUSAGE_SELF) -> float:
     return resource.getrusage(who).ru_maxrss * 1024 / 1e6  # Linux: kB
+
+
+def _reset_peak() -> None:
+    """Reset this process's resident high-water mark (VmHWM) to its resident set now (Linux)."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+
+
+def _peak_mb() -> float:
+    """This process's resident high-water mark (VmHWM) [MB], since :func:`_reset_peak`."""
+    return _kb("/proc/self/status", ("VmHWM",)) * 1024 / 1e6
 
 
 def _children_cpu() -> float:
@@ -205,13 +226,35 @@ def _cadc_run(toml: Path, out: Path, log_mb: float) -> dict[str, object]:
     }
 
 
+def _as_cadc_run(sc, out: Path, fork: bool | None) -> dict[str, float]:
+    """Fly ``sc`` as ``cadc run`` does and write its default outputs into ``out``: the wall
+    time of the flight (log streamed) and of what follows it, and the CPU of both [s]."""
+    import cadc
+    from cadc.report.outputs import write_run_outputs
+    from cadc.sim import logfile
+
+    kw: dict[str, object] = {} if fork is None else {"fork": fork}
+    stream = None
+    if hasattr(logfile, "ParquetStream"):
+        stream = logfile.ParquetStream(out / "log.parquet")
+        kw["log_stream"] = stream
+    children_cpu = _children_cpu()
+    start, cpu = time.perf_counter(), time.process_time()
+    r = cadc.simulate(sc, log_stream=stream) if stream is not None else cadc.simulate(sc)
+    flown = time.perf_counter() - start
+    write_run_outputs(r, out, bound_deg=sc.mpc.max_tilt_deg, **kw)
+    wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu + _children_cpu() - children_cpu
+    return {"flight_s": flown, "after_flight_s": wall - flown, "total_s": wall, "cpu_s": cpu}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=600.0, help="flight length [s]")
     ap.add_argument("--json", type=Path, help="write the results as JSON")
     ap.add_argument("--skip-optin", action="store_true", help="only the default outputs")
     ap.add_argument(
-        "--pairs", type=int, default=3, help="flights flown and written, for the median ratio"
+        "--pairs", type=int, default=5, help="flights flown and written, for the median ratio"
     )
     args = ap.parse_args()
 
@@ -237,7 +280,7 @@ def main() -> None:
     import pyarrow.parquet  # noqa: F401
 
     from cadc.report import outputs
-    from cadc.report.outputs import FIGURE_SAMPLES, write_run_outputs
+    from cadc.report.outputs import FIGURE_SAMPLES
     from cadc.report.plots import run_figures
 
     t_imports = time.perf_counter() - start  # what `cadc run` imports for its default outputs
@@ -248,30 +291,13 @@ def main() -> None:
         "log_distinct_mb": _distinct_mb(r.log_blocks()),
         "output_library_imports_s": t_imports,
     }  # fmt: skip
+    # as `cadc run` decides, before any sampler's thread starts (None: code from before the
+    # figure process, for side-by-side runs of old and new code)
+    fork = outputs.can_fork() if hasattr(outputs, "can_fork") else None
+    res["figures_in_a_forked_process"] = fork
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        # as `cadc run` writes them: metrics.json, log.parquet in a second thread, the figures
-        both = out / "default"
-        both.mkdir()
-        # as `cadc run` decides, before the sampler's thread starts (None: code from before
-        # the figure process, for side-by-side runs of old and new code)
-        fork = outputs.can_fork() if hasattr(outputs, "can_fork") else None
-        kw = {} if fork is None else {"fork": fork}
-        children_cpu = _children_cpu()
-        with _TreeSampler(os.getpid()) as tree:
-            t_default, cpu_default = _timed_cpu(
-                write_run_outputs, r, both, log="parquet", bound_deg=sc.mpc.max_tilt_deg, **kw
-            )
-        cpu_default += _children_cpu() - children_cpu  # the figure process's, once it ended
-        # this process's peak, plus the most its figure process held alone (sampled)
-        rss_default = _maxrss_mb() + tree.children_private_mb
-        res["figures_in_a_forked_process"] = fork
-        res["figure_process_private_mb_sampled"] = tree.children_private_mb
-        res["default_outputs_total_s"] = t_default
-        res["default_outputs_cpu_s"] = cpu_default
-        res["outputs_over_simulate"] = t_default / t_sim
-        res["outputs_over_simulate_cpu"] = cpu_default / cpu_sim
-        # each alone, one after the other
+        # each output alone, one after the other, from the flight just flown
         default = {
             "metrics.json": _timed(r.write_metrics, out / "metrics.json"),
             "log.parquet": _timed(r.write_log, out / "log.parquet"),
@@ -301,10 +327,23 @@ def main() -> None:
             "log.parquet": _peak_alloc_mb(r.write_log, out / "log2.parquet"),
             "log.csv": _peak_alloc_mb(r.write_log, out / "log2.csv"),
         }
+        del r
+        gc.collect()
+        # the flight again, as `cadc run` flies it (log streamed) with its default outputs; its
+        # peak is this process's from here on (the kernel's high-water mark, reset), plus the
+        # most its figure process held alone (sampled)
+        both = out / "default"
+        both.mkdir()
+        _reset_peak()
+        with _TreeSampler(os.getpid()) as tree:
+            run = _as_cadc_run(sc, both, fork)
+        rss_default = _peak_mb() + tree.children_private_mb
+        res["figure_process_private_mb_sampled"] = tree.children_private_mb
+        res["as_cadc_run_s"] = run
         res["memory_mb"] = {
             "rss_after_imports_and_warmup": rss_before,
             "rss_peak_after_simulate": rss_sim,
-            "rss_peak_after_default_outputs": rss_default,
+            "rss_peak_of_the_flight_as_cadc_run_and_its_outputs": rss_default,
             "rss_peak_total": _maxrss_mb(),
         }
         res["rss_peak_over_log"] = rss_default / log_mb
@@ -313,21 +352,32 @@ def main() -> None:
         toml = out / "circle.toml"
         toml.write_text(text)
         res["cadc_run_end_to_end"] = _cadc_run(toml, out / "cli", log_mb)
-    # the ratio again, on new flights (the machine is noisy): each flight, then its outputs
-    pairs = [(t_sim, t_default)]
-    for _ in range(1, args.pairs):
-        del r
+    # the pairs (the machine is noisy): a flight alone, then one as `cadc run` flies it. The
+    # first flight above is left out: the first touch of a process's memory costs it alone
+    pairs = []
+    for _ in range(args.pairs):
         gc.collect()
-        start = time.perf_counter()
-        r = cadc.simulate(sc)
-        flown = time.perf_counter() - start
+        start, cpu = time.perf_counter(), time.process_time()
+        cadc.simulate(sc)
+        plain = {"s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu}
+        gc.collect()
         with tempfile.TemporaryDirectory() as tmp:
-            written = _timed(write_run_outputs, r, Path(tmp), bound_deg=sc.mpc.max_tilt_deg)
-        pairs.append((flown, written))
-    res["pairs_simulate_s"] = [round(a, 3) for a, _ in pairs]
-    res["pairs_outputs_s"] = [round(b, 3) for _, b in pairs]
-    res["pairs_outputs_over_simulate"] = [round(b / a, 3) for a, b in pairs]
-    res["median_outputs_over_simulate"] = statistics.median(b / a for a, b in pairs)
+            pairs.append((plain, _as_cadc_run(sc, Path(tmp), fork)))
+
+    def per_pair(key: str, f) -> None:
+        values = [f(a, b) for a, b in pairs]
+        res[f"pairs_{key}"] = [round(v, 3) for v in values]
+        res[f"median_{key}"] = statistics.median(values)
+
+    per_pair("simulate_s", lambda a, b: a["s"])
+    per_pair("as_cadc_run_flight_s", lambda a, b: b["flight_s"])
+    per_pair("as_cadc_run_after_flight_s", lambda a, b: b["after_flight_s"])
+    # what issue 16 bounds by 1: the time the outputs add to the flight, over the flight's
+    per_pair("outputs_over_simulate", lambda a, b: (b["total_s"] - a["s"]) / a["s"])
+    per_pair("streamed_flight_over_simulate", lambda a, b: b["flight_s"] / a["s"])
+    per_pair("after_flight_over_simulate", lambda a, b: b["after_flight_s"] / a["s"])
+    # the work: CPU of the outputs (both processes, all threads) over the flight's
+    per_pair("outputs_over_simulate_cpu", lambda a, b: (b["cpu_s"] - a["cpu_s"]) / a["cpu_s"])
     dump(res)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2) + "\n")

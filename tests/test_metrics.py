@@ -431,3 +431,15 @@ def test_reference_violation_reduced_block_by_block(monkeypatch):
     seen.clear()
     compute_metrics(**_synthetic(k=1))
     assert seen == [1]
+
+
+def test_distance_is_numpys_norm_bit_for_bit():
+    # compute_metrics' errors, from (k,) temporaries: the same numbers as np.linalg.norm
+    from cadc.sim.metrics import _distance
+
+    rng = np.random.default_rng(7)
+    for n in (1, 5, 10001):
+        a = rng.normal(size=(n, 3)) * rng.uniform(1e-9, 1e3, size=(n, 1))
+        b = rng.normal(size=(n, 3))
+        assert np.array_equal(_distance(a, b), np.linalg.norm(a - b, axis=1))
+        assert np.array_equal(_distance(a[:, :3], a[:, :3]), np.zeros(n))

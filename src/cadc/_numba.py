@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import numba
+import numpy as np
 
 #: numba's keyword that compiles without its runtime, hence without reference counts (private,
 #: but numba's own helpers use it, e.g. ``numba.cpython.unicode``); spelt once, here.
@@ -34,3 +35,20 @@ steps = numba.njit(cache=True, fastmath=False, nogil=True, **_NO_RUNTIME)
 #: ``@kernel`` compiles the entry point called from Python: it allocates the work arrays (this
 #: needs numba's runtime) and hands them to a ``@steps`` loop in one call.
 kernel = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+def constant(a: Any) -> np.ndarray:
+    """``a`` as the compiled code takes a constant input: C-contiguous float64 and read-only (a
+    read-only view of ``a``, or of a copy where ``a`` is not contiguous float64).
+
+    numba compiles one specialisation for each combination of read-only flags among the array
+    arguments, and the step loop, which inlines every twin, takes one to two minutes to compile.
+    The parameter vectors are read-only (:attr:`cadc.params.QuadrotorParams.packed`), and gains
+    were read-only or not depending on where they came from, so each combination compiled a
+    loop of its own: five in the test suite, eight minutes on a cold cache, with the warm-up's
+    (all writeable) never used by a flight. Every constant input of the compiled loop and of
+    :func:`cadc.inner.step.control_step_nb` is handed over through here, so there is one.
+    """
+    view = np.ascontiguousarray(a, dtype=np.float64).view()
+    view.flags.writeable = False
+    return view

@@ -26,6 +26,11 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 import cadc
 from cadc.errors import CadcError
 
+# Arrow's default allocator, mimalloc, commits its arenas up front: ~16 MB resident in `cadc run`
+# for the few hundred kB the Parquet writer asks of it; malloc holds what is used
+# (benchmarks/outputs.py, cadc run's peak). Read when pyarrow is first imported, after this.
+os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
+
 app = typer.Typer(
     name="cadc",
     help="Constrained anti-disturbance control of quadrotors (flatness MPC + CHADC).",
@@ -197,27 +202,39 @@ def run(
         sc = load_scenario(scenario)
         if figures:  # imported now, its pages are shared with the process that draws them
             import cadc.report.plots  # noqa: F401
-        try:
-            result = simulate(
-                sc,
-                controller=controller.value if controller else None,
-                engine=engine.value,
-                progress=bar.callback(sc.name),
-            )
-        finally:
-            bar.close()
+        log_format = None if log is LogFormat.none or no_csv else log.value
         with _staging(out_dir) as stage:
             from cadc.report.outputs import write_run_outputs
+            from cadc.sim.logfile import ParquetStream
 
-            # metrics.json, the log (in a second thread) and the figures
+            # log.parquet is written while the flight runs (a thread on the second core)
+            stream = (
+                ParquetStream(stage / "log.parquet", log_every) if log_format == "parquet" else None
+            )
+            try:
+                result = simulate(
+                    sc,
+                    controller=controller.value if controller else None,
+                    engine=engine.value,
+                    progress=bar.callback(sc.name),
+                    log_stream=stream,
+                )
+            except BaseException:
+                if stream is not None:
+                    stream.discard()
+                raise
+            finally:
+                bar.close()
+            # metrics.json, the figures (in two processes), the log (closed, or written now)
             write_run_outputs(
                 result,
                 stage,
-                log=None if log is LogFormat.none or no_csv else log.value,
+                log=log_format,
                 log_every=log_every,
                 figures=figures,
                 bound_deg=sc.mpc.max_tilt_deg,
                 wind=sc.wind,
+                log_stream=stream,
             )
             if report:
                 from cadc.report.html import scenario_to_toml, write_flight_report

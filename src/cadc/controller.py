@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
+from cadc._numba import constant
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError, ShapeError, format_validation_error
 from cadc.flags import StepFlag
@@ -212,7 +213,7 @@ class Controller:
                 np.zeros((4, 5)), np.zeros(12), np.zeros(4), np.zeros(12), np.zeros(64),
                 np.zeros(4), np.zeros(4), np.zeros(3),
             )  # fmt: skip
-            self._cp = mpc.params.packed
+            self._cp = constant(mpc.params.packed)
         self.params: QuadrotorParams = mpc.params
         self.dt = dt
         self.replan_interval = float(mpc.settings.replan_interval)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cadc._numba import twin
+from cadc._numba import constant, twin
 from cadc._typing import FloatArray
 from cadc.flags import FLAG_COMMAND_REJECTED, FLAG_MEASUREMENT_REJECTED, FLAG_SATURATED
 from cadc.flat.plan import reference_at_nb
@@ -49,16 +49,13 @@ def law_arrays(inner: InnerController) -> LawArrays:
     if isinstance(inner, CompositeController):
         law = LAW_CHADC if inner.use_observer else LAW_CHADC_NO_OBSERVER
         obs = inner.observer
-        return LawArrays(law, _c(inner.K), _c(obs.L), _c(obs.Phi), _c(obs.Gamma))
-    if isinstance(inner, IntegralHinfController):
         return LawArrays(
-            LAW_INTEGRAL, _c(inner.K), np.zeros((6, 12)), np.zeros((6, 6)), np.zeros((6, 16))
+            law, constant(inner.K), constant(obs.L), constant(obs.Phi), constant(obs.Gamma)
         )
+    if isinstance(inner, IntegralHinfController):
+        zeros = (constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16)))
+        return LawArrays(LAW_INTEGRAL, constant(inner.K), *zeros)
     raise TypeError(f"no compiled law for {type(inner).__name__}; use compiled=False")
-
-
-def _c(a: FloatArray) -> FloatArray:
-    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 @twin

@@ -1,19 +1,22 @@
 """What ``cadc run`` writes by default for one flight: ``metrics.json``, the log, the figures.
 
-The figures (matplotlib, which holds the GIL) and the log (numpy copies, Arrow's encoding and
-the file's writes) together cost about what the flight does, so on Linux they are written on
-two cores: a child process, forked for the purpose, starts on the figures at once, while this
-process writes the log and then joins in; the two take the figures one at a time, costliest
-first, from a count they share, and end at about the same time. The child shares the
-flight's memory with this process (copy-on-write: it reads the arrays and writes none of them,
-and the objects that exist when it is forked are frozen out of its garbage collections, so it
-does not touch their pages either): the memory it adds is that of its figures alone.
+``cadc run`` writes ``log.parquet`` while the flight runs (:class:`~cadc.sim.logfile.
+ParquetStream`: a thread beside the compiled engine, on the second core), so that when the
+flight ends the figures are what is left (matplotlib, which holds the GIL: about what the
+flight itself costs). On Linux they are drawn on two cores: a child process, forked for the
+purpose, starts on them at once, and this process, once it has written any log that was not
+streamed (a CSV log, or a result handed in by a caller), joins in; the two take the figures one
+at a time, costliest first, from a count they share, and end at about the same time. The
+child shares the flight's memory with this process (copy-on-write: it reads the arrays and
+writes none of them, and the objects that exist when it is forked are frozen out of its garbage
+collections, so it does not touch their pages either): the memory it adds is that of its
+figures alone.
 
 Where there is no ``fork`` (Windows, macOS' default), or this process already runs other
-threads (a fork copies only the calling thread, and their locks with it), the log is written
-in a second thread while the figures are drawn in this one. The pixels and the log are the
-same either way. A figure process that ends without a word (killed, for instance) is logged,
-and its figures are then drawn here.
+threads (a fork copies only the calling thread, and their locks with it), a log still to be
+written is written in a second thread while the figures are drawn in this one. The pixels and
+the log are the same either way. A figure process that ends without a word (killed, for
+instance) is logged, and its figures are then drawn here.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from cadc.errors import ConfigError
-from cadc.sim.logfile import LOG_FORMATS
+from cadc.sim.logfile import LOG_FORMATS, ParquetStream
 from cadc.sim.result import SimulationResult
 from cadc.world import WindSettings
 
@@ -50,6 +53,7 @@ def write_run_outputs(
     bound_deg: float = 45.0,
     wind: WindSettings | None = None,
     fork: bool | None = None,
+    log_stream: ParquetStream | None = None,
 ) -> list[Path]:
     """Write ``metrics.json``, ``log.<log>`` (None: no log) and the figures into ``out``.
 
@@ -61,8 +65,10 @@ def write_run_outputs(
     figures : draw the PNG figures (:func:`cadc.report.plots.run_figures`) from at most
         :data:`FIGURE_SAMPLES` samples per line
     bound_deg, wind : the scenario's ``mpc.max_tilt_deg`` and ``[wind]``, for the figures
-    fork : draw the figures in a forked child process while the log is written (None: where
+    fork : draw the figures in a forked child process as well as in this one (None: where
         :func:`can_fork`; False: a second thread writes the log instead)
+    log_stream : the log, written while the flight ran (``simulate(log_stream=...)``): it is
+        closed here, first, and ``log`` and ``log_every`` are not used
 
     Returns
     -------
@@ -71,17 +77,23 @@ def write_run_outputs(
     out = Path(out)
     if log is not None and log not in LOG_FORMATS:  # before anything is drawn or written
         raise ConfigError(f"log format: expected one of {', '.join(LOG_FORMATS)}, got {log!r}")
+    # its thread has ended when this returns: a fork copies only the thread that calls it
+    streamed = log_stream.close() if log_stream is not None else None
     result.write_metrics(out / "metrics.json")
     paths = [out / "metrics.json"]
+
+    def write_log() -> list[Path]:
+        if streamed is not None:
+            return [streamed]
+        return [] if log is None else [result.write_log(out / f"log.{log}", log, log_every)]
+
     if not figures:
-        if log is not None:
-            paths.append(result.write_log(out / f"log.{log}", log, log_every))
-        return paths
+        return [*paths, *write_log()]
     view = result.decimated(max(1, len(result.t) // FIGURE_SAMPLES))
-    if log is not None and (can_fork() if fork is None else fork):
+    if can_fork() if fork is None else fork:
         drawer = _FigureProcess(view, out, bound_deg, wind)
         try:
-            log_path = result.write_log(out / f"log.{log}", log, log_every)
+            log_path = write_log()
             mine = _draw(view, out, bound_deg, wind, drawer.take)
             theirs = drawer.result()
         finally:
@@ -91,16 +103,13 @@ def write_run_outputs(
         else:
             names = _file_order(view, bound_deg, wind)
             drawn = sorted([*mine, *theirs], key=lambda path: names.index(path.name))
-        return [*paths, *drawn, log_path]
+        return [*paths, *drawn, *log_path]
+    if streamed is not None or log is None:
+        return [*paths, *_draw(view, out, bound_deg, wind), *write_log()]
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="cadc-log") as pool:
-        pending = (
-            pool.submit(result.write_log, out / f"log.{log}", log, log_every)
-            if log is not None
-            else None
-        )
+        pending = pool.submit(result.write_log, out / f"log.{log}", log, log_every)
         paths += _draw(view, out, bound_deg, wind)
-        if pending is not None:
-            paths.append(pending.result())  # re-raises what the log's writer raised
+        paths.append(pending.result())  # re-raises what the log's writer raised
     return paths
 
 

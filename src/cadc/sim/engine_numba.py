@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cadc._numba import kernel, steps, twin
+from cadc._numba import constant, kernel, steps, twin
 from cadc._typing import FloatArray
 from cadc.flags import (
     FLAG_COMMAND_REJECTED,
@@ -345,14 +345,14 @@ def loop_data(
         dt=float(scenario.dt),
         rigid=rigid,
         law=law,
-        cp=scenario.vehicle.packed,
-        pp=scenario.plant_params().packed,
-        K=np.ascontiguousarray(K, dtype=float),
-        L=np.ascontiguousarray(L, dtype=float),
-        Phi=np.ascontiguousarray(Phi),
-        Gamma=np.ascontiguousarray(Gamma),
-        force=np.ascontiguousarray(force),
-        torque=np.ascontiguousarray(torque),
+        cp=constant(scenario.vehicle.packed),
+        pp=constant(scenario.plant_params().packed),
+        K=constant(K),
+        L=constant(L),
+        Phi=constant(Phi),
+        Gamma=constant(Gamma),
+        force=constant(force),
+        torque=constant(torque),
         diverged_m=DIVERGED_TRACKING_M,
         diverged_tilt=DIVERGED_TILT_RAD,
     )
@@ -376,10 +376,10 @@ def warm_up() -> None:
     if _warm:
         return
     for rigid in (True, False):
+        z = lambda *shape: constant(np.zeros(shape))  # noqa: E731 - as loop_data's
         data = LoopData(
-            1e-3, rigid, LAW_CHADC, np.zeros(38), np.zeros(38), np.zeros((4, 12)),
-            np.zeros((6, 12)), np.zeros((6, 6)), np.zeros((6, 16)), np.zeros((1, 3)),
-            np.zeros((1, 3)), 1.0, 1.0,
+            1e-3, rigid, LAW_CHADC, z(38), z(38), z(4, 12), z(6, 12), z(6, 6), z(6, 16),
+            z(1, 3), z(1, 3), 1.0, 1.0,
         )  # fmt: skip
         state = LoopState(*(np.zeros(n) for n in (12, 6, 4, 6, 4, 5)))
         run_segment(0, 0, np.array([0.0, 1.0]), np.zeros((1, 8, 4)), 0, data, empty_world(1),
@@ -394,7 +394,7 @@ def run_numba(
     force: FloatArray,
     torque: FloatArray,
     log: StepLog,
-    progress: Callable[[float], None] | None,
+    progress: Callable[[int], None] | None,
     world: World,
 ) -> tuple[SimStatus, str, int]:
     """The closed loop with the compiled inner loop; same contract as the numpy engine."""
@@ -438,7 +438,7 @@ def run_numba(
                 k,
             )
         if progress is not None:
-            progress(k / n_steps)
+            progress(k)
     if isinstance(inner, CompositeController):
         inner.observer.xi[:] = state.xi
     elif isinstance(inner, IntegralHinfController):

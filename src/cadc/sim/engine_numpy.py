@@ -49,10 +49,14 @@ def run_numpy(
     force: FloatArray,
     torque: FloatArray,
     log: StepLog,
-    progress: Callable[[float], None] | None,
+    progress: Callable[[int], None] | None,
     world: World,
 ) -> tuple[SimStatus, str, int]:
-    """The closed loop on the Python blocks of cadc (the numpy originals of every equation)."""
+    """The closed loop on the Python blocks of cadc (the numpy originals of every equation).
+
+    Returns (status, message, steps done); ``progress`` is called with the steps done (their
+    rows of ``log`` are final) after each re-plan's steps.
+    """
     params = scenario.vehicle
     plant_params = scenario.plant_params()
     rigid = scenario.plant.model == "rigid-body"
@@ -76,7 +80,7 @@ def run_numpy(
         )  # fmt: skip
         out = controller.update(t, y)
         if progress is not None and k % per_replan == 0:
-            progress(k / n_steps)
+            progress(k)
         x_ref = out.x_ref
         flags = int(out.flags)
         # the rotors: the plant's own limits, motor lag, thrust scales
@@ -134,5 +138,5 @@ def run_numpy(
                 k + 1,
             )
     if progress is not None:
-        progress(1.0)
+        progress(n_steps)
     return SimStatus.COMPLETED, "completed", n_steps

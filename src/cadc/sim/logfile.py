@@ -4,7 +4,9 @@ Both files hold the same named columns (:func:`cadc.sim.result.log_columns`), on
 step, or per ``every``-th step when decimated. They are written from the arrays the engine filled:
 each column is a strided view into them, and only one slice of rows at a time is copied (a Parquet
 row group, or a block of CSV lines), so writing a log needs a few megabytes on top of the flight,
-whatever its length.
+whatever its length. :class:`ParquetStream` writes ``log.parquet`` while the flight runs (the
+file that :func:`write_parquet` writes after it), so that ``cadc run`` is left with the figures
+when the flight ends.
 
 The CSV file is byte for byte what ``numpy.savetxt(..., fmt="%.9g")`` of the whole log wrote
 before (9 significant digits); the Parquet file keeps every float64 exactly and ``flags`` as int64.
@@ -14,6 +16,8 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal, Protocol
@@ -69,10 +73,13 @@ def log_fields(result: LogSource, every: int = 1) -> list[tuple[str, np.ndarray]
     every : int
         Keep every ``every``-th inner step (1: all of them), starting with the first.
     """
-    every = _check_every(every)
+    return _fields(result.log_blocks(), _check_every(every))
+
+
+def _fields(blocks: list[np.ndarray], every: int) -> list[tuple[str, np.ndarray]]:
     names = log_columns()
     views: list[np.ndarray] = []
-    for block in result.log_blocks():
+    for block in blocks:
         if block.ndim == 1:
             views.append(block[::every])
         else:
@@ -87,52 +94,186 @@ def _chunks(n: int, size: int) -> Iterator[slice]:
         yield slice(start, min(start + size, n))
 
 
-def _looks_constant(view: np.ndarray) -> bool:
-    """Whether 4096 rows spread over the column hold one value (a hint: a dictionary of a
-    column that then changes is still right, only less small)."""
-    sample = view[:: max(1, len(view) // 4096)]
-    return bool(len(sample) == 0 or np.all(sample == sample[0]))
+#: [bytes] each row group's column is dictionary-encoded while its distinct values fit in this
+#: much: a column that holds one value (no wind, a fixed yaw; the flags) then costs a few bytes
+#: a row group, and one whose values do not repeat falls back to plain after its first batch
+DICTIONARY_PAGE_LIMIT = 256
 
 
-def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:
-    """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows.
+class _RowGroups:
+    """A ``log.parquet`` being written: :meth:`write` adds the rows of ``fields`` as a row group.
 
-    Float columns are written plain, without compression: a flight's floats do not repeat, so
-    a dictionary costs more than the whole rest of the write, and Snappy saves a sixth of the
-    file for two fifths more time (``benchmarks/outputs.py``'s 600 s circle, medians of three
-    on one machine: 255 MB in 0.94 s with Snappy, 307 MB in 0.65 s without). The columns that
-    hold one value all along (a sample of 4096 rows says so: no wind, a fixed yaw) and
-    ``flags`` (int64) are written with a dictionary, which leaves them a few bytes a row group
-    (the circle: 283 MB).
+    Float columns are written plain, without compression: a flight's floats do not repeat, and
+    Snappy saves a sixth of the file for two fifths more time (``benchmarks/outputs.py``'s 600 s
+    circle, medians of three on one machine: 255 MB in 0.94 s with Snappy, 307 MB in 0.65 s
+    without). The dictionary (:data:`DICTIONARY_PAGE_LIMIT`) leaves the columns that hold one
+    value a few bytes a row group (the circle: 270 MB), whichever row group they are constant in.
 
     Each row group's columns are copied into one contiguous buffer per column, allocated once
     and reused (Arrow reads them in place), so the write allocates ``ROWS_PER_CHUNK`` rows of
     the log, not a row group's worth of Arrow arrays each time (nor pandas, which ``pa.array``
     imports).
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
 
+    def __init__(self, path: Path, fields: list[tuple[str, np.ndarray]]) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self._pa, self._fields = pa, fields
+        self._types = [pa.int64() if v.dtype.kind in "iu" else pa.float64() for _, v in fields]
+        names = (name for name, _ in fields)
+        self._schema = pa.schema(list(zip(names, self._types, strict=True)))
+        size = max(1, min(len(fields[0][1]), ROWS_PER_CHUNK))
+        self._buffers = [
+            np.empty(size, np.int64 if t == pa.int64() else np.float64) for t in self._types
+        ]
+        self._writer = pq.ParquetWriter(
+            path,
+            self._schema,
+            compression="none",
+            use_dictionary=True,
+            dictionary_pagesize_limit=DICTIONARY_PAGE_LIMIT,
+            write_statistics=False,
+        )
+
+    def write(self, rows: slice) -> None:
+        """Add rows ``rows`` (at most :data:`ROWS_PER_CHUNK`) of every column as one row group."""
+        pa, m = self._pa, rows.stop - rows.start
+        arrays = []
+        for buf, (_, view), typ in zip(self._buffers, self._fields, self._types, strict=True):
+            np.copyto(buf[:m], view[rows], casting="same_kind")
+            arrays.append(pa.Array.from_buffers(typ, m, [None, pa.py_buffer(buf[:m])]))
+        # written (encoded and copied into the file's pages) before the buffers are reused
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:
+    """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows
+    (the layout and encodings of :class:`_RowGroups`; :class:`ParquetStream` writes the same
+    file while the flight runs)."""
     fields = log_fields(result, every)
-    types = [pa.int64() if view.dtype.kind in "iu" else pa.float64() for _, view in fields]
-    schema = pa.schema(list(zip((name for name, _ in fields), types, strict=True)))
     n = len(fields[0][1])
-    size = max(1, min(n, ROWS_PER_CHUNK))
-    buffers = [np.empty(size, np.int64 if t == pa.int64() else np.float64) for t in types]
     path = Path(path)
-    dictionary = [name for name, view in fields if name == "flags" or _looks_constant(view)]
-    with pq.ParquetWriter(
-        path, schema, compression="none", use_dictionary=dictionary, write_statistics=False
-    ) as writer:
+    groups = _RowGroups(path, fields)
+    try:
         for rows in _chunks(n, ROWS_PER_CHUNK) if n else [slice(0, 0)]:
-            m = rows.stop - rows.start
-            arrays = []
-            for buf, (_, view), typ in zip(buffers, fields, types, strict=True):
-                np.copyto(buf[:m], view[rows], casting="same_kind")
-                arrays.append(pa.Array.from_buffers(typ, m, [None, pa.py_buffer(buf[:m])]))
-            # written (encoded and copied into the file's pages) before the buffers are reused
-            writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
+            groups.write(rows)
+    finally:
+        groups.close()
     return path
+
+
+class ParquetStream:
+    """``log.parquet`` written while the flight runs: a thread writes each row group as soon as
+    the engine has filled its rows, so that when the flight ends only the last one is left.
+
+    The file is the one :func:`write_parquet` writes of the flight's result, byte for byte.
+    The compiled engine runs without the GIL (``nogil``), and so do Arrow's encoder and the
+    file's writes, so the thread works on a second core beside the flight; it holds the GIL only
+    to hand Arrow each row group's 65 buffers (a fraction of a millisecond, ~40 times in a
+    600 s flight). The flight's loop calls :meth:`advance`, which costs an integer comparison
+    until a row group is complete.
+
+    Used by :func:`cadc.sim.simulator.simulate` (``log_stream=``): it calls :meth:`open` with
+    the engine's arrays before the flight, :meth:`advance` after each re-plan's steps, and
+    :meth:`end` with the result's length (or None when the flight raised). The owner then
+    calls :meth:`close`, which waits for the thread and raises what it raised (an ``OSError``
+    of a full disk, for instance; the partial file is removed); a flight that raised leaves no
+    file. Only Parquet streams: a CSV line is formatted in Python, which would hold the GIL
+    against the flight.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], every: int = 1) -> None:
+        self.path = Path(path)
+        self.every = _check_every(every)
+        self._cond = threading.Condition()
+        self._steps = 0  # steps the engine has finished (rows 0 .. steps - 1 are final)
+        self._wake_at = sys.maxsize  # the steps that complete the next row group
+        self._final: int | None = None  # the result's rows, once the flight has ended
+        self._failed = False  # the flight raised: write nothing more
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    def open(self, blocks: list[np.ndarray]) -> None:
+        """Start the writer on the log's arrays (:meth:`cadc.sim.result.StepLog.blocks`:
+        every step of the flight, in column order), which the engine is about to fill."""
+        if self._thread is not None:
+            raise RuntimeError(f"{self.path}: this log stream is open already")
+        fields = _fields(blocks, self.every)
+        self._wake_at = ROWS_PER_CHUNK * self.every
+        self._thread = threading.Thread(
+            target=self._run, args=(fields,), name="cadc-log", daemon=True
+        )
+        self._thread.start()
+
+    def advance(self, steps: int) -> None:
+        """The engine has finished ``steps`` steps: their rows of the log are final."""
+        self._steps = steps
+        if steps >= self._wake_at:
+            with self._cond:
+                self._cond.notify()
+
+    def end(self, rows: int | None) -> None:
+        """The flight ended with ``rows`` rows in its result (None: it raised; write nothing)."""
+        with self._cond:
+            if rows is None:
+                self._failed = True
+            else:
+                self._final = rows
+            self._cond.notify()
+
+    def close(self) -> Path:
+        """Wait for the writer; raise what it raised (the partial file removed), or the path."""
+        if self._thread is None:
+            raise RuntimeError(f"{self.path}: this log stream was never opened")
+        self._thread.join()
+        if self._error is not None or self._failed:
+            self.path.unlink(missing_ok=True)
+            if self._error is not None:
+                raise self._error
+            raise RuntimeError(f"{self.path}: the flight raised, so no log was written")
+        return self.path
+
+    def discard(self) -> None:
+        """Stop the writer (the flight did not end as a result), wait for it, remove its file."""
+        if self._thread is None:
+            return
+        self.end(None)
+        self._thread.join()
+        self.path.unlink(missing_ok=True)
+
+    def _ready(self, group: int) -> int:
+        """Rows of the log that are final, waiting until row group ``group`` is complete or the
+        flight has ended (-1: it raised)."""
+        with self._cond:
+            while True:
+                if self._failed:
+                    return -1
+                if self._final is not None:
+                    return -(-self._final // self.every)  # rows kept of the result's steps
+                if self._steps >= (group + 1) * ROWS_PER_CHUNK * self.every:
+                    return (group + 1) * ROWS_PER_CHUNK
+                self._wake_at = (group + 1) * ROWS_PER_CHUNK * self.every
+                self._cond.wait()
+
+    def _run(self, fields: list[tuple[str, np.ndarray]]) -> None:
+        try:
+            groups = _RowGroups(self.path, fields)
+            try:
+                group = 0
+                while (rows := self._ready(group)) >= 0:
+                    start = group * ROWS_PER_CHUNK
+                    if start >= rows and (rows or group):  # all written (a log of 0 rows
+                        break  # gets one empty row group, as write_parquet gives it)
+                    groups.write(slice(start, min(start + ROWS_PER_CHUNK, rows)))
+                    group += 1
+            finally:
+                groups.close()
+        except BaseException as exc:  # handed to close(), in the owner's thread
+            self._error = exc
 
 
 def write_csv(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:

@@ -182,6 +182,17 @@ def _plain(obj: Any) -> Any:
 _FIELDS = tuple(f.name for f in dataclasses.fields(Metrics))
 
 
+def _distance(a: FloatArray, b: FloatArray) -> FloatArray:
+    """(k,) the distance between the rows of two (k, 3) arrays: ``np.linalg.norm(a - b, axis=1)``
+    bit for bit (the squares summed in column order), from (k,) temporaries, not (k, 3) ones."""
+    d = np.subtract(a[:, 0], b[:, 0])
+    acc = d * d
+    for j in (1, 2):
+        np.subtract(a[:, j], b[:, j], out=d)
+        acc += np.multiply(d, d, out=d)
+    return np.sqrt(acc, out=acc)
+
+
 def compute_metrics(
     *,
     scenario: str,
@@ -206,8 +217,8 @@ def compute_metrics(
     engine: str,
 ) -> Metrics:
     """The metrics of a run from its time series (one row per inner step)."""
-    pos_err = np.linalg.norm(x[:, POS] - y_ref[:, 0:3], axis=1)
-    trk_err = np.linalg.norm(x[:, POS] - x_ref[:, POS], axis=1)
+    pos_err = _distance(x[:, POS], y_ref[:, 0:3])
+    trk_err = _distance(x[:, POS], x_ref[:, POS])
     deg = np.degrees
 
     # per column and per block of rows: a long flight's metrics allocate a few (k,) arrays, not

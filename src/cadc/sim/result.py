@@ -62,6 +62,12 @@ class StepLog(NamedTuple):
             nan(n, 4),
         )  # fmt: skip
 
+    def blocks(self, t: FloatArray) -> list[np.ndarray]:
+        """The arrays behind the log's columns (:func:`log_columns`), in order, with the steps'
+        times ``t``: the one place that order is written."""
+        return [t, self.x, self.x_ref, self.u_cmd, self.u_applied, self.d_true, self.d_hat,
+                self.wind, self.meas, self.rotor_speed, self.flags]  # fmt: skip
+
 
 @dataclass
 class SimulationResult:
@@ -124,8 +130,11 @@ class SimulationResult:
 
     def log_blocks(self) -> list[np.ndarray]:
         """The arrays behind the log's columns, in :func:`log_columns` order (no copies)."""
-        return [self.t, self.x, self.x_ref, self.u_cmd, self.u_applied, self.d_true, self.d_hat,
-                self.wind, self.x_meas, self.rotor_speeds, self.flags]  # fmt: skip
+        steps = StepLog(
+            self.x, self.x_ref, self.u_cmd, self.u_applied, self.d_true, self.d_hat,
+            self.ref_accel, self.flags, self.wind, self.x_meas, self.rotor_speeds,
+        )  # fmt: skip
+        return steps.blocks(self.t)
 
     def log_array(self) -> FloatArray:
         """(k, 65) the rows of ``log.csv`` (a copy; the writers use :meth:`log_blocks`)."""

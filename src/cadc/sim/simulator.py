@@ -26,6 +26,7 @@ from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
 from cadc.outer.mpc import FlatnessMPC
 from cadc.scenario import Scenario
 from cadc.sim.engine_numpy import run_numpy
+from cadc.sim.logfile import ParquetStream
 from cadc.sim.metrics import compute_metrics
 from cadc.sim.result import SimulationResult, StepLog
 from cadc.sim.setup import build_inner_controller, build_world, disturbance_event_times
@@ -42,6 +43,7 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     solver: str | None = None,
     gains: ChadcGains | IntegralHinfGains | None = None,
+    log_stream: ParquetStream | None = None,
 ) -> SimulationResult:
     """Run a scenario in closed loop and compute its metrics (SPEC §7, §8).
 
@@ -54,6 +56,8 @@ def simulate(
     solver : str, optional — QP backend, overriding ``mpc.solver``
     gains : ChadcGains or IntegralHinfGains, optional — gains resolved beforehand (a campaign
         synthesises them once and ships them to its workers) instead of from ``inner.gains``
+    log_stream : ParquetStream, optional — writes ``log.parquet`` while the flight runs
+        (opened and ended here; the caller closes it, which raises what its writer raised)
 
     Returns
     -------
@@ -85,9 +89,19 @@ def simulate(
         run = run_numba
     else:
         run = run_numpy
+    steps_done = _steps_callback(progress, log_stream, n_steps)
+    if log_stream is not None:
+        log_stream.open(log.blocks(times))
     start_wall = time.perf_counter()
-    status, message, k_done = run(scenario, mpc, inner, force, torque, log, progress, world)
+    try:
+        status, message, k_done = run(scenario, mpc, inner, force, torque, log, steps_done, world)
+    except BaseException:
+        if log_stream is not None:
+            log_stream.end(None)
+        raise
     wall = time.perf_counter() - start_wall
+    if log_stream is not None:
+        log_stream.end(max(k_done, 1))  # the rows of the result below
 
     sl = slice(0, max(k_done, 1))
     t = times[sl]
@@ -139,3 +153,23 @@ def simulate(
         duration_s=scenario.duration,
         metrics=metrics,
     )
+
+
+def _steps_callback(
+    progress: Callable[[float], None] | None, stream: ParquetStream | None, n_steps: int
+) -> Callable[[int], None] | None:
+    """What the engine calls with the steps it has done: the log's stream learns which rows
+    are final, the progress callback the fraction done."""
+    if stream is None and progress is None:
+        return None
+    if stream is None:
+        assert progress is not None
+        return lambda k: progress(k / n_steps)
+    if progress is None:
+        return stream.advance
+
+    def both(k: int) -> None:
+        stream.advance(k)
+        progress(k / n_steps)
+
+    return both

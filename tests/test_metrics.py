@@ -443,3 +443,24 @@ def test_distance_is_numpys_norm_bit_for_bit():
         b = rng.normal(size=(n, 3))
         assert np.array_equal(_distance(a, b), np.linalg.norm(a - b, axis=1))
         assert np.array_equal(_distance(a[:, :3], a[:, :3]), np.zeros(n))
+
+
+def test_distance_allocates_two_rows_of_k_and_wants_two_k_by_3_arrays():
+    # what it is for: a long flight's metrics allocate (k,) arrays, never (k, 3) temporaries
+    import tracemalloc
+
+    from cadc.sim.metrics import _distance
+
+    n = 200_000
+    a, b = np.ones((n, 3)), np.zeros((n, 3))
+    tracemalloc.start()
+    try:
+        _distance(a, b)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert 2 * 8 * n <= peak < 2.5 * 8 * n  # d and the sum, each (k,); a third would be a copy
+    with pytest.raises(ValueError, match="two"):
+        _distance(a, np.zeros((n, 4)))
+    with pytest.raises(ValueError, match="two"):
+        _distance(a[:, :2], b[:, :2])

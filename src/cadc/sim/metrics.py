@@ -185,6 +185,8 @@ _FIELDS = tuple(f.name for f in dataclasses.fields(Metrics))
 def _distance(a: FloatArray, b: FloatArray) -> FloatArray:
     """(k,) the distance between the rows of two (k, 3) arrays: ``np.linalg.norm(a - b, axis=1)``
     bit for bit (the squares summed in column order), from (k,) temporaries, not (k, 3) ones."""
+    if a.shape != b.shape or a.shape[1:] != (3,):
+        raise ValueError(f"distance: expected two (k, 3) arrays, got {a.shape} and {b.shape}")
     d = np.subtract(a[:, 0], b[:, 0])
     acc = d * d
     for j in (1, 2):

@@ -112,21 +112,32 @@ class _RowGroups:
     Each row group's columns are copied into one contiguous buffer per column, allocated once
     and reused (Arrow reads them in place), so the write allocates ``ROWS_PER_CHUNK`` rows of
     the log, not a row group's worth of Arrow arrays each time (nor pandas, which ``pa.array``
-    imports).
+    imports). The buffers of a block of columns (the 12 states, say) are the rows of one
+    array, filled by one transposing copy, and a full row group's Arrow table over them is made
+    once: a row group costs a dozen calls from Python, so that :class:`ParquetStream`'s thread
+    seldom asks the flight for the GIL.
     """
 
-    def __init__(self, path: Path, fields: list[tuple[str, np.ndarray]]) -> None:
+    def __init__(self, path: Path, blocks: list[np.ndarray], every: int) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        self._pa, self._fields = pa, fields
-        self._types = [pa.int64() if v.dtype.kind in "iu" else pa.float64() for _, v in fields]
-        names = (name for name, _ in fields)
-        self._schema = pa.schema(list(zip(names, self._types, strict=True)))
-        size = max(1, min(len(fields[0][1]), ROWS_PER_CHUNK))
+        self._pa = pa
+        self._views = [block[::every] for block in blocks]
+        fields = _fields(blocks, every)  # the names, and the count of columns checked
+        self.rows = len(fields[0][1])
+        self._size = max(1, min(self.rows, ROWS_PER_CHUNK))
         self._buffers = [
-            np.empty(size, np.int64 if t == pa.int64() else np.float64) for t in self._types
-        ]
+            np.empty((self._size,) if v.ndim == 1 else (v.shape[1], self._size),
+                     np.int64 if v.dtype.kind in "iu" else np.float64)
+            for v in self._views
+        ]  # fmt: skip
+        # each column's buffer, in file order: a 1-D block's, or a row of a 2-D block's
+        self._columns = [col for buf in self._buffers for col in ([buf] if buf.ndim == 1 else buf)]
+        types = [pa.int64() if c.dtype == np.int64 else pa.float64() for c in self._columns]
+        self._types = types
+        self._schema = pa.schema(list(zip((name for name, _ in fields), types, strict=True)))
+        self._full = self._table(self._size)
         self._writer = pq.ParquetWriter(
             path,
             self._schema,
@@ -136,15 +147,24 @@ class _RowGroups:
             write_statistics=False,
         )
 
+    def _table(self, m: int) -> object:
+        pa = self._pa
+        arrays = [
+            pa.Array.from_buffers(typ, m, [None, pa.py_buffer(col[:m])])
+            for col, typ in zip(self._columns, self._types, strict=True)
+        ]
+        return pa.Table.from_arrays(arrays, schema=self._schema)
+
     def write(self, rows: slice) -> None:
         """Add rows ``rows`` (at most :data:`ROWS_PER_CHUNK`) of every column as one row group."""
-        pa, m = self._pa, rows.stop - rows.start
-        arrays = []
-        for buf, (_, view), typ in zip(self._buffers, self._fields, self._types, strict=True):
-            np.copyto(buf[:m], view[rows], casting="same_kind")
-            arrays.append(pa.Array.from_buffers(typ, m, [None, pa.py_buffer(buf[:m])]))
+        m = rows.stop - rows.start
+        for buf, view in zip(self._buffers, self._views, strict=True):
+            if view.ndim == 1:
+                np.copyto(buf[:m], view[rows], casting="same_kind")
+            else:
+                np.copyto(buf[:, :m], view[rows].T, casting="same_kind")
         # written (encoded and copied into the file's pages) before the buffers are reused
-        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
+        self._writer.write_table(self._full if m == self._size else self._table(m))
 
     def close(self) -> None:
         self._writer.close()
@@ -154,12 +174,10 @@ def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 
     """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows
     (the layout and encodings of :class:`_RowGroups`; :class:`ParquetStream` writes the same
     file while the flight runs)."""
-    fields = log_fields(result, every)
-    n = len(fields[0][1])
     path = Path(path)
-    groups = _RowGroups(path, fields)
+    groups = _RowGroups(path, result.log_blocks(), _check_every(every))
     try:
-        for rows in _chunks(n, ROWS_PER_CHUNK) if n else [slice(0, 0)]:
+        for rows in _chunks(groups.rows, ROWS_PER_CHUNK) if groups.rows else [slice(0, 0)]:
             groups.write(rows)
     finally:
         groups.close()
@@ -202,10 +220,10 @@ class ParquetStream:
         every step of the flight, in column order), which the engine is about to fill."""
         if self._thread is not None:
             raise RuntimeError(f"{self.path}: this log stream is open already")
-        fields = _fields(blocks, self.every)
+        _fields(blocks, self.every)  # the count of columns, checked here
         self._wake_at = ROWS_PER_CHUNK * self.every
         self._thread = threading.Thread(
-            target=self._run, args=(fields,), name="cadc-log", daemon=True
+            target=self._run, args=(blocks,), name="cadc-log", daemon=True
         )
         self._thread.start()
 
@@ -259,9 +277,9 @@ class ParquetStream:
                 self._wake_at = (group + 1) * ROWS_PER_CHUNK * self.every
                 self._cond.wait()
 
-    def _run(self, fields: list[tuple[str, np.ndarray]]) -> None:
+    def _run(self, blocks: list[np.ndarray]) -> None:
         try:
-            groups = _RowGroups(self.path, fields)
+            groups = _RowGroups(self.path, blocks, self.every)
             try:
                 group = 0
                 while (rows := self._ready(group)) >= 0:

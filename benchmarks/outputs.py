@@ -17,7 +17,10 @@ shares another's array), the process's peak resident set plus the most its figur
 alone (sampled; it shares the flight's pages with this one), and the peak of what the writers
 allocated (tracemalloc for Python and numpy, Arrow's pool for Parquet). Last, ``cadc run``
 itself in a child process, end to end, with the peak memory of it and its figure process
-(:class:`_TreeSampler`). Every size is in MB of 10^6 bytes (resident sets too).
+(:class:`_TreeSampler`): the figure issue 16 bounds. The in-process peak of the flight as
+``cadc run`` flies it counts what the measurements before it left resident (matplotlib's and
+Arrow's caches, malloc's free lists: 70-100 MB). Every size is in MB of 10^6 bytes (resident
+sets too).
 
 Then ``--pairs`` pairs of flights (without outputs, then as ``cadc run``), the median ratio of
 which is reported (the machine is noisy; the first flight of a process, above, pays for the

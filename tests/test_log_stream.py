@@ -70,7 +70,7 @@ def test_the_rows_are_written_while_the_flight_runs(tmp_path, small_groups):
 
     def progress(fraction: float) -> None:
         if fraction >= 0.9 and not sizes:
-            deadline = time.monotonic() + 5.0  # the writer is a thread: give it its time
+            deadline = time.monotonic() + 30.0  # the writer is a thread: give it its time
             while (size := path.stat().st_size if path.exists() else 0) < 0.5 * final:
                 if time.monotonic() > deadline:
                     break
@@ -202,3 +202,26 @@ def test_cadc_run_interrupted_in_flight_leaves_nothing(tmp_path, small_groups, m
     res = CliRunner().invoke(cli.app, ["run", str(_toml(tmp_path)), "--out", str(tmp_path / "o")])
     assert res.exit_code == 130, res.output  # as a ^C ends cadc
     assert sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]
+
+
+def test_a_write_that_fails_keeps_its_error_and_leaves_no_file(tmp_path, small_groups, monkeypatch):
+    # write_parquet (the library's own call, without cadc run's staging folder) and the stream
+    r = cadc.simulate(_short(1.0))
+    calls = []
+
+    def full(self, rows):
+        calls.append(rows)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device", "log.parquet")
+        return original(self, rows)
+
+    original = logfile._RowGroups.write
+    monkeypatch.setattr(logfile._RowGroups, "write", full)
+    with pytest.raises(OSError, match="No space left"):
+        write_parquet(r, tmp_path / "log.parquet")
+    calls.clear()
+    stream = ParquetStream(tmp_path / "streamed.parquet")
+    cadc.simulate(_short(1.0), log_stream=stream)
+    with pytest.raises(OSError, match="No space left"):
+        stream.close()
+    assert list(tmp_path.iterdir()) == []

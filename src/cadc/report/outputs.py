@@ -66,7 +66,8 @@ def write_run_outputs(
         :data:`FIGURE_SAMPLES` samples per line
     bound_deg, wind : the scenario's ``mpc.max_tilt_deg`` and ``[wind]``, for the figures
     fork : draw the figures in a forked child process as well as in this one (None: where
-        :func:`can_fork`; False: a second thread writes the log instead)
+        :func:`can_fork`; False: all of them here, with a log still to be written written
+        meanwhile in a second thread)
     log_stream : the log, written while the flight ran (``simulate(log_stream=...)``): it is
         closed here, first, and ``log`` and ``log_every`` are not used
 

@@ -14,6 +14,7 @@ before (9 significant digits); the Parquet file keeps every float64 exactly and 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -122,7 +123,7 @@ class _RowGroups:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        self._pa = pa
+        self._pa, self._path = pa, path
         self._views = [block[::every] for block in blocks]
         fields = _fields(blocks, every)  # the names, and the count of columns checked
         self.rows = len(fields[0][1])
@@ -169,6 +170,14 @@ class _RowGroups:
     def close(self) -> None:
         self._writer.close()
 
+    def abandon(self) -> None:
+        """Close after a failed write, keeping that failure (not one of closing), and remove the
+        partial file."""
+        with contextlib.suppress(Exception):
+            self._writer.close()
+        with contextlib.suppress(OSError):
+            self._path.unlink(missing_ok=True)
+
 
 def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 1) -> Path:
     """Write ``log.parquet``: the log columns, one row group per :data:`ROWS_PER_CHUNK` rows
@@ -179,8 +188,10 @@ def write_parquet(result: LogSource, path: str | os.PathLike[str], every: int = 
     try:
         for rows in _chunks(groups.rows, ROWS_PER_CHUNK) if groups.rows else [slice(0, 0)]:
             groups.write(rows)
-    finally:
-        groups.close()
+    except BaseException:
+        groups.abandon()
+        raise
+    groups.close()
     return path
 
 
@@ -261,7 +272,8 @@ class ParquetStream:
             return
         self.end(None)
         self._thread.join()
-        self.path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # what the caller is handling matters more
+            self.path.unlink(missing_ok=True)
 
     def _ready(self, group: int) -> int:
         """Rows of the log that are final, waiting until row group ``group`` is complete or the
@@ -288,8 +300,10 @@ class ParquetStream:
                         break  # gets one empty row group, as write_parquet gives it)
                     groups.write(slice(start, min(start + ROWS_PER_CHUNK, rows)))
                     group += 1
-            finally:
-                groups.close()
+            except BaseException:
+                groups.abandon()
+                raise
+            groups.close()
         except BaseException as exc:  # handed to close(), in the owner's thread
             self._error = exc
 

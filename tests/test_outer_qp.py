@@ -87,14 +87,19 @@ def _cost(settings, basis, Pj, r0, r1, T):
     )
 
 
-@pytest.mark.parametrize("name", list(SETTINGS))
-def test_the_qp_cost_is_cost_33_integrated_in_time(name):
+def _qp_and_a_point(name, seed):
+    """SETTINGS[name], its QP, the generator, and a random point of the QP drawn from it: the
+    fixed control points sigma0 (4, n_fixed), then the free ones v (4 n_free,)."""
     settings = SETTINGS[name]
     q = build_qp(settings, P)
-    T, nv, c = settings.horizon, q.n_free, q.n_fixed
-    rng = np.random.default_rng(1)
-    sigma0 = rng.normal(size=(4, c))
-    v = rng.normal(size=4 * nv)
+    rng = np.random.default_rng(seed)
+    return settings, q, rng, rng.normal(size=(4, q.n_fixed)), rng.normal(size=4 * q.n_free)
+
+
+@pytest.mark.parametrize("name", list(SETTINGS))
+def test_the_qp_cost_is_cost_33_integrated_in_time(name):
+    settings, q, rng, sigma0, v = _qp_and_a_point(name, seed=1)
+    T, nv = settings.horizon, q.n_free
     r0, r1 = rng.normal(size=4), rng.normal(size=4)
     # the reference sampled at the QP's nodes, [node, output]
     ref = _reference(settings, r0[None, :], r1[None, :], q.node_times[:, None])
@@ -234,12 +239,8 @@ def test_the_sampled_rows_are_set_20_at_the_samples():
 
 @pytest.mark.parametrize("name", list(SETTINGS))
 def test_the_plans_taylor_coefficients_are_the_spline(name):
-    settings = SETTINGS[name]
-    q = build_qp(settings, P)
-    T, nv, c = settings.horizon, q.n_free, q.n_fixed
-    rng = np.random.default_rng(5)
-    sigma0 = rng.normal(size=(4, c))
-    v = rng.normal(size=4 * nv)
+    settings, q, _, sigma0, v = _qp_and_a_point(name, seed=5)
+    T, nv = settings.horizon, q.n_free
     Pc = _control_points(q, sigma0, v)
     coeffs = (q.C_sigma @ sigma0.ravel() + q.C_free @ v).reshape(q.coef_shape)
     blocks = (q.T_sigma @ sigma0.T + q.T_free @ v.reshape(4, nv).T).reshape(q.coef_shape)

@@ -29,8 +29,6 @@ from cadc.flat.plan import reference_at_nb
 from cadc.indices import PHI, THETA
 from cadc.inner.control import (
     LAW_CHADC,
-    LAW_CHADC_NO_OBSERVER,
-    LAW_INTEGRAL,
     CompositeController,
     InnerController,
     IntegralHinfController,
@@ -38,6 +36,7 @@ from cadc.inner.control import (
     feedback_nb,
     law_update_nb,
 )
+from cadc.inner.step import law_arrays
 from cadc.models.actuators import actuate_nb, wrench_from_rotors_nb, wrench_to_pseudo_nb
 from cadc.models.motors import motor_step_nb, thrust_scales_at_nb
 from cadc.models.nominal import nominal_dynamics_nb
@@ -330,27 +329,22 @@ def loop_data(
     rigid = scenario.plant.model == "rigid-body"
     x0 = scenario.initial_state()
     s = from_flat_state(x0) if rigid else x0.copy()
-    if isinstance(inner, CompositeController):
-        law = LAW_CHADC if inner.use_observer else LAW_CHADC_NO_OBSERVER
-        K, L = inner.K, inner.observer.L
-        Phi, Gamma = inner.observer.Phi, inner.observer.Gamma
-        d_hat = np.zeros(6)
-    elif isinstance(inner, IntegralHinfController):
-        law = LAW_INTEGRAL
-        K, L, Phi, Gamma = inner.K, np.zeros((6, 12)), np.zeros((6, 6)), np.zeros((6, 16))
-        d_hat = np.full(6, np.nan)
-    else:  # pragma: no cover - a new controller must get a compiled law
-        raise TypeError(f"no compiled law for {type(inner).__name__}; use engine='numpy'")
+    try:
+        law = law_arrays(inner)  # the law's kind and arrays, read-only, as the Controller's
+    except TypeError:  # pragma: no cover - a new controller must get a compiled law
+        raise TypeError(f"no compiled law for {type(inner).__name__}; use engine='numpy'") from None
+    # the estimate a law starts from: none yet (0) for CHADC's observer; the baseline has none
+    d_hat = np.zeros(6) if isinstance(inner, CompositeController) else np.full(6, np.nan)
     data = LoopData(
         dt=float(scenario.dt),
         rigid=rigid,
-        law=law,
+        law=law.law,
         cp=constant(scenario.vehicle.packed),
         pp=constant(scenario.plant_params().packed),
-        K=constant(K),
-        L=constant(L),
-        Phi=constant(Phi),
-        Gamma=constant(Gamma),
+        K=law.K,
+        L=law.L,
+        Phi=law.Phi,
+        Gamma=law.Gamma,
         force=constant(force),
         torque=constant(torque),
         diverged_m=DIVERGED_TRACKING_M,

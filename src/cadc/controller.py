@@ -211,7 +211,7 @@ class Controller:
             self._out = np.zeros((8, 12))
             self._work = (
                 np.zeros((4, 5)), np.zeros(12), np.zeros(4), np.zeros(12), np.zeros(64),
-                np.zeros(4), np.zeros(4), np.zeros(3),
+                np.zeros(4), np.zeros(4), np.zeros(3), np.zeros(64),
             )  # fmt: skip
             self._cp = constant(mpc.params.packed)
         self.params: QuadrotorParams = mpc.params
@@ -342,7 +342,8 @@ class Controller:
         law = self._law
         flags = control_step_nb(
             self._breaks, self._coeffs, t, np.ascontiguousarray(x, dtype=np.float64), law.law,
-            law.K, law.L, law.Phi, law.Gamma, self._cp, self.dt, self._xi, self._integral,
+            law.K, law.L, law.Phi, law.Gamma, law.envelope, law.S, law.pv, law.E, law.Gamma_d,
+            self._cp, self.dt, self._xi, self._integral,
             self._d_hat_state, self._out, *self._work,
         )  # fmt: skip
         o = self._out.copy()

@@ -140,6 +140,32 @@ class InnerSettings(FrozenModel):
     observer_enabled: bool = Field(
         True, description="CHADC only: False turns the disturbance observer off (ablation)"
     )
+    scheme: Literal["envelope", "linear"] = Field(
+        "envelope",
+        description='"envelope": the law\'s feedback and compensation mapped through the exact '
+        "flatness inverse, exact observer velocity rows, attitude-first rotor allocation and a "
+        'recovery mode (docs/envelope.md); "linear": the paper\'s hover-linearised law (44) '
+        "with plain rotor clipping (the paper-* scenarios pin it)",
+    )
+    max_tilt_deg: float = Field(
+        60.0,
+        gt=0.0,
+        lt=90.0,
+        description="envelope scheme: the largest tilt [deg] the inner loop may ask for (the "
+        "plan's bound plus the feedback margin)",
+    )
+    recovery_tilt_deg: float = Field(
+        75.0,
+        gt=0.0,
+        lt=90.0,
+        description="envelope scheme: beyond this measured tilt [deg] the vehicle is levelled "
+        "first (flag RECOVERY)",
+    )
+    thrust_floor: PositiveFloat = Field(
+        2.0,
+        description="envelope scheme: the smallest upward specific force [m/s^2] the law asks "
+        "for (no free fall, no inverted flight)",
+    )
 
     @field_validator("gains")
     @classmethod

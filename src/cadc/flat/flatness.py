@@ -169,3 +169,65 @@ def flat_to_state_input_nb(sig, m, g, x, u):  # pragma: no cover - compiled
     u[2] = (dn_t * h2 - n_t * dd_t) / (h2 * h2)
     u[3] = sig[3, 2]
     return True
+
+
+# ---------------------------------------------------------------------------------------------
+# The same map for an acceleration the vehicle must fly (the envelope inner loop)
+# ---------------------------------------------------------------------------------------------
+
+
+def thrust_acceleration(phi: float, theta: float, thrust: float, m: float, g: float) -> FloatArray:
+    """Eq. (6)'s translational rows without disturbance: the acceleration (3,) [m/s^2] that a
+    thrust ``thrust`` [N] along the body axis gives at roll ``phi`` and pitch ``theta`` [rad].
+
+    ``[-(u/m) cos(phi) sin(theta), (u/m) sin(phi), g - (u/m) cos(phi) cos(theta)]``; yaw does not
+    enter (R = Ry(theta) Rx(phi) Rz(psi) turns the body axis by pitch and roll only).
+    """
+    s = thrust / m
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    return np.array([-s * cf * st, s * sf, g - s * cf * ct])
+
+
+def attitude_for_acceleration(
+    a: FloatArray, g: float, tan_max: float, f_min: float
+) -> tuple[float, float, FloatArray]:
+    """Eqs. (17a)-(17b) for an acceleration ``a`` (3,) [m/s^2] the vehicle must fly, kept flyable.
+
+    The specific force ``f = a - g e_z`` is the thrust per unit mass the attitude must point.
+    Its vertical part is kept upward, ``-f_z >= f_min`` [m/s^2] (no inverted flight, no free
+    fall), and its tilt within ``tan_max`` (``|f_xy| <= tan_max (-f_z)``, the horizontal part
+    scaled down). Returns roll, pitch [rad] of that force (17a, 17b with ``g - z'' = -f_z``) and
+    the force itself (3,).
+    """
+    fz = min(a[2] - g, -f_min)
+    fx, fy = a[0], a[1]
+    hor = math.sqrt(fx * fx + fy * fy)
+    lim = tan_max * -fz
+    if hor > lim:
+        fx, fy = fx * (lim / hor), fy * (lim / hor)
+    theta = math.atan2(-fx, -fz)
+    phi = math.atan2(fy, math.sqrt(fx * fx + fz * fz))
+    return phi, theta, np.array([fx, fy, fz])
+
+
+@twin
+def thrust_acceleration_nb(phi, theta, thrust, m, g, out):  # pragma: no cover - compiled
+    """:func:`thrust_acceleration` into ``out`` (3,)."""
+    s = thrust / m
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    out[0] = -s * cf * st
+    out[1] = s * sf
+    out[2] = g - s * cf * ct
+
+
+@twin
+def attitude_for_acceleration_nb(a, g, tan_max, f_min, f):  # pragma: no cover - compiled
+    """:func:`attitude_for_acceleration`: the force into ``f`` (3,); returns (phi, theta)."""
+    fz = min(a[2] - g, -f_min)
+    fx, fy = a[0], a[1]
+    hor = math.sqrt(fx * fx + fy * fy)
+    lim = tan_max * -fz
+    if hor > lim:
+        fx, fy = fx * (lim / hor), fy * (lim / hor)
+    f[0], f[1], f[2] = fx, fy, fz
+    return math.atan2(fy, math.sqrt(fx * fx + fz * fz)), math.atan2(-fx, -fz)

@@ -7,6 +7,7 @@ import numpy as np
 
 from cadc.errors import ConfigError
 from cadc.inner.control import CompositeController, InnerController, IntegralHinfController
+from cadc.inner.envelope import envelope_gains
 from cadc.inner.synthesis import ChadcGains, IntegralHinfGains, load_gains, paper_gains
 from cadc.inner.synthesis.files import shipped_gains
 from cadc.params import QuadrotorParams
@@ -105,6 +106,13 @@ def build_inner_controller(
         raise ConfigError(
             f"gains: got {type(gains).__name__} for inner.controller = {inner.controller!r}"
         )
+    envelope = None
+    if inner.scheme == "envelope":
+        envelope = envelope_gains(
+            gains.K, inner.max_tilt_deg, inner.recovery_tilt_deg, inner.thrust_floor
+        )
     if isinstance(gains, ChadcGains):
-        return CompositeController(gains.K, gains.L, params, dt, observer=inner.observer_enabled)
-    return IntegralHinfController(gains.K, params, dt)
+        return CompositeController(
+            gains.K, gains.L, params, dt, observer=inner.observer_enabled, envelope=envelope
+        )
+    return IntegralHinfController(gains.K, params, dt, envelope=envelope)

@@ -20,9 +20,21 @@ import numpy as np
 from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import finite_matrix
-from cadc.flags import StepFlag
+from cadc.flags import FLAG_RECOVERY, FLAG_SATURATED, StepFlag
 from cadc.indices import PHI, PSI, THETA, X, Y, Z
-from cadc.inner.observer import DisturbanceObserver, observer_estimate_nb, observer_step_nb
+from cadc.inner.envelope import (
+    EnvelopeGains,
+    envelope_feedback,
+    envelope_feedback_nb,
+    observer_mismatch,
+    observer_mismatch_nb,
+)
+from cadc.inner.observer import (
+    DisturbanceObserver,
+    observer_correct_nb,
+    observer_estimate_nb,
+    observer_step_nb,
+)
 from cadc.models.actuators import actuate
 from cadc.models.linearisation import hover_linearisation
 from cadc.params import QuadrotorParams
@@ -82,10 +94,31 @@ class _ActuatedController:
             )
             return InnerOutput(u_cmd, u_app, r_cmd, r_app, self._held_estimate(), flags)
         x_e = error_state(x, x_ref)
-        u_fb, d_hat = self._feedback(x_e)
-        u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_ref + u_fb, 0)
+        if self.envelope is None:
+            u_fb, d_hat = self._feedback(x_e)
+            flags = 0
+        else:
+            u_fb, d_hat, flags = self._envelope_feedback(x, x_ref, u_ref, x_e)
+        u_cmd, u_app, r_cmd, r_app, flags = self._actuate(x, u_ref + u_fb, flags)
+        # anti-windup (envelope scheme): no integration while the rotors or the recovery
+        # mode hold the input away from what the law asked
+        self._hold = self.envelope is not None and bool(flags & (FLAG_SATURATED | FLAG_RECOVERY))
         self._update(x_e, u_app - u_ref)
+        if self.envelope is not None:
+            self._correct(x, x_ref, u_ref, u_app)
         return InnerOutput(u_cmd, u_app, r_cmd, r_app, d_hat, flags)
+
+    def _envelope_feedback(
+        self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray, x_e: FloatArray
+    ) -> tuple[FloatArray, FloatArray, int]:
+        """(u_fb (4,), d_hat (6,), flags) of the envelope law (:mod:`cadc.inner.envelope`)."""
+        raise NotImplementedError
+
+    def _correct(
+        self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray, u_app: FloatArray
+    ) -> None:
+        """The envelope scheme's correction of the controller's own state (the observer's
+        exact velocity rows); nothing by default."""
 
     def _feedback(self, x_e: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(u_fb (4,), d_hat (6,)) from the error state."""
@@ -98,9 +131,13 @@ class _ActuatedController:
     def _held_estimate(self) -> FloatArray:
         raise NotImplementedError
 
-    def __init__(self, params: QuadrotorParams) -> None:
+    def __init__(self, params: QuadrotorParams, envelope: EnvelopeGains | None = None) -> None:
         self.params = params
         self._hover = np.array([params.hover_thrust, 0.0, 0.0, 0.0])
+        #: the envelope scheme's gains (:func:`cadc.inner.envelope.envelope_gains`), or None
+        #: for the paper's linear law with plain rotor clipping
+        self.envelope = envelope
+        self._hold = False
 
     def _actuate(
         self, x: FloatArray, u_cmd: FloatArray, flags: int
@@ -109,7 +146,7 @@ class _ActuatedController:
             u_cmd = self._hover.copy()
             flags |= StepFlag.COMMAND_REJECTED
         x_act = x if np.all(np.isfinite(x)) else np.zeros(12)
-        out = actuate(x_act, u_cmd, self.params)
+        out = actuate(x_act, u_cmd, self.params, prioritised=self.envelope is not None)
         if out.saturated:
             flags |= StepFlag.SATURATED
         return out.u_commanded, out.u_applied, out.rotor_sq_commanded, out.rotor_sq_applied, flags
@@ -139,8 +176,9 @@ class CompositeController(_ActuatedController):
         params: QuadrotorParams,
         dt: float,
         observer: bool = True,
+        envelope: EnvelopeGains | None = None,
     ) -> None:
-        super().__init__(params)
+        super().__init__(params, envelope)
         self.K = _check_gain("K", K, (4, 12))
         A, B, Bd = hover_linearisation(params)
         self.observer = DisturbanceObserver(_check_gain("L", L, (6, 12)), A, B, Bd, dt)
@@ -171,6 +209,24 @@ class CompositeController(_ActuatedController):
     def _update(self, x_e: FloatArray, u_fb_applied: FloatArray) -> None:
         self.observer.step(x_e, u_fb_applied)
 
+    def _envelope_feedback(
+        self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray, x_e: FloatArray
+    ) -> tuple[FloatArray, FloatArray, int]:
+        assert self.envelope is not None
+        d_hat = self.observer.estimate(x_e) if self.use_observer else np.zeros(6)
+        self._d_hat = d_hat
+        u_fb, flags = envelope_feedback(
+            x, x_ref, u_ref, x_e, d_hat, self.K, self.envelope, self._m, self._g
+        )
+        return u_fb, d_hat, flags
+
+    def _correct(
+        self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray, u_app: FloatArray
+    ) -> None:
+        if self.use_observer:
+            delta = observer_mismatch(x, x_ref, u_ref, float(u_app[0]), self._m, self._g)
+            self.observer.correct(delta)
+
     def _held_estimate(self) -> FloatArray:
         return self._d_hat.copy()
 
@@ -189,8 +245,14 @@ class IntegralHinfController(_ActuatedController):
 
     _OUT = np.array([X, Y, Z, PSI])
 
-    def __init__(self, K: FloatArray, params: QuadrotorParams, dt: float) -> None:
-        super().__init__(params)
+    def __init__(
+        self,
+        K: FloatArray,
+        params: QuadrotorParams,
+        dt: float,
+        envelope: EnvelopeGains | None = None,
+    ) -> None:
+        super().__init__(params, envelope)
         self.K = _check_gain("K", K, (4, 16))
         self.dt = dt
         self.integral = np.zeros(4)
@@ -206,7 +268,20 @@ class IntegralHinfController(_ActuatedController):
         return self.K @ self._xa, self._nan6.copy()
 
     def _update(self, x_e: FloatArray, u_fb_applied: FloatArray) -> None:
-        self.integral += self.dt * x_e[self._OUT]
+        if not self._hold:
+            self.integral += self.dt * x_e[self._OUT]
+
+    def _envelope_feedback(
+        self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray, x_e: FloatArray
+    ) -> tuple[FloatArray, FloatArray, int]:
+        assert self.envelope is not None
+        self._xa[:12] = x_e
+        self._xa[12:] = self.integral
+        m, g = self.params.mass, self.params.gravity
+        u_fb, flags = envelope_feedback(
+            x, x_ref, u_ref, self._xa, np.zeros(6), self.K, self.envelope, m, g
+        )
+        return u_fb, self._nan6.copy(), flags
 
     def _held_estimate(self) -> FloatArray:
         return self._nan6.copy()
@@ -292,3 +367,89 @@ def law_update_nb(law, x_e, u_fb_applied, xi, integral, Phi, Gamma, dt, work):  
         observer_step_nb(Phi, Gamma, xi, x_e, u_fb_applied, work)
     elif law == LAW_INTEGRAL:
         integral_update_nb(integral, x_e, dt)
+
+
+@twin
+def law_feedback_nb(
+    envelope,
+    law,
+    x,
+    x_ref,
+    u_ref,
+    x_e,
+    xi,
+    integral,
+    K,
+    L,
+    S,
+    pv,
+    E,
+    m,
+    g,
+    u_fb,
+    d_hat,
+    work,
+    ework,
+):  # pragma: no cover - compiled
+    """The inner law's feedback (4,) and estimate (6,) in either scheme; returns its flags.
+
+    ``envelope`` False: :func:`feedback_nb` (the paper's law (44) or the baseline); True: the
+    envelope law (:func:`~cadc.inner.envelope.envelope_feedback_nb`) on the same gains, with
+    ``S`` (2, 2), ``pv`` (16,), ``E`` (4,) of :class:`~cadc.inner.envelope.EnvelopeGains`.
+    ``work`` (12,), ``ework`` (64,) are work arrays.
+    """
+    if not envelope:
+        feedback_nb(law, x_e, xi, integral, K, L, m, g, u_fb, d_hat, work)
+        return 0
+    xa = ework[0:16]
+    dz = ework[44:50]
+    for i in range(12):
+        xa[i] = x_e[i]
+    if law == LAW_INTEGRAL:
+        for i in range(4):
+            xa[12 + i] = integral[i]
+        for i in range(6):
+            dz[i] = 0.0
+            d_hat[i] = np.nan
+        return envelope_feedback_nb(x, x_ref, u_ref, xa, 16, dz, K, S, pv, E, m, g, u_fb,
+                                    ework[16:32], ework[32:44])  # fmt: skip
+    if law == LAW_CHADC:
+        observer_estimate_nb(xi, L, x_e, d_hat)
+    else:
+        for i in range(6):
+            d_hat[i] = 0.0
+    return envelope_feedback_nb(x, x_ref, u_ref, xa, 12, d_hat, K, S, pv, E, m, g, u_fb,
+                                ework[16:32], ework[32:44])  # fmt: skip
+
+
+@twin
+def law_advance_nb(
+    envelope,
+    law,
+    x,
+    x_ref,
+    u_ref,
+    thrust,
+    x_e,
+    u_fb_applied,
+    xi,
+    integral,
+    Phi,
+    Gamma,
+    Gamma_d,
+    dt,
+    m,
+    g,
+    flags,
+    work,
+    ework,
+):  # pragma: no cover - compiled
+    """Advance the law's own state after a step in either scheme (:func:`law_update_nb`; the
+    envelope scheme adds the observer's exact velocity rows and holds the baseline's
+    integrals while ``flags`` say the rotors or the recovery mode limited the input)."""
+    if envelope and law == LAW_INTEGRAL and (flags & (FLAG_SATURATED | FLAG_RECOVERY)) != 0:
+        return
+    law_update_nb(law, x_e, u_fb_applied, xi, integral, Phi, Gamma, dt, work)
+    if envelope and law == LAW_CHADC:
+        observer_mismatch_nb(x, x_ref, u_ref, thrust, m, g, ework[50:53], ework[53:56])
+        observer_correct_nb(Gamma_d, xi, ework[50:53])

@@ -38,6 +38,18 @@ def discretise_observer(
     return ed[:n, :n], ed[:n, n:]
 
 
+def discretise_mismatch(L: FloatArray, Bd: FloatArray, dt: float) -> FloatArray:
+    """(6, 3) zero-order-hold input matrix of a correction ``delta`` (3,) [m/s^2] to the model's
+    velocity rows in eq. (38): ``xi' = ... - L Bd [delta; 0]`` (the envelope law's exact rows,
+    :func:`cadc.inner.envelope.observer_mismatch`)."""
+    M = -L @ Bd
+    N = -L @ Bd[:, 0:3]
+    big = np.zeros((9, 9))
+    big[:6, :6] = M
+    big[:6, 6:] = N
+    return expm(big * dt)[:6, 6:]
+
+
 class DisturbanceObserver:
     """Eq. (38), stepped at the inner-loop rate.
 
@@ -56,6 +68,7 @@ class DisturbanceObserver:
             raise ShapeError(f"L: expected (6, 12), got {L.shape}")
         self.L = L
         self.Phi, self.Gamma = discretise_observer(L, A, B, Bd, dt)
+        self.Gamma_d = discretise_mismatch(L, Bd, dt)
         self.xi = np.zeros(6)
         self._xu = np.zeros(16)
 
@@ -73,6 +86,11 @@ class DisturbanceObserver:
         self._xu[:12] = x_e
         self._xu[12:] = u_fb
         self.xi = self.Phi @ self.xi + self.Gamma @ self._xu
+
+    def correct(self, mismatch: FloatArray) -> None:
+        """After :meth:`step`: the model's velocity rows corrected by ``mismatch`` (3,) [m/s^2]
+        held over the step (``xi += Gamma_d mismatch``, :func:`discretise_mismatch`)."""
+        self.xi = self.xi + self.Gamma_d @ mismatch
 
 
 @twin
@@ -102,3 +120,12 @@ def observer_step_nb(Phi, Gamma, xi, x_e, u_fb, work):  # pragma: no cover - com
         work[i] = acc
     for i in range(6):
         xi[i] = work[i]
+
+
+@twin
+def observer_correct_nb(Gamma_d, xi, mismatch):  # pragma: no cover - compiled
+    """The ``mismatch`` (3,) term of :meth:`DisturbanceObserver.step`: ``xi += Gamma_d delta``."""
+    for i in range(6):
+        xi[i] += (
+            Gamma_d[i, 0] * mismatch[0] + Gamma_d[i, 1] * mismatch[1] + Gamma_d[i, 2] * mismatch[2]
+        )

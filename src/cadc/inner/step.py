@@ -26,8 +26,8 @@ from cadc.inner.control import (
     InnerController,
     IntegralHinfController,
     error_state_nb,
-    feedback_nb,
-    law_update_nb,
+    law_advance_nb,
+    law_feedback_nb,
 )
 from cadc.models.actuators import actuate_nb
 from cadc.params import P_GRAVITY, P_MASS
@@ -35,26 +35,46 @@ from cadc.params import P_GRAVITY, P_MASS
 
 class LawArrays(NamedTuple):
     """A law for the compiled twins: its kind (``LAW_*``), gains ``K`` (4, 12) or (4, 16),
-    ``L`` (6, 12), the discretised observer ``Phi`` (6, 6), ``Gamma`` (6, 16)."""
+    ``L`` (6, 12), the discretised observer ``Phi`` (6, 6), ``Gamma`` (6, 16); the envelope
+    scheme's ``envelope`` (False: the paper's linear law), ``S`` (2, 2), ``pv`` (16,), ``E``
+    (4,) (:class:`~cadc.inner.envelope.EnvelopeGains`) and the observer's ``Gamma_d`` (6, 3)."""
 
     law: int
     K: FloatArray
     L: FloatArray
     Phi: FloatArray
     Gamma: FloatArray
+    envelope: bool
+    S: FloatArray
+    pv: FloatArray
+    E: FloatArray
+    Gamma_d: FloatArray
+
+
+def _envelope_arrays(inner: InnerController) -> tuple[bool, FloatArray, FloatArray, FloatArray]:
+    eg = getattr(inner, "envelope", None)
+    if eg is None:
+        return False, constant(np.zeros((2, 2))), constant(np.zeros(16)), constant(np.zeros(4))
+    pv = np.zeros(16)
+    pv[: eg.pv.size] = eg.pv
+    return True, constant(eg.S), constant(pv), constant(eg.e)
 
 
 def law_arrays(inner: InnerController) -> LawArrays:
     """The :class:`LawArrays` of a built inner controller (TypeError for an unknown kind)."""
+    env = _envelope_arrays(inner)
     if isinstance(inner, CompositeController):
         law = LAW_CHADC if inner.use_observer else LAW_CHADC_NO_OBSERVER
         obs = inner.observer
         return LawArrays(
-            law, constant(inner.K), constant(obs.L), constant(obs.Phi), constant(obs.Gamma)
-        )
+            law, constant(inner.K), constant(obs.L), constant(obs.Phi), constant(obs.Gamma),
+            *env, constant(obs.Gamma_d),
+        )  # fmt: skip
     if isinstance(inner, IntegralHinfController):
-        zeros = (constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16)))
-        return LawArrays(LAW_INTEGRAL, constant(inner.K), *zeros)
+        L, Phi, Gamma, Gamma_d = (
+            constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16), (6, 3))
+        )
+        return LawArrays(LAW_INTEGRAL, constant(inner.K), L, Phi, Gamma, *env, Gamma_d)
     raise TypeError(f"no compiled law for {type(inner).__name__}; use compiled=False")
 
 
@@ -69,6 +89,11 @@ def control_step_nb(
     L,
     Phi,
     Gamma,
+    envelope,
+    S,
+    pv,
+    E,
+    Gamma_d,
     cp,
     dt,
     xi,
@@ -83,6 +108,7 @@ def control_step_nb(
     w_cmd,
     w_app,
     tmp,
+    ework,
 ):  # pragma: no cover - compiled
     """One controller step at ``t`` from the measurement ``x`` (12,); returns the flags.
 
@@ -91,7 +117,8 @@ def control_step_nb(
     ``x_ref``, row 1 ``u_ref`` (4), 2 ``u_commanded``, 3 ``u_applied``, 4 commanded and 5
     applied squared rotor speeds, 6 ``d_hat`` (6), 7 the plan's acceleration (3); ``sig``
     (4, 5) the plan's flat outputs. Work arrays: ``xe``, ``xact`` (12,), ``ufb`` (4,), ``work``
-    (64,), ``w_cmd``, ``w_app`` (4,), ``tmp`` (3,).
+    (64,), ``w_cmd``, ``w_app`` (4,), ``tmp`` (3,), ``ework`` (64,). ``envelope``, ``S``,
+    ``pv``, ``E``, ``Gamma_d``: the scheme's arrays of :class:`LawArrays`.
     """
     m, g = cp[P_MASS], cp[P_GRAVITY]
     xr, ur, ucmd, uapp = out[0], out[1, :4], out[2, :4], out[3, :4]
@@ -103,7 +130,8 @@ def control_step_nb(
             finite = False
     if finite:
         error_state_nb(x, xr, xe)
-        feedback_nb(law, xe, xi, integral, K, L, m, g, ufb, d_hat, work)
+        flags |= law_feedback_nb(envelope, law, x, xr, ur, xe, xi, integral, K, L, S, pv, E, m,
+                                 g, ufb, d_hat, work, ework)  # fmt: skip
         for i in range(4):
             ucmd[i] = ur[i] + ufb[i]
     else:
@@ -120,12 +148,13 @@ def control_step_nb(
     # a rejected measurement acts as level hover in the actuator chain
     for i in range(12):
         xact[i] = x[i] if finite else 0.0
-    if actuate_nb(xact, ucmd, cp, uapp, rc, ra, w_cmd, w_app, tmp):
+    if actuate_nb(xact, ucmd, cp, uapp, rc, ra, w_cmd, w_app, tmp, envelope):
         flags |= FLAG_SATURATED
     if finite:
         for i in range(4):
             ufb[i] = uapp[i] - ur[i]
-        law_update_nb(law, xe, ufb, xi, integral, Phi, Gamma, dt, work)
+        law_advance_nb(envelope, law, x, xr, ur, uapp[0], xe, ufb, xi, integral, Phi, Gamma,
+                       Gamma_d, dt, m, g, flags, work, ework)  # fmt: skip
     for i in range(6):
         out[6, i] = d_hat[i]
     out[7, 0], out[7, 1], out[7, 2] = sig[0, 2], sig[1, 2], sig[2, 2]

@@ -85,17 +85,53 @@ class ActuatorOutput:
     saturated: bool
 
 
-def actuate(x: FloatArray, u: FloatArray, params: QuadrotorParams) -> ActuatorOutput:
-    """Run the full chain: pseudo-controls -> torques -> rotor speeds -> clip -> what is applied.
+def prioritised_rotors(wrench: FloatArray, params: QuadrotorParams) -> FloatArray:
+    """Squared rotor speeds (4,) within ``[0, omega_max^2]`` that keep attitude authority first.
+
+    The roll and pitch torques are kept whole if the rotors' range can hold them (else scaled
+    down together until it does), then as much of the yaw torque as still fits, then the
+    collective thrust is moved (down or up) into what is left. Where ``wrench`` (4,) [N, N m]
+    needs no limit, this is :func:`rotor_speeds_squared` itself. The mixing after eq. (2) gives
+    every rotor the same share of the thrust (``1 / (4 rho)``) and none of a torque from an
+    equal change of all four, so a collective change moves no torque.
+    """
+    w_max = params.max_rotor_speed**2
+    Minv = params.mixing_inverse
+    rp = Minv[:, 1] * wrench[1] + Minv[:, 2] * wrench[2]
+    yaw = Minv[:, 3] * wrench[3]
+    e = Minv[0, 0]
+    spread = float(rp.max() - rp.min())
+    if spread > w_max:
+        rp = rp * (w_max / spread)
+    s = 1.0
+    for i in range(4):
+        for j in range(4):
+            db = yaw[i] - yaw[j]
+            if db > 1e-9:  # [rad^2/s^2]: yaw moves this pair apart
+                s = min(s, max((w_max - (rp[i] - rp[j])) / db, 0.0))
+    torque = rp + s * yaw
+    c = wrench[0] * e
+    c = min(max(c, -float(torque.min())), w_max - float(torque.max()))
+    return np.clip(c + torque, 0.0, w_max)
+
+
+def actuate(
+    x: FloatArray, u: FloatArray, params: QuadrotorParams, prioritised: bool = False
+) -> ActuatorOutput:
+    """Run the full chain: pseudo-controls -> torques -> rotor speeds -> limits -> what is applied.
 
     Parameters
     ----------
     x : (12,) ndarray — measured state of eq. (6)
     u : (4,) ndarray — commanded thrust and pseudo-controls
+    prioritised : bool — limit the rotors by :func:`prioritised_rotors` (attitude first)
+        instead of clipping each rotor on its own
     """
     wrench_cmd = pseudo_to_wrench(x, u, params)
     rotor_cmd = rotor_speeds_squared(wrench_cmd, params)
     rotor_applied = np.clip(rotor_cmd, 0.0, params.max_rotor_speed**2)
+    if prioritised and np.any(rotor_applied != rotor_cmd):
+        rotor_applied = prioritised_rotors(wrench_cmd, params)
     saturated = bool(np.any(rotor_applied != rotor_cmd))
     if saturated:
         wrench_applied = wrench_from_rotors(rotor_applied, params)
@@ -174,7 +210,42 @@ def wrench_from_rotors_nb(rotor_sq, pp, out):  # pragma: no cover - compiled
 
 
 @twin
-def actuate_nb(x, u, pp, u_applied, rotor_cmd, rotor_applied, w, w_app, tmp):  # pragma: no cover
+def prioritised_rotors_nb(w, pp, out):  # pragma: no cover - compiled
+    """:func:`prioritised_rotors` into ``out`` (4,) (``out`` must not alias ``w``)."""
+    w_max = pp[P_WMAX2]
+    m0 = P_MIXINV
+    lo = math.inf
+    hi = -math.inf
+    for i in range(4):
+        out[i] = pp[m0 + 4 * i + 1] * w[1] + pp[m0 + 4 * i + 2] * w[2]
+        lo = min(lo, out[i])
+        hi = max(hi, out[i])
+    spread = hi - lo
+    if spread > w_max:
+        for i in range(4):
+            out[i] = out[i] * (w_max / spread)
+    s = 1.0
+    for i in range(4):
+        for j in range(4):
+            db = pp[m0 + 4 * i + 3] * w[3] - pp[m0 + 4 * j + 3] * w[3]
+            if db > 1e-9:  # [rad^2/s^2]: yaw moves this pair apart
+                s = min(s, max((w_max - (out[i] - out[j])) / db, 0.0))
+    lo = math.inf
+    hi = -math.inf
+    for i in range(4):
+        out[i] = out[i] + s * (pp[m0 + 4 * i + 3] * w[3])
+        lo = min(lo, out[i])
+        hi = max(hi, out[i])
+    c = w[0] * pp[m0]
+    c = min(max(c, -lo), w_max - hi)
+    for i in range(4):
+        out[i] = min(max(c + out[i], 0.0), w_max)
+
+
+@twin
+def actuate_nb(
+    x, u, pp, u_applied, rotor_cmd, rotor_applied, w, w_app, tmp, prioritised=False
+):  # pragma: no cover
     """:func:`actuate`: fills the (4,) outputs; returns whether a rotor saturated.
 
     ``w``, ``w_app`` (4,) and ``tmp`` (3,) are work arrays (the wrenches commanded and applied).
@@ -191,6 +262,8 @@ def actuate_nb(x, u, pp, u_applied, rotor_cmd, rotor_applied, w, w_app, tmp):  #
             v = pp[P_WMAX2]
             saturated = True
         rotor_applied[i] = v
+    if saturated and prioritised:
+        prioritised_rotors_nb(w, pp, rotor_applied)
     if saturated:
         wrench_from_rotors_nb(rotor_applied, pp, w_app)
         wrench_to_pseudo_nb(x, w_app, pp, u_applied, tmp)

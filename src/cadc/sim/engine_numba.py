@@ -33,8 +33,8 @@ from cadc.inner.control import (
     InnerController,
     IntegralHinfController,
     error_state_nb,
-    feedback_nb,
-    law_update_nb,
+    law_advance_nb,
+    law_feedback_nb,
 )
 from cadc.inner.step import law_arrays
 from cadc.models.actuators import actuate_nb, wrench_from_rotors_nb, wrench_to_pseudo_nb
@@ -83,8 +83,10 @@ class LoopData(NamedTuple):
 
     ``cp``/``pp``: packed parameters of the controller's model and of the plant
     (:attr:`~cadc.params.QuadrotorParams.packed`); ``K`` (4, 12) or (4, 16), ``L`` (6, 12),
-    ``Phi`` (6, 6), ``Gamma`` (6, 16): the law's gains and the discretised observer; ``force``,
-    ``torque`` (n, 3): the body-frame disturbance per step [N, N m].
+    ``Phi`` (6, 6), ``Gamma`` (6, 16): the law's gains and the discretised observer;
+    ``envelope``, ``S``, ``pv``, ``E``, ``Gamma_d``: the scheme
+    (:class:`~cadc.inner.step.LawArrays`); ``force``, ``torque`` (n, 3): the body-frame
+    disturbance per step [N, N m].
     """
 
     dt: float
@@ -96,6 +98,11 @@ class LoopData(NamedTuple):
     L: FloatArray
     Phi: FloatArray
     Gamma: FloatArray
+    envelope: bool
+    S: FloatArray
+    pv: FloatArray
+    E: FloatArray
+    Gamma_d: FloatArray
     force: FloatArray
     torque: FloatArray
     diverged_m: float
@@ -144,7 +151,7 @@ def run_steps(  # pragma: no cover
     m, g = cp[P_MASS], cp[P_GRAVITY]
     (sig, x, xt, wc, scales, wind, wbar, wt, par, znext, x_zero, xr, ur, xe, dh, ufb, ucmd,
      uapp, rc, ra, rpl, wpl, upl, dpl, k1v, dtrue, tmp, work, w_cmd, w_app, dn,
-     tmp2) = arrays  # fmt: skip
+     tmp2, ework) = arrays  # fmt: skip
     k2v, k3v, k4v, st = pw.k2, pw.k3, pw.k4, pw.st
     for k in range(k0, k1):
         t = k * data.dt
@@ -167,7 +174,9 @@ def run_steps(  # pragma: no cover
         # -- inner law
         if finite:
             error_state_nb(x, xr, xe)
-            feedback_nb(data.law, xe, state.xi, state.integral, data.K, data.L, m, g, ufb, dh, work)
+            flags |= law_feedback_nb(data.envelope, data.law, x, xr, ur, xe, state.xi,
+                                     state.integral, data.K, data.L, data.S, data.pv, data.E, m,
+                                     g, ufb, dh, work, ework)  # fmt: skip
             for i in range(4):
                 ucmd[i] = ur[i] + ufb[i]
         else:
@@ -182,14 +191,16 @@ def run_steps(  # pragma: no cover
             ucmd[0], ucmd[1], ucmd[2], ucmd[3] = m * g, 0.0, 0.0, 0.0
             flags |= FLAG_COMMAND_REJECTED
         # -- actuator chain (controller's model; a rejected measurement acts as level hover)
-        if actuate_nb(x if finite else x_zero, ucmd, cp, uapp, rc, ra, w_cmd, w_app, tmp):
+        if actuate_nb(x if finite else x_zero, ucmd, cp, uapp, rc, ra, w_cmd, w_app, tmp,
+                      data.envelope):  # fmt: skip
             flags |= FLAG_SATURATED
         # -- the law's own state, advanced with the applied input
         if finite:
             for i in range(4):
                 ufb[i] = uapp[i] - ur[i]
-            law_update_nb(data.law, xe, ufb, state.xi, state.integral, data.Phi, data.Gamma,
-                          data.dt, work)  # fmt: skip
+            law_advance_nb(data.envelope, data.law, x, xr, ur, uapp[0], xe, ufb, state.xi,
+                           state.integral, data.Phi, data.Gamma, data.Gamma_d, data.dt, m, g,
+                           flags, work, ework)  # fmt: skip
         # -- rotors: the plant's own limits, motor lag and thrust scales
         if world.motors:
             for i in range(4):
@@ -312,9 +323,10 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
     w_app = np.empty(4)
     dn = np.empty(12)
     tmp2 = np.empty(3)
+    ework = np.empty(64)
     arrays = (sig, x, xt, wc, scales, wind, wbar, wt, par, znext, x_zero, xr, ur, xe, dh, ufb,
               ucmd, uapp, rc, ra, rpl, wpl, upl, dpl, k1v, dtrue, tmp, work, w_cmd, w_app, dn,
-              tmp2)  # fmt: skip
+              tmp2, ework)  # fmt: skip
     return run_steps(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw, arrays)
 
 
@@ -345,6 +357,11 @@ def loop_data(
         L=law.L,
         Phi=law.Phi,
         Gamma=law.Gamma,
+        envelope=law.envelope,
+        S=law.S,
+        pv=law.pv,
+        E=law.E,
+        Gamma_d=law.Gamma_d,
         force=constant(force),
         torque=constant(torque),
         diverged_m=DIVERGED_TRACKING_M,
@@ -373,7 +390,7 @@ def warm_up() -> None:
         z = lambda *shape: constant(np.zeros(shape))  # noqa: E731 - as loop_data's
         data = LoopData(
             1e-3, rigid, LAW_CHADC, z(38), z(38), z(4, 12), z(6, 12), z(6, 6), z(6, 16),
-            z(1, 3), z(1, 3), 1.0, 1.0,
+            False, z(2, 2), z(16), z(4), z(6, 3), z(1, 3), z(1, 3), 1.0, 1.0,
         )  # fmt: skip
         state = LoopState(*(np.zeros(n) for n in (12, 6, 4, 6, 4, 5)))
         run_segment(0, 0, np.array([0.0, 1.0]), np.zeros((1, 8, 4)), 0, data, empty_world(1),

@@ -177,11 +177,9 @@ def test_envelope_law_is_exact_on_a_tilted_plan_and_cancels_the_estimated_force(
     np.testing.assert_allclose(u_fb, 0.0, atol=1e-12)
     d_hat = np.array([2.0, -1.5, 0.7, 0.3, -0.2, 0.1])
     a0 = thrust_acceleration(x_ref[PHI], x_ref[THETA], u_ref[0], M, G) - d_hat[:3]
-    phi0, theta0, f0 = attitude_for_acceleration(a0, G, EG.e[0], EG.e[1])
+    phi0, theta0, _ = attitude_for_acceleration(a0, G, EG.e[0], EG.e[1])
     x = x_ref.copy()
     x[PHI], x[THETA] = phi0, theta0
-    x_e = error_state(x, x_ref)
-    x_e[PHI] = x_e[THETA] = 0.0  # the shift is exact: no attitude error to the shifted target
     u_fb, _ = envelope_feedback(x, x_ref, u_ref, error_state(x, x_ref), d_hat, CHADC.K, EG, M, G)
     np.testing.assert_allclose(
         thrust_acceleration(phi0, theta0, u_ref[0] + u_fb[0], M, G), a0, atol=1e-9
@@ -193,8 +191,8 @@ def test_the_position_feedback_cannot_tilt_past_the_limit():
     x_ref, u_ref = _pair(0.0, 0.0, M * G)
     x_e = np.zeros(12)
     x_e[0] = 50.0  # far north of the plan
-    u_fb, flags = envelope_feedback(x_ref + x_e, x_ref, u_ref, x_e, np.zeros(6), CHADC.K, EG, M, G)
-    # at level attitude the law asks for the pitch acceleration that drives to the limit
+    u_fb, _ = envelope_feedback(x_ref + x_e, x_ref, u_ref, x_e, np.zeros(6), CHADC.K, EG, M, G)
+    assert u_fb[2] > 0.0  # level: pitch up, to fly south, back to the plan
     x = x_ref + x_e
     x[THETA] = math.radians(60.0)
     u_at_limit, _ = envelope_feedback(x, x_ref, u_ref, x_e, np.zeros(6), CHADC.K, EG, M, G)
@@ -400,3 +398,58 @@ def test_the_envelope_law_is_locally_stable_over_the_envelope():
     assert points >= 30
     assert worst["envelope"] < -1.0
     assert worst["linear"] > 0.0
+
+
+# -- the disturbance-aware rows --------------------------------------------------------------
+
+
+def _step_mpc(rows: bool):
+    from cadc.outer.mpc import FlatnessMPC
+    from cadc.references import StepReference
+    from cadc.settings import MpcSettings
+
+    settings = MpcSettings(disturbance_rows=rows, feedback_margin_deg=5.0, disturbance_step=10.0)
+    ref = StepReference(position=(20.0, 0.0, 0.0), yaw_deg=0.0, at=0.0)
+    return FlatnessMPC(settings, P, ref)
+
+
+def test_the_rows_bound_what_the_vehicle_flies_against_the_estimated_force():
+    """A 20 m step north with a 3 m/s^2 force estimate from the north (a head wind): the plan's
+    acceleration minus the estimate stays in set (20) at the planned bound (40 deg) on a 1 ms
+    grid; the plan without the estimate's rows asks for more than that bound against it."""
+    from cadc.outer.rows import constraint_rows, constraint_violation
+
+    d_hat = np.array([-3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    x0 = np.zeros(12)
+    times = np.arange(0.0, 1.0, 1e-3)
+    out = {}
+    for rows in (True, False):
+        mpc = _step_mpc(rows)
+        res = mpc.step(0.0, x0, P.hover_thrust, disturbance=d_hat)
+        assert res.status.value == "optimal"
+        acc = np.array([res.plan.evaluate(t)[0:3, 2] for t in times])
+        out[rows] = constraint_violation(acc - d_hat[:3], mpc.settings, P).max()
+        if rows:
+            np.testing.assert_allclose(mpc.shift, d_hat[:3])
+            C, b = constraint_rows(mpc.settings, P)
+            np.testing.assert_allclose(mpc._b6, b + C[:, :3] @ d_hat[:3])
+    assert out[True] < 1e-6
+    assert out[False] > 0.5
+
+
+def test_the_shift_is_rate_limited_and_keeps_hover_inside_every_row():
+    from cadc.outer.mpc import HOVER_SLACK, FlatnessMPC
+    from cadc.outer.rows import constraint_rows
+    from cadc.references import StepReference
+    from cadc.settings import MpcSettings
+
+    mpc = FlatnessMPC(MpcSettings(disturbance_step=1.0), P, StepReference(position=(0, 0, 0)))
+    mpc.set_disturbance(np.array([4.0, 0.0, 0.0, 0, 0, 0]))
+    np.testing.assert_allclose(mpc.shift, [1.0, 0.0, 0.0])  # one step of 1 m/s^2
+    mpc.set_disturbance(np.array([np.nan, 0.0, 0.0, 0, 0, 0]))  # no estimate: held
+    np.testing.assert_allclose(mpc.shift, [1.0, 0.0, 0.0])
+    for _ in range(40):
+        mpc.set_disturbance(np.array([30.0, 0.0, 0.0, 0, 0, 0]))  # beyond what hover allows
+    C, b = constraint_rows(mpc.settings, P)
+    rest = b + C[:, :3] @ mpc.shift  # the rows' slack at zero acceleration
+    assert rest.min() == pytest.approx(HOVER_SLACK, rel=1e-9)

@@ -281,13 +281,22 @@ class Controller:
         if self._pending is not None:
             self.mpc.set_reference(self._pending)
             self._pending = None
-        res = self.mpc.step(t, x, self._thrust)
+        res = self.mpc.step(t, x, self._thrust, disturbance=self._estimate())
         self._last = res
         self._plan = res.plan
         self._breaks = np.ascontiguousarray(res.plan.breaks, dtype=np.float64)
         self._coeffs = np.ascontiguousarray(res.plan.coeffs, dtype=np.float64)
         self._mpc_flag = res.step_flags
         self._next_replan = t + self.replan_interval
+
+    def _estimate(self) -> FloatArray | None:
+        """The inner loop's latest disturbance estimate (6,) for the MPC's rows, or None."""
+        if self._plan is None:
+            return None
+        if self.compiled:
+            return self._d_hat_state
+        held = getattr(self.inner, "_d_hat", None)
+        return None if held is None else np.asarray(held)
 
     def update(self, t: float, measurement: Any) -> Command:
         """One control step at time ``t`` [s] from ``measurement`` (12,) (§2 layout).

@@ -52,6 +52,24 @@ class MpcSettings(FrozenModel):
     vertical_accel_margin: PositiveFloat = Field(
         0.5, description="[m/s^2] epsilon in z'' <= g - epsilon (thrust floor m epsilon)"
     )
+    disturbance_rows: bool = Field(
+        True,
+        description="bound the thrust the vehicle must fly, the plan's acceleration minus the "
+        "observer's force estimate, instead of the plan's alone (docs/envelope.md); False: "
+        "the paper's rows (set 20 on the plan)",
+    )
+    feedback_margin_deg: float = Field(
+        5.0,
+        ge=0.0,
+        lt=45.0,
+        description="[deg] tilt kept for the inner loop's feedback: the rows bound the planned "
+        "tilt at max_tilt_deg - feedback_margin_deg",
+    )
+    disturbance_step: PositiveFloat = Field(
+        1.0,
+        description="[m/s^2] the largest change of the rows' force estimate from one re-plan to "
+        "the next (disturbance_rows)",
+    )
 
     @field_validator("interior_knots")
     @classmethod
@@ -92,6 +110,11 @@ class MpcSettings(FrozenModel):
     @property
     def tan_tilt(self) -> float:
         return math.tan(math.radians(self.max_tilt_deg))
+
+    @property
+    def plan_tan_tilt(self) -> float:
+        """tan of the planned tilt bound, ``max_tilt_deg - feedback_margin_deg``."""
+        return math.tan(math.radians(self.max_tilt_deg - self.feedback_margin_deg))
 
 
 def hover_feasibility_problem(settings: MpcSettings, mass: float, gravity: float,

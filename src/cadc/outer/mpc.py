@@ -47,9 +47,13 @@ from cadc.outer.replan import (
     replan_fused,
     replan_vectors,
 )
-from cadc.outer.rows import constraint_rows
+from cadc.outer.rows import constraint_rows, shifted_bounds
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings, hover_feasibility_problem
+
+#: [m/s^2] how far inside every row of set (20) level hover stays when the rows are shifted by
+#: a force estimate (:meth:`FlatnessMPC.set_disturbance`)
+HOVER_SLACK = 1.0
 
 
 class ReferenceLike(Protocol):
@@ -220,6 +224,13 @@ class FlatnessMPC:
         self.plan: Plan | None = None
         self.stats = MpcStats()
         self._C6, self._b6 = constraint_rows(settings, params)
+        # the disturbance-aware rows: the bounds move with the force estimate (in place, so
+        # the compiled re-plan, which holds these arrays, sees them)
+        self._b6_base = self._b6.copy()
+        self._b_rows_base = self._b_rows.copy()
+        self._C_rows3 = np.ascontiguousarray(self._C_rows[self._row_type][:, :3])
+        #: [m/s^2] (3,) the force estimate the rows are shifted by now
+        self.shift: FloatArray = np.zeros(3)
         self._solver_name = solver or settings.solver
         self._relaxer: RelaxedQp | None = None  # built on first need
         self._position: FloatArray | None = None  # measured position of the current step
@@ -506,14 +517,51 @@ class FlatnessMPC:
         how far outside it was [m/s^2] (:func:`cadc.outer.recovery.projected`)."""
         return projected(sigma0, self._C6, self._b6, PROJECTION_MARGIN)
 
-    def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
-        """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N].
+    def set_disturbance(self, d_hat: FloatArray | None) -> None:
+        """Shift the rows by the force estimate ``d_hat`` (6,) [m/s^2, rad/s^2] (its first
+        three entries), so that they bound ``acc - d_hat``, the acceleration the thrust must
+        give (:func:`cadc.outer.rows.shifted_bounds`).
+
+        The shift moves toward the estimate by at most ``disturbance_step`` per call, and only
+        so far that level hover keeps ``HOVER_SLACK`` inside every row (the start's projection
+        and the eased start rely on a rest inside the set). A non-finite or absent estimate
+        (the baseline has no observer) leaves the shift where it is.
+        """
+        if d_hat is None:
+            return
+        target = np.asarray(d_hat, dtype=float)[:3]
+        if target.shape != (3,) or not np.isfinite(target).all():
+            return
+        step = target - self.shift
+        size = float(np.linalg.norm(step))
+        limit = self.settings.disturbance_step
+        new = self.shift + (step * (limit / size) if size > limit else step)
+        lhs = self._C6[:, :3] @ new  # rows at rest: 0 <= b + C new - slack
+        tight = lhs < 0.0
+        if np.any(tight):
+            scale = float(np.min((self._b6_base[tight] - HOVER_SLACK) / -lhs[tight]))
+            new = new * min(max(scale, 0.0), 1.0)
+        if np.array_equal(new, self.shift):
+            return
+        self.shift = new
+        self._b6[:] = shifted_bounds(self._C6, self._b6_base, new)
+        self._b_rows[:] = self._b_rows_base + self._C_rows3 @ new
+        self._relaxer = None  # its grid rows hold the old bounds
+
+    def step(
+        self, t: float, x: FloatArray, thrust: float, disturbance: FloatArray | None = None
+    ) -> MpcResult:
+        """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N];
+        ``disturbance`` (6,), the inner loop's estimate, shifts the rows first
+        (:meth:`set_disturbance`, with ``disturbance_rows``).
 
         Never loses the plan: a start outside set (20) is projected onto it; an infeasible QP
         is re-solved with the rows on the fixed control points relaxed (from an eased start if
         that plan leaves the set); a failed re-plan flies the previous plan while it covers the
         next interval, then a hover-and-hold plan at the measured position. Counts all that.
         """
+        if self.settings.disturbance_rows:
+            self.set_disturbance(disturbance)
         x = np.asarray(x, dtype=float)
         self._position = x[0:3].copy() if x.shape == (12,) else None
         sigma0 = self.initial_condition(t, x, thrust)

@@ -23,11 +23,11 @@ def constraint_rows(
 ) -> tuple[FloatArray, FloatArray]:
     """Coefficients (6, 4) on ``[x'', y'', z'', psi'']`` and upper bounds (6,) of set (20).
 
-    With ``t = tan(max_tilt)``: ``±x'' + t z'' <= t g``, ``±y'' + t z'' <= t g`` (pitch exact,
-    roll an inner approximation, SPEC §4.4), ``z'' <= g - eps`` (thrust floor ``m eps``) and
-    ``z'' >= max(-g, g - u_max / (m sqrt(1 + 2 t^2)))`` (thrust ceiling).
+    With ``t = tan(max_tilt - feedback_margin)``: ``±x'' + t z'' <= t g``, ``±y'' + t z'' <= t g``
+    (pitch exact, roll an inner approximation, SPEC §4.4), ``z'' <= g - eps`` (thrust floor
+    ``m eps``) and ``z'' >= max(-g, g - u_max / (m sqrt(1 + 2 t^2)))`` (thrust ceiling).
     """
-    g, t = params.gravity, settings.tan_tilt
+    g, t = params.gravity, settings.plan_tan_tilt
     z_min = max(-g, g - params.max_thrust / (params.mass * math.sqrt(1.0 + 2.0 * t * t)))
     C = np.array(
         [
@@ -50,3 +50,12 @@ def constraint_violation(
     C, b = constraint_rows(settings, params)
     acc = np.asarray(accel, dtype=float)[:, :3]
     return np.maximum((acc @ C[:, :3].T - b).max(axis=1), 0.0)
+
+
+def shifted_bounds(C: FloatArray, b: FloatArray, shift: FloatArray) -> FloatArray:
+    """The bounds of rows ``C acc <= b`` imposed on ``acc - shift`` instead: ``b + C shift``.
+
+    With ``shift`` the estimated lumped force (3,) [m/s^2], ``acc - shift`` is the acceleration
+    the thrust must give, so the tilt and thrust rows bound what the vehicle flies.
+    """
+    return b + C[:, :3] @ np.asarray(shift, dtype=float)[:3]

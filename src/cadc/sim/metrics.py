@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -15,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from cadc._typing import FloatArray
-from cadc.flags import FLAG_SATURATED
+from cadc.flags import FLAG_RECOVERY, FLAG_SATURATED
 from cadc.indices import PHI, POS, THETA, THRUST
 from cadc.outer.rows import constraint_violation
 from cadc.params import QuadrotorParams
@@ -145,6 +146,8 @@ class Metrics(Mapping[str, Any]):
     reference_attitude_min_deg: RollPitch
     attitude_tracking_error_max_deg: RollPitch
     attitude_envelope_excess_deg: float
+    tilt_within_bound_fraction: float
+    recovery_fraction: float
     reference_constraint_violation: float
     thrust_range_n: tuple[float, float]
     rotor_saturation_fraction: float
@@ -255,6 +258,14 @@ def compute_metrics(
         attitude_envelope_excess_deg=float(
             max(max(att.roll, att.pitch) - mpc_settings.max_tilt_deg, 0.0)
         ),
+        tilt_within_bound_fraction=float(
+            np.count_nonzero(
+                np.maximum(np.abs(x[:, PHI]), np.abs(x[:, THETA]))
+                <= math.radians(mpc_settings.max_tilt_deg)
+            )
+            / n
+        ),
+        recovery_fraction=float(np.count_nonzero(flags & FLAG_RECOVERY) / n),
         reference_constraint_violation=violation,
         thrust_range_n=(float(u_applied[:, THRUST].min()), float(u_applied[:, THRUST].max())),
         rotor_saturation_fraction=float(np.count_nonzero(sat) / n),

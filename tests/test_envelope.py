@@ -453,3 +453,32 @@ def test_the_shift_is_rate_limited_and_keeps_hover_inside_every_row():
     C, b = constraint_rows(mpc.settings, P)
     rest = b + C[:, :3] @ mpc.shift  # the rows' slack at zero acceleration
     assert rest.min() == pytest.approx(HOVER_SLACK, rel=1e-9)
+
+
+def test_with_a_moving_estimate_every_plan_keeps_its_shifted_set_and_the_start_moves_little():
+    """The recursive argument with a moving disturbance term: the 300 m step north re-planned
+    eight times on its own plan while the force estimate swings between -4 and +3 m/s^2
+    (north) and 1.5 m/s^2 east. Every plan keeps the rows shifted by that re-plan's estimate
+    on the 1 ms grid of its flown interval, no re-plan fails, and a start is projected by at
+    most what the shift moved (sqrt(1 + t^2) disturbance_step)."""
+    from cadc.outer.mpc import FlatnessMPC, MpcStatus
+    from cadc.outer.rows import constraint_rows
+    from cadc.references import StepReference
+    from cadc.settings import MpcSettings
+
+    settings = MpcSettings(disturbance_step=1.0)
+    mpc = FlatnessMPC(settings, P, StepReference(position=(300.0, 0.0, -5.0)))
+    C, b = constraint_rows(settings, P)
+    x0 = np.zeros(12)
+    estimates = [-4.0, -4.0, 3.0, 3.0, 0.0, 3.0, -4.0, 0.0]
+    bound = math.sqrt(1.0 + settings.plan_tan_tilt**2) * settings.disturbance_step
+    for k, dx in enumerate(estimates):
+        t = float(k)
+        res = mpc.step(t, x0, P.hover_thrust, disturbance=np.array([dx, 1.5, 0.0, 0, 0, 0]))
+        assert res.status in (MpcStatus.OPTIMAL, MpcStatus.RELAXED) and not res.fallback
+        assert res.start_violation <= bound + 1e-9
+        grid = t + np.arange(0.0, 1.0, 1e-3)
+        acc = np.array([res.plan.evaluate(s)[0:3, 2] for s in grid])
+        excess = (acc - mpc.shift) @ C[:, :3].T - b
+        assert excess.max() <= 1e-6, (k, excess.max())
+    assert mpc.stats.failures == 0

@@ -16,17 +16,14 @@ points have a closed-form optimum (a precomputed linear map) and the QP holds x,
 
 from __future__ import annotations
 
-import enum
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
-from cadc.flags import FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
 from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
 from cadc.outer.build import build_qp
@@ -47,7 +44,13 @@ from cadc.outer.replan import (
     replan_fused,
     replan_vectors,
 )
-from cadc.outer.rows import constraint_rows, shifted_bounds
+
+# the results live in cadc.outer.result; importable from here as before
+from cadc.outer.result import SOLVED_STATUSES as SOLVED_STATUSES
+from cadc.outer.result import MpcResult as MpcResult
+from cadc.outer.result import MpcStats as MpcStats
+from cadc.outer.result import MpcStatus as MpcStatus
+from cadc.outer.rows import ShiftedRows, constraint_rows
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings, hover_feasibility_problem
 
@@ -62,58 +65,8 @@ class ReferenceLike(Protocol):
         ...
 
 
-class MpcStatus(enum.Enum):
-    OPTIMAL = "optimal"
-    INFEASIBLE_START = "infeasible_start"  # the initial condition alone violates a constraint
-    INVALID_INPUT = "invalid_input"  # a non-finite initial condition (a bad measurement)
-    INFEASIBLE = "infeasible"
-    SOLVER_ERROR = "solver_error"
-    FORCED_FAILURE = "forced_failure"  # injected by [faults] qp_failure_probability
-    # a new plan, with the rows on the fixed control points relaxed by the least slack (the
-    # plain QP was infeasible); not a failure (docs/recursive-feasibility.md)
-    RELAXED = "relaxed"
-
-
 #: [m/s^2] a start outside set (20) is projected this far inside it
 PROJECTION_MARGIN = 1e-3
-
-#: statuses that give a new plan
-SOLVED_STATUSES = (MpcStatus.OPTIMAL, MpcStatus.RELAXED)
-
-
-class MpcResult(NamedTuple):
-    """Outcome of one re-plan: the plan to fly now, and what happened (immutable)."""
-
-    plan: Plan
-    status: MpcStatus
-    fallback: bool  # True when ``plan`` is the previous (or a hold) plan, not a new solution
-    solve_time_s: float
-    iterations: int = 0
-    detail: str = ""
-    hold: bool = False  # ``plan`` is a hover-and-hold plan (no previous plan covers the interval)
-    start_violation: float = 0.0  # [m/s^2] how far outside set (20) the start was (projected)
-    slack: float = 0.0  # [m/s^2] relaxation of the rows on the fixed control points (RELAXED)
-    eased: bool = False  # RELAXED from an eased start: its jerk and snap scaled toward rest
-
-    @property
-    def step_flags(self) -> int:
-        """The :class:`cadc.flags.StepFlag` bits of the steps flown on this result's plan."""
-        return (FLAG_MPC_FALLBACK if self.fallback else 0) | (FLAG_HOLD_PLAN if self.hold else 0)
-
-
-@dataclass
-class MpcStats:
-    solves: int = 0
-    failures: int = 0
-    relaxed: int = 0  # re-plans solved with relaxed rows on the fixed control points
-    fallbacks_previous: int = 0  # failed re-plans that kept flying the previous plan
-    fallbacks_hold: int = 0  # failed re-plans that flew a hover-and-hold plan
-    start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
-    slack_max: float = 0.0  # [m/s^2] largest relaxation of a RELAXED re-plan
-    eased: int = 0  # RELAXED re-plans flown from an eased start (jerk and snap scaled down)
-    relaxations: list[tuple[float, str]] = field(default_factory=list)  # (t, detail)
-    solve_times_s: list[float] = field(default_factory=list)
-    events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, status, detail)
 
 
 class FlatnessMPC:
@@ -224,13 +177,8 @@ class FlatnessMPC:
         self.plan: Plan | None = None
         self.stats = MpcStats()
         self._C6, self._b6 = constraint_rows(settings, params)
-        # the disturbance-aware rows: the bounds move with the force estimate (in place, so
-        # the compiled re-plan, which holds these arrays, sees them)
-        self._b6_base = self._b6.copy()
-        self._b_rows_base = self._b_rows.copy()
-        self._C_rows3 = np.ascontiguousarray(self._C_rows[self._row_type][:, :3])
-        #: [m/s^2] (3,) the force estimate the rows are shifted by now
-        self.shift: FloatArray = np.zeros(3)
+        # the disturbance-aware rows move these bounds in place (the compiled re-plan holds them)
+        self._shifted = ShiftedRows(self._C6, self._b6, self._C_rows[self._row_type], self._b_rows)
         self._solver_name = solver or settings.solver
         self._relaxer: RelaxedQp | None = None  # built on first need
         self._position: FloatArray | None = None  # measured position of the current step
@@ -517,36 +465,16 @@ class FlatnessMPC:
         how far outside it was [m/s^2] (:func:`cadc.outer.recovery.projected`)."""
         return projected(sigma0, self._C6, self._b6, PROJECTION_MARGIN)
 
-    def set_disturbance(self, d_hat: FloatArray | None) -> None:
-        """Shift the rows by the force estimate ``d_hat`` (6,) [m/s^2, rad/s^2] (its first
-        three entries), so that they bound ``acc - d_hat``, the acceleration the thrust must
-        give (:func:`cadc.outer.rows.shifted_bounds`).
+    @property
+    def shift(self) -> FloatArray:
+        """[m/s^2] (3,) the force estimate the rows are shifted by now."""
+        return self._shifted.shift
 
-        The shift moves toward the estimate by at most ``disturbance_step`` per call, and only
-        so far that level hover keeps ``HOVER_SLACK`` inside every row (the start's projection
-        and the eased start rely on a rest inside the set). A non-finite or absent estimate
-        (the baseline has no observer) leaves the shift where it is.
-        """
-        if d_hat is None:
-            return
-        target = np.asarray(d_hat, dtype=float)[:3]
-        if target.shape != (3,) or not np.isfinite(target).all():
-            return
-        step = target - self.shift
-        size = float(np.linalg.norm(step))
-        limit = self.settings.disturbance_step
-        new = self.shift + (step * (limit / size) if size > limit else step)
-        lhs = self._C6[:, :3] @ new  # rows at rest: 0 <= b + C new - slack
-        tight = lhs < 0.0
-        if np.any(tight):
-            scale = float(np.min((self._b6_base[tight] - HOVER_SLACK) / -lhs[tight]))
-            new = new * min(max(scale, 0.0), 1.0)
-        if np.array_equal(new, self.shift):
-            return
-        self.shift = new
-        self._b6[:] = shifted_bounds(self._C6, self._b6_base, new)
-        self._b_rows[:] = self._b_rows_base + self._C_rows3 @ new
-        self._relaxer = None  # its grid rows hold the old bounds
+    def set_disturbance(self, d_hat: FloatArray | None) -> None:
+        """Shift the rows by the force estimate ``d_hat`` (6,) [m/s^2, rad/s^2]
+        (:class:`cadc.outer.rows.ShiftedRows`; ``disturbance_step``, :data:`HOVER_SLACK`)."""
+        if self._shifted.update(d_hat, self.settings.disturbance_step, HOVER_SLACK):
+            self._relaxer = None  # its grid rows hold the old bounds
 
     def step(
         self, t: float, x: FloatArray, thrust: float, disturbance: FloatArray | None = None

@@ -59,3 +59,57 @@ def shifted_bounds(C: FloatArray, b: FloatArray, shift: FloatArray) -> FloatArra
     the thrust must give, so the tilt and thrust rows bound what the vehicle flies.
     """
     return b + C[:, :3] @ np.asarray(shift, dtype=float)[:3]
+
+
+def next_shift(
+    shift: FloatArray,
+    d_hat: FloatArray | None,
+    C: FloatArray,
+    b: FloatArray,
+    step: float,
+    hover_slack: float,
+) -> FloatArray:
+    """The rows' next shift (3,) [m/s^2] toward the force estimate ``d_hat`` (6,) (its first
+    three entries): at most ``step`` away from ``shift``, and scaled down so that level hover
+    keeps ``hover_slack`` inside every row ``C acc <= b + C shift`` (the start's projection and
+    the eased start rely on a rest inside the set). ``shift`` itself when ``d_hat`` is None or
+    not finite.
+    """
+    if d_hat is None:
+        return shift
+    target = np.asarray(d_hat, dtype=float)[:3]
+    if target.shape != (3,) or not np.isfinite(target).all():
+        return shift
+    move = target - shift
+    size = float(np.linalg.norm(move))
+    new = shift + (move * (step / size) if size > step else move)
+    lhs = C[:, :3] @ new  # the rows at rest: 0 <= b + C new - hover_slack
+    tight = lhs < 0.0
+    if np.any(tight):
+        scale = float(np.min((b[tight] - hover_slack) / -lhs[tight]))
+        new = new * min(max(scale, 0.0), 1.0)
+    return new
+
+
+class ShiftedRows:
+    """The bounds of set (20) (``C6 acc <= b6``) and of the QP's rows (``C_rows acc <= b_rows``,
+    one row type each) moved, in place, by a force estimate: :func:`next_shift`,
+    :func:`shifted_bounds`. ``b6`` and ``b_rows`` are the live arrays the MPC solves with."""
+
+    def __init__(
+        self, C6: FloatArray, b6: FloatArray, C_rows: FloatArray, b_rows: FloatArray
+    ) -> None:
+        self.C6, self.b6, self.b_rows = C6, b6, b_rows
+        self.C_rows3 = np.ascontiguousarray(C_rows[:, :3])
+        self.b6_base, self.b_rows_base = b6.copy(), b_rows.copy()
+        self.shift: FloatArray = np.zeros(3)
+
+    def update(self, d_hat: FloatArray | None, step: float, hover_slack: float) -> bool:
+        """Move the shift toward ``d_hat``; whether it moved."""
+        new = next_shift(self.shift, d_hat, self.C6, self.b6_base, step, hover_slack)
+        if np.array_equal(new, self.shift):
+            return False
+        self.shift = new
+        self.b6[:] = shifted_bounds(self.C6, self.b6_base, new)
+        self.b_rows[:] = self.b_rows_base + self.C_rows3 @ new
+        return True

@@ -425,7 +425,8 @@ def test_the_rows_bound_what_the_vehicle_flies_against_the_estimated_force():
     out = {}
     for rows in (True, False):
         mpc = _step_mpc(rows)
-        res = mpc.step(0.0, x0, P.hover_thrust, disturbance=d_hat)
+        mpc.set_disturbance(d_hat)
+        res = mpc.step(0.0, x0, P.hover_thrust)
         assert res.status.value == "optimal"
         acc = np.array([res.plan.evaluate(t)[0:3, 2] for t in times])
         out[rows] = constraint_violation(acc - d_hat[:3], mpc.settings, P).max()
@@ -444,6 +445,9 @@ def test_the_shift_is_rate_limited_and_keeps_hover_inside_every_row():
     from cadc.settings import MpcSettings
 
     mpc = FlatnessMPC(MpcSettings(disturbance_step=1.0), P, StepReference(position=(0, 0, 0)))
+    off = FlatnessMPC(MpcSettings(disturbance_rows=False), P, StepReference(position=(0, 0, 0)))
+    off.set_disturbance(np.array([4.0, 0.0, 0.0, 0, 0, 0]))
+    np.testing.assert_array_equal(off.shift, 0.0)  # the paper's rows: never shifted
     mpc.set_disturbance(np.array([4.0, 0.0, 0.0, 0, 0, 0]))
     np.testing.assert_allclose(mpc.shift, [1.0, 0.0, 0.0])  # one step of 1 m/s^2
     mpc.set_disturbance(np.array([np.nan, 0.0, 0.0, 0, 0, 0]))  # no estimate: held
@@ -474,7 +478,8 @@ def test_with_a_moving_estimate_every_plan_keeps_its_shifted_set_and_the_start_m
     bound = math.sqrt(1.0 + settings.plan_tan_tilt**2) * settings.disturbance_step
     for k, dx in enumerate(estimates):
         t = float(k)
-        res = mpc.step(t, x0, P.hover_thrust, disturbance=np.array([dx, 1.5, 0.0, 0, 0, 0]))
+        mpc.set_disturbance(np.array([dx, 1.5, 0.0, 0, 0, 0]))
+        res = mpc.step(t, x0, P.hover_thrust)
         assert res.status in (MpcStatus.OPTIMAL, MpcStatus.RELAXED) and not res.fallback
         assert res.start_violation <= bound + 1e-9
         grid = t + np.arange(0.0, 1.0, 1e-3)

@@ -281,7 +281,8 @@ class Controller:
         if self._pending is not None:
             self.mpc.set_reference(self._pending)
             self._pending = None
-        res = self.mpc.step(t, x, self._thrust, disturbance=self._estimate())
+        self.mpc.set_disturbance(self._estimate())
+        res = self.mpc.step(t, x, self._thrust)
         self._last = res
         self._plan = res.plan
         self._breaks = np.ascontiguousarray(res.plan.breaks, dtype=np.float64)

@@ -471,25 +471,23 @@ class FlatnessMPC:
         return self._shifted.shift
 
     def set_disturbance(self, d_hat: FloatArray | None) -> None:
-        """Shift the rows by the force estimate ``d_hat`` (6,) [m/s^2, rad/s^2]
-        (:class:`cadc.outer.rows.ShiftedRows`; ``disturbance_step``, :data:`HOVER_SLACK`)."""
+        """Shift the rows by the force estimate ``d_hat`` (6,) [m/s^2, rad/s^2] for the next
+        re-plans (:class:`cadc.outer.rows.ShiftedRows`; ``disturbance_step``,
+        :data:`HOVER_SLACK`); nothing unless ``disturbance_rows``."""
+        if not self.settings.disturbance_rows:
+            return
         if self._shifted.update(d_hat, self.settings.disturbance_step, HOVER_SLACK):
             self._relaxer = None  # its grid rows hold the old bounds
 
-    def step(
-        self, t: float, x: FloatArray, thrust: float, disturbance: FloatArray | None = None
-    ) -> MpcResult:
-        """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N];
-        ``disturbance`` (6,), the inner loop's estimate, shifts the rows first
-        (:meth:`set_disturbance`, with ``disturbance_rows``).
+    def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
+        """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N] (on
+        the rows :meth:`set_disturbance` shifted last).
 
         Never loses the plan: a start outside set (20) is projected onto it; an infeasible QP
         is re-solved with the rows on the fixed control points relaxed (from an eased start if
         that plan leaves the set); a failed re-plan flies the previous plan while it covers the
         next interval, then a hover-and-hold plan at the measured position. Counts all that.
         """
-        if self.settings.disturbance_rows:
-            self.set_disturbance(disturbance)
         x = np.asarray(x, dtype=float)
         self._position = x[0:3].copy() if x.shape == (12,) else None
         sigma0 = self.initial_condition(t, x, thrust)

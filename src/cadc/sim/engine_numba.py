@@ -420,7 +420,8 @@ def run_numba(
         t = k * dt
         x_true = to_flat_state(state.s) if data.rigid else state.s.copy()
         measurement_nb(k, x_true, log, world, x_meas)
-        res = mpc.step(t, x_meas, thrust, disturbance=state.d_hat if k > 0 else None)
+        mpc.set_disturbance(state.d_hat if k > 0 else None)
+        res = mpc.step(t, x_meas, thrust)
         plan = res.plan
         if k == 0:
             x_ref = np.empty(12)

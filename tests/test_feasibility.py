@@ -74,7 +74,8 @@ FLIGHT4 = {
         "position": [163.72430869410383, 27.978993108037187, -2.1289582812840706],
         "yaw_deg": -73.4852510810356,
     },
-    "mpc": {"initial_condition": "measured"},
+    # the paper's rows (no feedback margin, no force estimate): the flight as it was recorded
+    "mpc": {"initial_condition": "measured", "feedback_margin_deg": 0.0, "disturbance_rows": False},
 }
 FLIGHT4_X0 = [
     0.022029667211211485, -0.03150910012777235, -0.0007818362367628126, -0.07799265517462894,

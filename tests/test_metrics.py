@@ -211,13 +211,14 @@ def _synthetic(k=6, t0=2.0, wall=0.25):
     acc[min(1, k - 1), 0] = 30.0  # beyond tan(45 deg) g
     u = rng.uniform(2.0, 8.0, size=(k, 4))
     u[:, 1:] = 100.0 + rng.uniform(size=(k, 3))  # other columns far from the thrust's range
-    flags = np.array(([4, 0, 1, 5, 12, 2] + [0] * k)[:k], dtype=np.int64)
+    flags = np.array(([4, 0, 1, 5, 12, 130] + [0] * k)[:k], dtype=np.int64)  # 130: recovery
     times = np.array([3e-6, 1e-6, 2e-6, 10e-6, 4e-6])
     kwargs = dict(
         scenario="s", controller="c", status="completed", t=t, x=x, x_ref=x_ref,
         y_ref=y_ref, ref_accel=acc, u_applied=u, flags=flags, duration_s=9.0,
         mpc_solve_times_s=times, mpc_failures=2, wall_time_s=wall,
-        mpc_settings=MpcSettings(), params=QuadrotorParams(), event_times=[t0 + 0.02],
+        mpc_settings=MpcSettings(feedback_margin_deg=0.0), params=QuadrotorParams(),
+        event_times=[t0 + 0.02],
     )  # fmt: skip
     accepted = inspect.signature(compute_metrics).parameters
     if "mpc_events" in accepted:
@@ -258,6 +259,10 @@ def test_compute_metrics_every_key_by_hand():
             "pitch": d(np.abs(x[:, 7] - xr[:, 7])).max(),
         },
         "attitude_envelope_excess_deg": 5.0,
+        "tilt_within_bound_fraction": float(
+            np.mean(np.maximum(np.abs(x[:, 6]), np.abs(x[:, 7])) <= np.radians(45.0))
+        ),
+        "recovery_fraction": float(np.mean((kw["flags"] & 128) != 0)),
         "reference_constraint_violation": 30.0 - QuadrotorParams().gravity,
         "thrust_range_n": [u[:, 0].min(), u[:, 0].max()],
         "rotor_saturation_fraction": 3 / 6,  # flags 4, 5 and 12 have the saturation bit
@@ -395,7 +400,7 @@ def test_compute_metrics_reads_the_mpc_stats():
 def test_metrics_is_a_read_only_mapping_of_its_dict():
     m = compute_metrics(**_synthetic())
     d = m.to_dict()
-    assert list(m) == list(d) and len(m) == len(d) == 23
+    assert list(m) == list(d) and len(m) == len(d) == 25
     for key in d:
         assert m[key] == d[key], key
     assert m["mpc"]["fallbacks"] == {"previous": 0, "hold": 0}  # nested records as dicts

@@ -104,7 +104,7 @@ def test_qp_answer_satisfies_kkt():
 
 def test_aggressive_plan_round_trips_through_eq6():
     """Replaying u_ref open loop from x_ref(0) reproduces the plan (40 deg tilt bound)."""
-    s = MpcSettings(max_tilt_deg=40.0)
+    s = MpcSettings(max_tilt_deg=40.0, feedback_margin_deg=0.0)
     ref = StepReference(position=(30.0, -20.0, -5.0), start_position=(0.0, 0.0, 0.0))
     mpc = FlatnessMPC(s, P, ref)
     res = mpc.step(0.0, np.zeros(12), P.hover_thrust)
@@ -150,7 +150,7 @@ def test_infeasible_start_is_a_status_not_an_exception():
 
 
 def test_samples_form_is_available():
-    s = MpcSettings(interior_knots=(0.3, 0.6), continuity=2, constraint_form="samples", samples=40)
+    s = MpcSettings(interior_knots=(0.3, 0.6), continuity=2, constraint_form="samples", samples=40, feedback_margin_deg=0.0)
     mpc = FlatnessMPC(s, P, _step(20.0))
     res = mpc.step(0.0, np.zeros(12), P.hover_thrust)
     assert res.status is MpcStatus.OPTIMAL

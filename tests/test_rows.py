@@ -12,6 +12,9 @@ from cadc.settings import MpcSettings
 #: a vehicle whose thrust ceiling binds above -g (the default 0.5 kg one is capped at -g)
 HEAVY = QuadrotorParams(mass=0.6)
 
+#: the rows of set (20) at the full tilt bound (no feedback margin), as the paper writes them
+PAPER_ROWS = MpcSettings(feedback_margin_deg=0.0)
+
 
 def _by_hand(a: np.ndarray, settings: MpcSettings, params: QuadrotorParams) -> np.ndarray:
     """C a - b of set (20), written out row by row (SPEC §4.4)."""
@@ -33,7 +36,7 @@ def _by_hand(a: np.ndarray, settings: MpcSettings, params: QuadrotorParams) -> n
 @pytest.mark.parametrize("params", [QuadrotorParams(), HEAVY])
 @pytest.mark.parametrize("tilt", [30.0, 45.0])
 def test_rows_are_set_20_written_out(params, tilt):
-    settings = MpcSettings(max_tilt_deg=tilt, vertical_accel_margin=0.7)
+    settings = MpcSettings(max_tilt_deg=tilt, vertical_accel_margin=0.7, feedback_margin_deg=0.0)
     C, b = constraint_rows(settings, params)
     assert C.shape == (len(ROW_NAMES), 4) and b.shape == (len(ROW_NAMES),)
     assert not C[:, 3].any()  # yaw's acceleration is free
@@ -44,7 +47,7 @@ def test_rows_are_set_20_written_out(params, tilt):
 
 def test_the_tilt_rows_bound_the_tilt():
     # on the boundary of a tilt row the thrust vector (a - g e3, NED) leans by max_tilt exactly
-    settings, params = MpcSettings(max_tilt_deg=40.0), QuadrotorParams()
+    settings, params = MpcSettings(max_tilt_deg=40.0, feedback_margin_deg=0.0), QuadrotorParams()
     C, b = constraint_rows(settings, params)
     g, t = params.gravity, settings.tan_tilt
     for az in (-3.0, 0.0, 4.0):
@@ -58,7 +61,7 @@ def test_the_tilt_rows_bound_the_tilt():
 
 def test_the_ceiling_row_is_the_largest_thrust_at_the_tilt_bound():
     # z'' at the ceiling with both tilt rows active: the thrust m |a - g e3| is u_max exactly
-    settings, params = MpcSettings(max_tilt_deg=45.0), HEAVY
+    settings, params = MpcSettings(max_tilt_deg=45.0, feedback_margin_deg=0.0), HEAVY
     _, b = constraint_rows(settings, params)
     g, t = params.gravity, settings.tan_tilt
     az = -b[5]
@@ -71,14 +74,14 @@ def test_the_ceiling_row_is_the_largest_thrust_at_the_tilt_bound():
 
 
 def test_the_floor_row_keeps_the_thrust_margin():
-    settings, params = MpcSettings(vertical_accel_margin=1.5), QuadrotorParams()
+    settings, params = MpcSettings(vertical_accel_margin=1.5, feedback_margin_deg=0.0), QuadrotorParams()
     C, b = constraint_rows(settings, params)
     assert b[4] == pytest.approx(params.gravity - 1.5)  # thrust >= m * 1.5
     np.testing.assert_array_equal(C[4], [0, 0, 1, 0])
 
 
 def test_violation_is_the_largest_positive_excess_per_sample():
-    settings, params = MpcSettings(), HEAVY
+    settings, params = PAPER_ROWS, HEAVY
     rng = np.random.default_rng(5)
     acc = rng.normal(scale=10.0, size=(40, 4))  # the yaw column is ignored
     v = constraint_violation(acc, settings, params)
@@ -96,7 +99,7 @@ def _heavy_rows_case():
     """A vehicle heavy enough that the thrust ceiling, not -g, bounds z'' from below; tilt 30 deg
     (tan^2 = 1/3, so t * t, t / t and 2 / t * t all differ)."""
     params = QuadrotorParams(mass=0.9)
-    settings = MpcSettings(max_tilt_deg=30.0, vertical_accel_margin=0.75)
+    settings = MpcSettings(max_tilt_deg=30.0, vertical_accel_margin=0.75, feedback_margin_deg=0.0)
     g, t = params.gravity, 1.0 / np.sqrt(3.0)
     u_max = 4.0 * params.thrust_coefficient * params.max_rotor_speed**2
     z_min = g - u_max / (0.9 * np.sqrt(1.0 + 2.0 / 3.0))
@@ -118,7 +121,7 @@ def test_constraint_rows_by_hand():
     np.testing.assert_allclose(C, C_hand, rtol=1e-14, atol=0)
     np.testing.assert_allclose(b, [t * g] * 4 + [g - 0.75, -z_min], rtol=1e-14)
     # the default vehicle can pull more than 2 g at full tilt: the floor -g binds
-    _, b = constraint_rows(MpcSettings(), QuadrotorParams())
+    _, b = constraint_rows(PAPER_ROWS, QuadrotorParams())
     assert b[5] == QuadrotorParams().gravity
 
 
@@ -146,3 +149,12 @@ def test_constraint_violation_per_sample_by_hand():
     # rows read as text (a csv reader's strings) are parsed as floats
     text = [[repr(float(a)) for a in row] for row in acc]
     np.testing.assert_allclose(constraint_violation(text, settings, params), expected, atol=1e-12)
+
+
+def test_the_feedback_margin_lowers_the_planned_tilt_bound():
+    """``feedback_margin_deg`` keeps tilt for the inner loop: the rows are set (20) at
+    ``max_tilt_deg - feedback_margin_deg``."""
+    with_margin = constraint_rows(MpcSettings(max_tilt_deg=45.0, feedback_margin_deg=5.0), HEAVY)
+    at_40 = constraint_rows(MpcSettings(max_tilt_deg=40.0, feedback_margin_deg=0.0), HEAVY)
+    np.testing.assert_allclose(with_margin[0], at_40[0])
+    np.testing.assert_allclose(with_margin[1], at_40[1])

@@ -114,8 +114,9 @@ def test_step_scenarios(name, dist):
         assert s.reference.at == 0.0
         assert s.reference.start_position == (0.0, 0.0, 0.0)  # filled from [initial]
         np.testing.assert_array_equal(s.reference.evaluate(0.0), [dist, 0.0, 0.0, 0.0])
-    assert smooth.mpc == MpcSettings()
-    assert smooth.inner == InnerSettings()
+    # the outer loop's defaults but the paper's rows and inner loop (the reproduction's steps)
+    assert smooth.mpc == MpcSettings(disturbance_rows=False, feedback_margin_deg=0.0)
+    assert smooth.inner == InnerSettings(scheme="linear")
 
 
 def test_paper_square():

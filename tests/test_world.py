@@ -249,7 +249,13 @@ def test_windy_square_is_the_issue_s_configuration():
     square = load_scenario("paper-square")
     assert s.wind is not None and s.wind.mean == (4.0, 0.0, 0.0) and s.wind.turbulence == "moderate"
     assert s.sensors is not None and s.sensors.position_noise > 0
-    assert s.reference == square.reference and s.mpc == square.mpc
-    # the windy square flies cadc's tuned designs (issue 13); the paper's square its printed gains
-    assert s.inner == square.inner.model_copy(update={"gains": "cadc"})
+    # the paper's MPC configuration, with the disturbance-aware rows and their feedback margin
+    # (the defaults); the paper's square pins the paper's rows
+    assert s.reference == square.reference
+    assert s.mpc == square.mpc.model_copy(
+        update={"disturbance_rows": True, "feedback_margin_deg": 5.0}
+    )
+    # the windy square flies cadc's tuned designs on the envelope scheme; the paper's square
+    # its printed gains on the linear one
+    assert s.inner == square.inner.model_copy(update={"gains": "cadc", "scheme": "envelope"})
     assert s.disturbances == ()

@@ -1,6 +1,7 @@
 """paper-square: CHADC (paper gains) against integral H-infinity baselines of growing gain budget.
 
-The baseline is synthesised (SPEC §4.8) at its smallest gamma with the largest gain entry bounded
+The baseline is synthesised (docs/guide/paper.md, erratum 8) at its smallest gamma with the largest
+gain entry bounded
 by ``max_gain``; cadc's default bound is CHADC's own largest entry (154, the paper's K). This
 shows how the comparison depends on that budget.
 """

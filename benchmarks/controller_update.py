@@ -1,4 +1,5 @@
-"""Cost of one cadc.Controller.update (SPEC §12) on paper-square: compiled and Python paths."""
+"""Cost of one cadc.Controller.update (docs/guide/embedding.md) on paper-square: compiled and
+Python paths."""
 
 from _common import dump, header
 from cadc.bench.suite import bench_controller_update

@@ -1,4 +1,4 @@
-"""The public Python API of SPEC §8."""
+"""The public Python API of docs/reference/api.md."""
 
 import dataclasses
 import json

@@ -1,4 +1,5 @@
-"""The import rules of the layout (SPEC §1): checked on the source, without importing it.
+"""The import rules of the layout (docs/guide/concepts.md): checked on the source, without
+importing it.
 
 - no import cycle between cadc's modules;
 - no private name (``_x``) imported from another module;

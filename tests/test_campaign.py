@@ -1,4 +1,5 @@
-"""Campaigns (SPEC §10): files, sampling, reproducible tables whatever runs them, resume, errors."""
+"""Campaigns (docs/guide/campaigns.md): files, sampling, reproducible tables whatever runs them,
+resume, errors."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The command line (SPEC §7): outputs, exit codes, one-line errors, nothing half-written."""
+"""The command line (docs/reference/cli.md): outputs, exit codes, one-line errors, nothing
+half-written."""
 
 import json
 import subprocess

@@ -44,7 +44,8 @@ def test_steps_keep_the_reference_inside_the_bound(name):
 
 
 def test_paper_configuration_pitch_overshoots_the_reference():
-    """SPEC §5: with continuity 2 the reference pitch rate jumps at each re-plan, so the vehicle
+    """docs/guide/paper.md: with continuity 2 the reference pitch rate jumps at each re-plan, so
+    the vehicle
     overshoots the -45 deg reference (measured here: about 12.5 deg past the envelope)."""
     m = _run("paper-step20").metrics
     assert m["attitude_envelope_excess_deg"] > 5.0

@@ -1,4 +1,5 @@
-"""cadc.Controller (SPEC §12): the embedded controller flies what simulate() flies."""
+"""cadc.Controller (docs/guide/embedding.md): the embedded controller flies what simulate()
+flies."""
 
 import math
 from pathlib import Path

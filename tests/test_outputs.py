@@ -467,7 +467,8 @@ def test_animation_bad_arguments(flight, tmp_path):
 
 
 def test_wind_is_drawn_where_the_result_has_it(flight, tmp_path):
-    # the wind columns arrive with the real-world tables (SPEC §9); until the result carries
+    # the wind columns arrive with the real-world tables (docs/real-world.md); until the result
+    # carries
     # them, a result with a ``wind`` attribute stands in (not thinned: ``decimated`` carries
     # dataclass fields, which the real one will be)
     import dataclasses

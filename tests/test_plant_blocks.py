@@ -316,7 +316,7 @@ def test_measure_series_checks_its_shapes():
 @pytest.mark.parametrize(("k", "delay"), [(0, 0), (4, 0), (4, 1), (4, 3), (4, 4), (2, 5)])
 def test_sensor_reading_is_the_delayed_measurement_with_this_steps_errors(k, delay):
     """Step k reads the true state of step max(k - d, 0) (x_true itself when that is k), with
-    step k's noise, dropout and channel faults and the bias (SPEC §9)."""
+    step k's noise, dropout and channel faults and the bias (docs/real-world.md)."""
     n = 6
     rng = np.random.default_rng(k + 10 * delay)
     history = rng.normal(0.0, 0.3, (n, 12))

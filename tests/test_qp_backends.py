@@ -1,4 +1,5 @@
-"""The QP backends' error paths (SPEC §5): a bad name or interface, a missing package, an
+"""The QP backends' error paths (docs/guide/paper.md): a bad name or interface, a missing package,
+an
 infeasible problem, a solver that raises. Each is a status or a one-line error, never a crash
 in the loop."""
 

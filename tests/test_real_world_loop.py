@@ -1,4 +1,5 @@
-"""The real world in the closed loop (issue 11, SPEC §9): both engines, seeds, sensors, motors."""
+"""The real world in the closed loop (issue 11, docs/real-world.md): both engines, seeds, sensors,
+motors."""
 
 from __future__ import annotations
 

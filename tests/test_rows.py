@@ -14,7 +14,7 @@ HEAVY = QuadrotorParams(mass=0.6)
 
 
 def _by_hand(a: np.ndarray, settings: MpcSettings, params: QuadrotorParams) -> np.ndarray:
-    """C a - b of set (20), written out row by row (SPEC §4.4)."""
+    """C a - b of set (20), written out row by row (docs/guide/paper.md, erratum 4)."""
     g, t = params.gravity, math.tan(math.radians(settings.max_tilt_deg))
     ceiling = max(-g, g - params.max_thrust / (params.mass * math.sqrt(1 + 2 * t * t)))
     ax, ay, az = a[0], a[1], a[2]

@@ -1,4 +1,5 @@
-"""Scenario files (SPEC §6): the built-ins load, bad input gives one line naming the key."""
+"""Scenario files (docs/reference/scenarios.md): the built-ins load, bad input gives one line
+naming the key."""
 
 import math
 from pathlib import Path
@@ -385,7 +386,7 @@ def test_frozen():
 
 
 def test_plant_settings_cover_every_vehicle_field():
-    # besides the vehicle fields: the model choice and the SPEC §9 tables drag, motors
+    # besides the vehicle fields: the model choice and the docs/real-world.md tables drag, motors
     extra = {"model", "drag", "motors"}
     assert set(PlantSettings.model_fields) == set(QuadrotorParams.model_fields) | extra
     vehicle = QuadrotorParams(mass=0.7)

@@ -81,7 +81,7 @@ def test_closed_loop_shapes_and_blocks():
         closed_loop_chadc(np.zeros((4, 11)), PAPER_L, p)
 
 
-# ---------------------------------------------------------------- paper gains (SPEC §4.6)
+# ------------------------------------------ paper gains (docs/guide/paper.md, erratum 6)
 
 
 @pytest.mark.parametrize("mass", [0.1, 0.5, 1.0, 2.0])
@@ -91,13 +91,14 @@ def test_paper_gains_poles_and_norm(mass):
     for s in (-6.005 + 8.434j, -1.695 + 1.792j, -1.185 + 3.794j):
         assert has_pair(cp_, s)
     assert np.max(cp_.real) < 0 and np.max(g.observer_poles.real) < 0
-    assert g.hinf_norm == pytest.approx(0.27, abs=0.01)  # SPEC §4.6: about 0.27 < 0.8
+    assert g.hinf_norm == pytest.approx(0.27, abs=0.01)  # erratum 6: about 0.27 < 0.8
     assert g.hinf_norm < 0.8
     assert g.source == "paper" and g.certified_gamma is None
 
 
 def test_paper_gains_dc_gain_from_delta_f_exceeds_one_over_lambda():
-    """SPEC §4.6: (50) with lambda = 2 bounds the gain from Delta f to z by 1/lambda = 0.5; the
+    """docs/guide/paper.md, erratum 6: (50) with lambda = 2 bounds the gain from Delta f to z by
+    1/lambda = 0.5; the
     printed gains have DC gain 44.5/66.5 = 0.67 from Delta f on the x row to x. The LMI itself
     is solved for these gains in test_norms.py."""
     p = QuadrotorParams()

@@ -41,7 +41,8 @@ def sym(rng, n):
 
 @pytest.mark.parametrize("gravity", [9.81, 3.71])
 def test_corrected_B3_entries_from_the_shifted_angles(gravity):
-    # SPEC §4.3: theta_n'' = ... - (1/g) d_x'', phi_n'' = ... + (1/g) d_y''; dphi is row 9,
+    # docs/guide/paper.md, erratum 3: theta_n'' = ... - (1/g) d_x'', phi_n'' = ... + (1/g) d_y'';
+    # dphi is row 9,
     # dtheta row 10 of x_n = [p, v, (phi, theta, psi), (dphi, dtheta, dpsi)].
     B3 = model.corrected_B3(QuadrotorParams(gravity=gravity))
     expected = np.zeros((12, 2))

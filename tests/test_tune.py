@@ -100,7 +100,8 @@ def test_shipped_designs_load_and_respect_the_budget():
 
 
 def test_shipped_chadc_passes_no_more_sensor_noise_than_the_shipped_baseline():
-    # SPEC §11's noise budget, binding: the baseline's own (17.83 rad/s), CHADC's 16.74
+    # docs/guide/fairness.md's noise budget, binding: the baseline's own (17.83 rad/s), CHADC's
+    # 16.74
     params = QuadrotorParams()
     c, b = shipped_gains("chadc"), shipped_gains("hinf-integral")
     assert noise_budget(c, params) <= noise_budget(b, params)

@@ -1,4 +1,5 @@
-"""SPEC §9 tables (cadc.world, hooked into cadc.scenario): validation, errors, seeds, built-ins."""
+"""docs/real-world.md tables (cadc.world, hooked into cadc.scenario): validation, errors, seeds,
+built-ins."""
 
 import subprocess
 import sys

@@ -1,10 +1,12 @@
-"""docs/figures/pareto.png and src/cadc/inner/synthesis/designs/pareto.json (SPEC §11).
+"""docs/figures/pareto.png and src/cadc/inner/synthesis/designs/pareto.json
+(docs/guide/fairness.md).
 
 Usage (after docs/scripts/tune_pool.py for both families):
     python docs/scripts/pareto.py POOL_CHADC.json POOL_HINF.json VALIDATION_FLIGHTS
 
 Adds to the baseline's pool its equal-budget design (pole radius searched up to each budget,
-SPEC §5's rule) at every budget of the front; for every budget, the best design of each family
+docs/guide/paper.md's rule) at every budget of the front; for every budget, the best design of each
+family
 on the training flights (robustness-square-ideal, seed 1) is flown on VALIDATION_FLIGHTS flights of
 seed 2026. The noise front uses the training medians of the designs with max |K| <= 154.
 """

@@ -1,6 +1,6 @@
 """Write the shipped designs (inner.gains = "cadc") from the searched trials in pareto.json.
 
-SPEC §11's budgets, both binding:
+docs/guide/fairness.md's budgets, both binding:
 - the gain budget: max |K| <= 154 (square-hinf's);
 - the noise budget: the hover rotor-speed noise of the best baseline within that gain budget
   (17.02 rad/s). The baseline cannot pass more within 154 (its noise grows with its gain), so

@@ -4,7 +4,7 @@ A flatness-based B-spline MPC (outer loop) plans constrained references; a compo
 anti-disturbance controller (inner loop: disturbance observer, coordinate shift, matched
 cancellation, H-infinity feedback) makes the vehicle follow them despite disturbances.
 
-The public API (SPEC §8)::
+The public API (docs/reference/api.md)::
 
     cadc.QuadrotorParams()
     cadc.models.nominal_dynamics(x, u, d, params)
@@ -13,7 +13,7 @@ The public API (SPEC §8)::
     cadc.inner.synthesis.synthesize_chadc(params, gamma=0.8, lam=2.0)
     cadc.load_scenario(name_or_path)
     cadc.simulate(scenario)
-    cadc.Controller.from_scenario(scenario)   # SPEC §12: the controller in your own loop
+    cadc.Controller.from_scenario(scenario)   # the controller in your own loop
 
 The simulator and the synthesis (numba, cvxpy) are imported on first use.
 """

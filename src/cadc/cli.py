@@ -1,4 +1,4 @@
-"""The ``cadc`` command line (SPEC §7). Thin: it parses, calls the library, prints.
+"""The ``cadc`` command line (docs/reference/cli.md). Thin: it parses, calls the library, prints.
 
 A bad argument or scenario exits 2 with one line on standard error and writes nothing; a run
 that went wrong at run time (diverged, non-finite state) exits 1 after writing what it has.
@@ -325,7 +325,7 @@ _HELP = {
     "rot": "CHADC: region DECAY RADIUS [1/s] of the d_phi, d_theta, d_psi observer eigenvalues.",
     "slack": "Baseline: slack above its smallest γ spent on smaller gains.",
     "campaign": "Training campaign: a built-in name or a file.",
-    "noise": "Noise budget [rad/s] (SPEC §11), where sensors are noisy.",
+    "noise": "Noise budget [rad/s] (hover rotor-speed noise RMS), where sensors are noisy.",
     "val": "Fly the best design on this many validation flights.",
 }
 

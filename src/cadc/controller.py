@@ -1,4 +1,5 @@
-"""The embeddable controller (SPEC §12): cadc's outer and inner loops behind one stepping method.
+"""The embeddable controller (docs/guide/embedding.md): cadc's outer and inner loops behind one
+stepping method.
 
 ``Controller.update(t, measurement)`` is what the simulator's numpy engine calls at every inner
 step (:mod:`cadc.sim.engine_numpy`): the MPC re-plans every ``replan_interval`` from the

@@ -1,6 +1,7 @@
 """Physical disturbances: a force ``F_d`` [N] and a torque ``M_d`` [N m] in the body frame.
 
-They enter eqs. (1)-(2) as printed (SPEC §2): ``m zeta'' = m g e_z + R (F_0 + F_d)`` and
+They enter eqs. (1)-(2) as printed (docs/guide/conventions.md): ``m zeta'' = m g e_z + R (F_0 +
+F_d)`` and
 ``J Omega' = -Omega x J Omega + M_0 + M_d``. A scenario lists any number of them as
 ``[[disturbances]]`` tables; they are summed (:func:`sample_disturbances`). Each kind is a frozen,
 validated model with a ``kind`` discriminator, :meth:`force_torque` at one instant and a

@@ -1,4 +1,5 @@
-"""Named indices into the state, input, flat-output and disturbance vectors (SPEC §2).
+"""Named indices into the state, input, flat-output and disturbance vectors
+(docs/guide/conventions.md).
 
 State (eq. 6): ``x = [x, y, z, vx, vy, vz, phi, theta, psi, phi_dot, theta_dot, psi_dot]`` (12,),
 SI units, NED (z down). Input: ``u = [thrust, u_phi, u_theta, u_psi]`` [N, rad/s^2].

@@ -1,4 +1,4 @@
-"""Quadrotor parameters (SPEC §3): frozen and validated."""
+"""Quadrotor parameters (docs/guide/conventions.md): frozen and validated."""
 
 from __future__ import annotations
 
@@ -18,13 +18,14 @@ P_SIZE = 38
 
 
 class QuadrotorParams(FrozenModel):
-    """Rigid-body quadrotor parameters [SI]; defaults are the paper's Table 1 (SPEC §3).
+    """Rigid-body quadrotor parameters [SI]; defaults are the paper's Table 1
+    (docs/guide/conventions.md).
 
     The mass is not in Table 1: 0.5 kg is assumed (the Luukkonen parameter set the other values
     come from has 0.468 kg). The rotor coefficients are read per (rad/s)^2, not per rpm^2.
     """
 
-    mass: PositiveFloat = Field(0.5, description="[kg] vehicle mass (assumed, SPEC §3)")
+    mass: PositiveFloat = Field(0.5, description="[kg] vehicle mass m (assumed)")
     inertia: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
         (5e-3, 5e-3, 9e-3), description="[kg m^2] diagonal inertia J"
     )

@@ -1,4 +1,4 @@
-"""The user's reference ``y_r(t) = [x, y, z, psi]`` (SPEC §6 ``[reference]``).
+"""The user's reference ``y_r(t) = [x, y, z, psi]`` (docs/reference/scenarios.md ``[reference]``).
 
 Positions are NED [m] (z down: z = -5 is 5 m up); the yaw psi is returned in [rad] although the
 configuration key takes degrees (``yaw_deg``). Each reference is a frozen, validated model with a

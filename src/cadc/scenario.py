@@ -1,4 +1,4 @@
-"""Scenario files (SPEC §6): one TOML file describes a whole closed-loop run.
+"""Scenario files (docs/reference/scenarios.md): one TOML file describes a whole closed-loop run.
 
 :func:`load_scenario` takes a built-in name (a file in the package folder ``cadc/scenarios``,
 listed by :func:`builtin_scenarios` and ``cadc scenarios``) or the path of a TOML file, and
@@ -88,10 +88,8 @@ class PlantSettings(FrozenModel):
     torque_coefficient: PositiveFloat | None = Field(None, description="[N m/(rad/s)^2]")
     max_rotor_speed: PositiveFloat | None = Field(None, description="[rad/s]")
     gravity: PositiveFloat | None = Field(None, description="[m/s^2]")
-    drag: DragSettings | None = Field(None, description="[plant.drag] (SPEC §9); None: no drag")
-    motors: MotorSettings | None = Field(
-        None, description="[plant.motors] (SPEC §9); None: ideal rotors"
-    )
+    drag: DragSettings | None = Field(None, description="air drag; None: no drag")
+    motors: MotorSettings | None = Field(None, description="rotor dynamics; None: ideal rotors")
 
     @field_validator("inertia", mode="before")
     @classmethod
@@ -227,7 +225,8 @@ def _format_errors(exc: ValidationError) -> str:
 
 
 class Scenario(FrozenModel):
-    """A whole closed-loop run (SPEC §6): vehicle, plant, initial state, reference, controllers.
+    """A whole closed-loop run (docs/reference/scenarios.md): vehicle, plant, initial state,
+    reference, controllers.
 
     Build it with :func:`load_scenario` from a TOML file, or directly from keyword arguments /
     :meth:`model_validate` on a dict with the TOML layout. A ``step`` reference without
@@ -245,7 +244,8 @@ class Scenario(FrozenModel):
     mpc: MpcSettings = Field(default_factory=MpcSettings)
     inner: InnerSettings = Field(default_factory=InnerSettings)
     disturbances: tuple[Disturbance, ...] = ()
-    # The real world (SPEC §9, cadc.world): each table optional, None = the paper's ideal world.
+    # The real world (docs/real-world.md, cadc.world): each table optional, None = the paper's
+    # ideal world.
     seed: int = Field(0, ge=0, strict=True, description="root of the flight's random streams")
     wind: WindSettings | None = Field(None, description="[wind]; None: still air")
     sensors: SensorSettings | None = Field(None, description="[sensors]; None: the exact state")

@@ -1,7 +1,8 @@
-"""Settings of the outer loop (``[mpc]``) and the inner loop (``[inner]``) of a scenario (SPEC §6).
+"""Settings of the outer loop (``[mpc]``) and the inner loop (``[inner]``) of a scenario
+(docs/reference/scenarios.md).
 
 Frozen, validated; unknown keys are errors. The defaults are cadc's configuration; the
-``paper-*`` scenarios pin the paper's values (SPEC §5).
+``paper-*`` scenarios pin the paper's values (docs/guide/paper.md).
 """
 
 from __future__ import annotations
@@ -96,7 +97,8 @@ class MpcSettings(FrozenModel):
 
 def hover_feasibility_problem(settings: MpcSettings, mass: float, gravity: float,
                               max_thrust: float) -> str | None:  # fmt: skip
-    """Why set (20) with the thrust bounds of SPEC §4.4 excludes hover, or None when it does not.
+    """Why set (20) with the thrust bounds of docs/guide/paper.md, erratum 4 excludes hover, or
+    None when it does not.
 
     The thrust ceiling ``z'' >= g - u_max / (m sqrt(1 + 2 tan^2 alpha))`` admits ``z'' = 0`` only
     when ``u_max >= sqrt(1 + 2 tan^2 alpha) m g``; the floor ``z'' <= g - eps`` needs ``eps < g``.
@@ -130,7 +132,7 @@ class InnerSettings(FrozenModel):
     gamma: PositiveFloat = Field(0.8, description="H-infinity level gamma of Theorem 5.1")
     lam: PositiveFloat = Field(2.0, description="lambda of Theorem 5.1")
     integral_weight: PositiveFloat = Field(
-        0.3, description="w on the error integrals in z of the baseline (SPEC §4.8)"
+        0.3, description="w on the error integrals in z of the baseline"
     )
     baseline_max_gain: PositiveFloat | None = Field(
         None,

@@ -1,4 +1,5 @@
-"""Public alias of :mod:`cadc.inner.synthesis` (SPEC §8: ``cadc.synthesis.synthesize_chadc``).
+"""Public alias of :mod:`cadc.inner.synthesis` (docs/reference/api.md:
+``cadc.synthesis.synthesize_chadc``).
 
 The LMI solvers (cvxpy) are imported on first use of ``synthesize_chadc``,
 ``synthesize_integral_hinf`` or ``chadc_lmi``.

@@ -1,4 +1,5 @@
-"""The real world (SPEC §9): the scenario tables beyond the paper, and the flight's random numbers.
+"""The real world (docs/real-world.md): the scenario tables beyond the paper, and the flight's
+random numbers.
 
 Tables (each optional; a scenario without them flies exactly as before):
 

@@ -1,4 +1,5 @@
-"""Campaigns (SPEC §10): Monte Carlo studies of many paired flights, locally or on Dask.
+"""Campaigns (docs/guide/campaigns.md): Monte Carlo studies of many paired flights, locally or on
+Dask.
 
 :func:`load_campaign` reads and checks a campaign file, :func:`run_campaign` flies it (resumable,
 in batches written as they finish), :func:`summarize` computes ``summary.json``. Figures and the

@@ -1,4 +1,5 @@
-"""Campaign files (SPEC §10): a base scenario, what to vary, which controllers, how many flights.
+"""Campaign files (docs/guide/campaigns.md): a base scenario, what to vary, which controllers, how
+many flights.
 
 A campaign is a TOML file validated like a scenario (unknown keys are errors)::
 
@@ -192,7 +193,7 @@ def _arr(v: Number | None, default: float | None = None) -> Any:
 
 
 class Campaign(FrozenModel):
-    """A campaign file (SPEC §10), validated; :func:`load_campaign` reads one."""
+    """A campaign file (docs/guide/campaigns.md), validated; :func:`load_campaign` reads one."""
 
     name: str
     description: str = ""

@@ -1,4 +1,4 @@
-"""A campaign's numbers (SPEC §10): per controller and per pair of controllers.
+"""A campaign's numbers (docs/guide/campaigns.md): per controller and per pair of controllers.
 
 Per controller: counts by status, and p50 / p90 / p99 / max of the main metrics over its
 completed flights. Per pair ``(a, b)`` (in the campaign's order): the paired win rate of ``a``

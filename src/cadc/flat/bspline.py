@@ -2,7 +2,8 @@
 
 Basis functions follow the Cox-de Boor recursion with the half-open convention
 ``N_{i,0}(eps) = 1`` on ``xi_i <= eps < xi_{i+1}`` and, at ``eps = 1``, on the last non-empty span
-(SPEC §4.5; the paper prints open intervals). Derivatives use the derivative spline: the r-th
+(docs/guide/paper.md, erratum 5; the paper prints open intervals). Derivatives use the derivative
+spline: the r-th
 derivative of ``sum_i N_{i,p} P_i`` is the degree ``p - r`` spline on ``knots[r:-r]`` with control
 points ``D_r P`` (Remark 2: a zero knot difference gives a zero quotient).
 """

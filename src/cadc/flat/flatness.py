@@ -1,4 +1,5 @@
-"""Differential flatness of the quadrotor, eqs. (16)-(18) with the corrections of SPEC §4.1.
+"""Differential flatness of the quadrotor, eqs. (16)-(18) with the corrections of
+docs/guide/paper.md, erratum 1.
 
 Flat output ``sigma`` (4, 5): rows x, y, z, psi; columns the derivatives 0..4 (value .. snap) in
 seconds. With ``f = g - z''`` and ``h = sqrt(x''^2 + f^2)``::

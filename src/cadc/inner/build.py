@@ -17,14 +17,17 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
     """The gains an ``[inner]`` table asks for: the paper's, synthesised, or read from a file.
 
     The paper prints no baseline gains: for ``controller = "hinf-integral"`` both ``"paper"``
-    and ``"synthesize"`` synthesise it (SPEC §4.8) at the smallest gamma the bounded real lemma
+    and ``"synthesize"`` synthesise it (docs/guide/paper.md, erratum 8) at the smallest gamma the
+    bounded real lemma
     reaches with its largest gain entry no larger than that of the CHADC gains the same
     ``gains`` setting gives (the paper's 154, or the synthesised CHADC's): both inner loops
     fly with the same gain budget. ``inner.baseline_max_gain`` sets another budget.
 
-    ``"cadc"`` (the default) flies cadc's own tuned designs (SPEC §11, ``cadc tune``), shipped
+    ``"cadc"`` (the default) flies cadc's own tuned designs (docs/guide/fairness.md, ``cadc
+    tune``), shipped
     with the package: the CHADC design and the equally budgeted, equally tuned baseline. For a
-    vehicle model other than SPEC §3's the same design parameters are synthesised for it.
+    vehicle model other than docs/guide/conventions.md's the same design parameters are synthesised
+    for it.
     """
     if inner.gains == "cadc":
         shipped = shipped_gains(inner.controller)

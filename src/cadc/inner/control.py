@@ -176,7 +176,8 @@ class CompositeController(_ActuatedController):
 
 
 class IntegralHinfController(_ActuatedController):
-    """The baseline of SPEC §4.8: ``u_fb = K [x_e; int e]`` with e the x, y, z, psi errors.
+    """The baseline of docs/guide/paper.md, erratum 8: ``u_fb = K [x_e; int e]`` with e the x, y,
+    z, psi errors.
 
     The integral is advanced by forward Euler after each step; there is no observer.
 

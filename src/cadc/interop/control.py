@@ -1,6 +1,6 @@
 """cadc's linear models as python-control systems with named signals (extra ``cadc[control]``).
 
-- :func:`hover_system`: the hover linearisation of eq. (6) (SPEC §4.2),
+- :func:`hover_system`: the hover linearisation of eq. (6) (docs/guide/paper.md, erratum 2),
   inputs ``thrust, u_phi, u_theta, u_psi, d_x .. d_psi``, states and outputs the §2 state names;
 - :func:`chadc_loop`: CHADC's inner loop, plant + disturbance observer (38) + law (44) joined by
   :func:`control.interconnect`, from the lumped disturbance to ``x, y, z, psi``;
@@ -48,7 +48,8 @@ def hover_system(params: QuadrotorParams, name: str = "plant") -> Any:
     """The hover linearisation ``x' = A x + B u + Bd d`` as a named :class:`control.StateSpace`.
 
     Inputs ``thrust [N], u_phi, u_theta, u_psi [rad/s^2], d_x .. d_psi``; states and outputs
-    the 12 state names of SPEC §2 (``x, y, z, vx, ...``), output matrix the identity.
+    the 12 state names of docs/guide/conventions.md (``x, y, z, vx, ...``), output matrix the
+    identity.
     """
     ct = _ct()
     A, B, Bd = hover_linearisation(params)
@@ -131,7 +132,7 @@ def chadc_loop(gains: ChadcGains, params: QuadrotorParams) -> Any:
 
 def baseline_loop(gains: IntegralHinfGains, params: QuadrotorParams) -> Any:
     """The baseline's closed loop, ``d -> [x, y, z, psi]``: plant + error integrators + law
-    ``u = K [x; int e]`` (SPEC §4.8)."""
+    ``u = K [x; int e]`` (docs/guide/paper.md, erratum 8)."""
     if not isinstance(gains, IntegralHinfGains):
         raise ConfigError(f"gains: expected IntegralHinfGains, got {type(gains).__name__}")
     return _loop(gains, params, "baseline_loop")

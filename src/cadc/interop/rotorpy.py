@@ -2,7 +2,8 @@
 
 RotorPy's world frame has z up and its body frame is forward-left-up (thrust along +z_body);
 quaternions are scalar-last ``[i, j, k, w]`` (body -> world). cadc's are NED and forward-right-
-down with Euler angles ``R = Ry(theta) Rx(phi) Rz(psi)`` (SPEC §2). A half turn about x,
+down with Euler angles ``R = Ry(theta) Rx(phi) Rz(psi)`` (docs/guide/conventions.md). A half turn
+about x,
 ``F = diag(1, -1, -1)``, maps both RotorPy frames onto cadc's: ``p_ned = F p_world``,
 ``R_cadc = F R_rotorpy F``, ``Omega_frd = F Omega_flu``, ``M_flu = F M_frd``; the thrust
 magnitude is the same (both push along "up" in the body).

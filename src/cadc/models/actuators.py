@@ -1,6 +1,7 @@
 """The actuator chain of Remark 1: pseudo-controls -> body torques -> rotor speeds, with limits.
 
-``M_0 = J (Psi u_bar + Psi_dot eta_dot) + Omega x J Omega`` (SPEC §2) turns the pseudo-controls
+``M_0 = J (Psi u_bar + Psi_dot eta_dot) + Omega x J Omega`` (docs/guide/conventions.md) turns the
+pseudo-controls
 ``u_bar = [u_phi, u_theta, u_psi]`` of eq. (5) into real torques; the mixing matrix after eq. (2)
 turns thrust and torques into squared rotor speeds, which are clipped to ``[0, omega_max^2]``.
 What was commanded and what the rotors deliver are both reported.

@@ -59,7 +59,7 @@ def airspeed_body(R: FloatArray, velocity: FloatArray, wind: FloatArray) -> Floa
 
     Parameters
     ----------
-    R : (3, 3) ndarray — rotation body -> NED (SPEC §2)
+    R : (3, 3) ndarray — rotation body -> NED (docs/guide/conventions.md)
     velocity : (3,) ndarray — vehicle velocity, NED [m/s]
     wind : (3,) ndarray — wind at the vehicle, NED [m/s]
     """

@@ -1,4 +1,4 @@
-"""Hover linearisation of eq. (6) (SPEC §4.2) and the output matrix C."""
+"""Hover linearisation of eq. (6) (docs/guide/paper.md, erratum 2) and the output matrix C."""
 
 from __future__ import annotations
 

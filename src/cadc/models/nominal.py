@@ -19,7 +19,7 @@ def nominal_dynamics(
 
     Parameters
     ----------
-    x : (12,) ndarray — state [m, m/s, rad, rad/s] (SPEC §2 order)
+    x : (12,) ndarray — state [m, m/s, rad, rad/s] (docs/guide/conventions.md order)
     u : (4,) ndarray — [thrust N, u_phi, u_theta, u_psi rad/s^2]
     d : (6,) ndarray — lumped disturbance [m/s^2 (3), rad/s^2 (3)]
     params : QuadrotorParams

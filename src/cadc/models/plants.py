@@ -60,7 +60,7 @@ class Plant(Protocol):
 
 
 class RigidBodyPlant:
-    """Eqs. (1)-(4): the rigid body driven by its four rotors (SPEC §2).
+    """Eqs. (1)-(4): the rigid body driven by its four rotors (docs/guide/conventions.md).
 
     With ``drag`` (``[plant.drag]``) the drag of the airspeed ``R^T (v - w)`` adds to the body
     force and torque at every RK4 stage (:func:`cadc.models.drag.body_drag`).

@@ -1,4 +1,5 @@
-"""Rotation and attitude kinematics (SPEC §2): R = Ry Rx Rz, Omega = Psi(eta) eta_dot."""
+"""Rotation and attitude kinematics (docs/guide/conventions.md): R = Ry Rx Rz, Omega = Psi(eta)
+eta_dot."""
 
 from __future__ import annotations
 

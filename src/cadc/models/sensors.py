@@ -185,7 +185,8 @@ def sensor_reading(
     delay_steps: int,
 ) -> FloatArray:
     """What the controllers see at step ``k``: :func:`measure` of the true state ``delay_steps``
-    earlier, with this step's noise, the bias, the dropout and the channel faults (SPEC §9).
+    earlier, with this step's noise, the bias, the dropout and the channel faults
+    (docs/real-world.md).
 
     Parameters
     ----------

@@ -5,9 +5,9 @@ weights times identity. The first ``c = continuity + 1`` control points of every
 fixed by the initial condition (eq. 34 generalised: the lower-triangular system of the basis
 derivatives at eps = 0 is solved, not hard-coded). The constraints (20), generalised to a tilt
 bound alpha (``|x''|, |y''| <= tan(alpha) (g - z'')``) plus the thrust floor and ceiling of
-SPEC §4.4, are imposed either on the control points of the acceleration spline after knot
-insertion (``constraint_form = "continuous"``: by the convex-hull property they then hold at
-every instant) or at sample points (``"samples"``, the paper's form).
+docs/guide/paper.md (erratum 4), are imposed either on the control points of the acceleration
+spline after knot insertion (``constraint_form = "continuous"``: by the convex-hull property
+they then hold at every instant) or at sample points (``"samples"``, the paper's form).
 
 Every matrix is built once in the constructor; a re-plan only forms the vectors that depend on
 the initial condition and the reference, and solves. Yaw enters no constraint, so its control

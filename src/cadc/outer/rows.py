@@ -24,7 +24,8 @@ def constraint_rows(
     """Coefficients (6, 4) on ``[x'', y'', z'', psi'']`` and upper bounds (6,) of set (20).
 
     With ``t = tan(max_tilt)``: ``±x'' + t z'' <= t g``, ``±y'' + t z'' <= t g`` (pitch exact,
-    roll an inner approximation, SPEC §4.4), ``z'' <= g - eps`` (thrust floor ``m eps``) and
+    roll an inner approximation, docs/guide/paper.md, erratum 4), ``z'' <= g - eps`` (thrust floor
+    ``m eps``) and
     ``z'' >= max(-g, g - u_max / (m sqrt(1 + 2 t^2)))`` (thrust ceiling).
     """
     g, t = params.gravity, settings.tan_tilt

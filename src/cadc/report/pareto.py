@@ -1,4 +1,5 @@
-"""The Pareto comparison of SPEC §11: median tracking RMSE against the gain and noise budgets."""
+"""The Pareto comparison of docs/guide/fairness.md: median tracking RMSE against the gain and noise
+budgets."""
 
 from __future__ import annotations
 

@@ -19,7 +19,7 @@ RUNS: dict[str, tuple[str, str]] = {
     "smooth-step25": ("smooth-step25", "chadc"),
     "square-chadc": ("paper-square", "chadc"),
     "square-hinf": ("paper-square", "hinf-integral"),
-    # cadc's own designs (SPEC §11, `cadc tune`), at the gain budget of square-hinf (154)
+    # cadc's own designs (docs/guide/fairness.md), at the gain budget of square-hinf (154)
     "square-chadc-cadc": ("paper-square", "chadc"),
     "square-hinf-cadc": ("paper-square", "hinf-integral"),
 }
@@ -137,7 +137,7 @@ def reproduce_figures(
         (
             "pareto.png",
             lambda: plot_pareto(load_pareto()),
-            "SPEC §11: best median tracking RMSE within a gain / noise budget",
+            "Best median tracking RMSE within a gain / noise budget",
         ),
     ]
     return figs

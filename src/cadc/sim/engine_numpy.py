@@ -4,7 +4,8 @@ It calls only the Python originals of each equation (the flat maps on the numpy 
 the plan, the controllers, the actuator chain, the plants with RK4); the compiled engine runs
 their twins, so each checks the other. Slow (about 250 µs per step) and plain to read.
 
-Its controller side is :class:`cadc.Controller` (SPEC §12), one ``update`` per step: plant state
+Its controller side is :class:`cadc.Controller` (docs/guide/embedding.md), one ``update`` per step:
+plant state
 -> measurement -> ``Controller.update`` -> rotors -> plant.
 """
 

@@ -1,4 +1,4 @@
-"""The flight log on disk: ``log.parquet`` (default) or ``log.csv`` (SPEC §7).
+"""The flight log on disk: ``log.parquet`` (default) or ``log.csv`` (docs/reference/cli.md).
 
 Both files hold the same named columns (:func:`cadc.sim.result.log_columns`), one row per inner
 step, or per ``every``-th step when decimated. They are written from the arrays the engine filled:
@@ -42,7 +42,8 @@ class LogSource(Protocol):
 
 
 def log_columns() -> list[str]:
-    """Column names of ``log.csv`` / ``log.parquet`` (SPEC §7), plus the ``flags`` bitmask."""
+    """Column names of ``log.csv`` / ``log.parquet`` (docs/reference/cli.md), plus the ``flags``
+    bitmask."""
     cols = ["time"]
     cols += list(STATE_NAMES)
     cols += [f"ref_{n}" for n in STATE_NAMES]
@@ -50,7 +51,7 @@ def log_columns() -> list[str]:
     cols += [f"applied_{n}" for n in INPUT_NAMES]
     cols += [f"true_{n}" for n in DIST_NAMES]
     cols += [f"est_{n}" for n in DIST_NAMES]
-    cols += ["wind_n", "wind_e", "wind_d"]  # SPEC §9: the wind at the vehicle [m/s]
+    cols += ["wind_n", "wind_e", "wind_d"]  # docs/real-world.md: the wind at the vehicle [m/s]
     cols += [f"meas_{n}" for n in STATE_NAMES]  # what the controllers measured (NaN: missing)
     cols += [f"rotor_speed_{i}" for i in range(1, 5)]  # actual [rad/s]
     cols += ["flags"]

@@ -1,4 +1,5 @@
-"""Metrics of a run (SPEC §7), computed from its time series, as one frozen typed object.
+"""Metrics of a run (docs/reference/cli.md), computed from its time series, as one frozen typed
+object.
 
 :class:`Metrics` holds what ``metrics.json`` holds (:meth:`Metrics.to_dict` gives its keys, units
 in the names, angles in degrees); ``metrics["key"]`` reads a top-level entry as in that file.
@@ -123,7 +124,7 @@ def disturbance_events(
 
 @dataclass(frozen=True, slots=True)
 class Metrics(Mapping[str, Any]):
-    """The metrics of a run (SPEC §7): ``position_*`` against the user's reference,
+    """The metrics of a run (docs/reference/cli.md): ``position_*`` against the user's reference,
     ``tracking_*`` against the MPC's plan, ``reference_*`` of the plan on the dt grid.
 
     Read-only; as a mapping it reads the entries of :meth:`to_dict` (``metrics["mpc"]`` is a

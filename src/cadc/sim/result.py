@@ -141,7 +141,8 @@ class SimulationResult:
         return np.column_stack([b.astype(float, copy=False) for b in self.log_blocks()])
 
     def write_csv(self, path: str | Path, every: int = 1) -> None:
-        """Write ``log.csv``: one row per inner step (SPEC §7), or per ``every``-th step."""
+        """Write ``log.csv``: one row per inner step (docs/reference/cli.md), or per ``every``-th
+        step."""
         write_csv(self, path, every)
 
     def write_log(self, path: str | Path, fmt: str | None = None, every: int = 1) -> Path:

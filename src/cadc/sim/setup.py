@@ -51,7 +51,8 @@ def disturbance_event_times(scenario: Scenario) -> list[float]:
 
 
 class World(NamedTuple):
-    """What the real world adds to the plant side of the loop (SPEC §9), as arrays for both
+    """What the real world adds to the plant side of the loop (docs/real-world.md), as arrays for
+    both
     engines; every random number is drawn here, before the flight (:func:`cadc.world.draw_world`).
 
     ``sensing``: the controllers see :func:`~cadc.models.sensors.sensor_reading` (noise (n, 12),

@@ -45,7 +45,8 @@ def simulate(
     gains: ChadcGains | IntegralHinfGains | None = None,
     log_stream: ParquetStream | None = None,
 ) -> SimulationResult:
-    """Run a scenario in closed loop and compute its metrics (SPEC §7, §8).
+    """Run a scenario in closed loop and compute its metrics (docs/reference/cli.md,
+    docs/reference/api.md).
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""Design search under budgets (SPEC §11): gain and noise budgets, ``cadc tune``'s search."""
+"""Design search under budgets (docs/guide/fairness.md): gain and noise budgets, ``cadc tune``'s
+search."""
 
 from cadc.tune.budgets import DEFAULT_NOISE, gain_budget, noise_budget
 from cadc.tune.search import FAMILIES, Trial, draw_designs, fly_designs, tune, with_seed

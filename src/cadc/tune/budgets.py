@@ -1,4 +1,5 @@
-"""The budgets two inner-loop designs are compared under (SPEC §11): gain and noise."""
+"""The budgets two inner-loop designs are compared under (docs/guide/fairness.md): gain and
+noise."""
 
 from __future__ import annotations
 
@@ -58,9 +59,9 @@ def noise_budget(
     ----------
     gains : ChadcGains or IntegralHinfGains
     params : QuadrotorParams, optional
-        Vehicle (model and plant); SPEC §3 defaults when omitted.
+        Vehicle (model and plant); docs/guide/conventions.md defaults when omitted.
     sensors : dict, optional
-        ``[sensors]`` keys (SPEC §9).
+        ``[sensors]`` keys (docs/real-world.md).
     seed : int
         The flight's seed (the noise's stream).
     duration : float

@@ -1,4 +1,5 @@
-"""The design search of SPEC §11: each family's design parameters under the same budgets.
+"""The design search of docs/guide/fairness.md: each family's design parameters under the same
+budgets.
 
 A small random search (seeded, so the same call searches the same designs): every candidate is
 synthesised, its gain budget (:func:`~cadc.tune.budgets.gain_budget`) and noise budget
@@ -30,7 +31,8 @@ FAMILIES = ("chadc", "hinf-integral")
 #: What the search draws, per family: name -> (low, high), log-uniform unless noted.
 #: CHADC: gamma and lambda of Theorem 5.1; the observer's translational and rotational
 #: bandwidths (the decay of their pole regions; radius = 4 x decay); the feedback pole region
-#: (decay, radius). Baseline (SPEC §4.8): the slack above its smallest gamma, the integral
+#: (decay, radius). Baseline (docs/guide/paper.md, erratum 8): the slack above its smallest gamma,
+#: the integral
 #: weight, its pole region (decay, radius; max |K| grows about as radius^3.8).
 CHADC_SPACE: dict[str, tuple[float, float]] = {
     "gamma": (0.05, 0.8),
@@ -73,7 +75,7 @@ def _space(family: str) -> dict[str, tuple[float, float]]:
     return CHADC_SPACE if family == "chadc" else BASELINE_SPACE
 
 
-#: baseline design whose pole radius is searched up to the gain budget (SPEC §5's rule)
+#: baseline design whose pole radius is searched up to the gain budget (docs/guide/paper.md's rule)
 BUDGET_RADIUS = {"gamma_slack": 0.1, "integral_weight": 0.3, "decay": 0.5, "radius_search": 12.0}
 
 
@@ -84,7 +86,7 @@ def synthesize_design(
 
     A baseline design with ``radius_search`` (instead of ``radius``) takes the largest pole
     radius up to that value whose gain stays within ``max_gain``: the equal-budget rule of
-    SPEC §5, searched as one more candidate.
+    docs/guide/paper.md, searched as one more candidate.
     """
     if family == "chadc":
         from cadc.inner.synthesis.lmi import synthesize_chadc
@@ -187,7 +189,8 @@ def tune(
         Noise budget [rad/s]: designs above it are rejected (use it where sensors are noisy).
     search_seed : int
         Seed of the random search. The baseline also gets :data:`BUDGET_RADIUS`, its pole
-        radius searched up to ``max_gain``, so that the search never does worse than SPEC §5's
+        radius searched up to ``max_gain``, so that the search never does worse than
+        docs/guide/paper.md's
         equal-budget rule.
     params : QuadrotorParams, optional
         The controller's model; the campaign's ``[vehicle]`` when omitted.

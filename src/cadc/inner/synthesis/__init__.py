@@ -3,8 +3,9 @@
 The package keeps its dependencies apart, so that flying a gains file or the paper's gains never
 imports cvxpy:
 
-- :mod:`~cadc.inner.synthesis.model`: eqs. (43)-(48) with the corrected ``B3`` (SPEC §4.3), the
-  integral augmentation of the baseline (SPEC §4.8);
+- :mod:`~cadc.inner.synthesis.model`: eqs. (43)-(48) with the corrected ``B3``
+(docs/guide/paper.md, erratum 3), the
+  integral augmentation of the baseline (docs/guide/paper.md, erratum 8);
 - :mod:`~cadc.inner.synthesis.norms`: the H-infinity norm (Hamiltonian iteration, no LMI), the
   independent check of every synthesised gain;
 - :mod:`~cadc.inner.synthesis.gains`: the checked gain objects and the paper's printed gains;

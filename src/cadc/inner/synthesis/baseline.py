@@ -1,4 +1,5 @@
-"""Integral H-infinity baseline (SPEC §4.8): bounded real lemma LMI (cvxpy), equal gain budget."""
+"""Integral H-infinity baseline (docs/guide/paper.md, erratum 8): bounded real lemma LMI (cvxpy),
+equal gain budget."""
 
 from __future__ import annotations
 
@@ -102,7 +103,7 @@ def synthesize_integral_hinf(
     gamma_slack: float = 0.1,
     max_gain: float | None = None,
 ) -> IntegralHinfGains:
-    """State-feedback H-infinity gain with integral action (SPEC §4.8).
+    """State-feedback H-infinity gain with integral action (docs/guide/paper.md, erratum 8).
 
     Bounded real lemma on :func:`integral_augmentation`, from ``d`` (through ``Bd``) to
     ``z = (x, y, z, psi, w int e)``, written linear in gamma, in two SDPs:
@@ -121,10 +122,10 @@ def synthesize_integral_hinf(
     Parameters
     ----------
     params : QuadrotorParams, optional
-        Vehicle; SPEC §3 defaults when omitted.
+        Vehicle; docs/guide/conventions.md defaults when omitted.
     integral_weight : float
         ``w`` [1/s] of the integrals in ``z``; without it the optimum puts almost no gain on
-        the integrals (SPEC §4.8).
+        the integrals (docs/guide/paper.md, erratum 8).
     solver : str
         cvxpy SDP solver; SCS is tried when it fails.
     decay, radius : float
@@ -138,7 +139,8 @@ def synthesize_integral_hinf(
         (up to the value passed) for the largest pole region whose gain respects the bound:
         the smallest gamma the method reaches with gains no larger than that bound. The
         simulator passes the largest entry of the CHADC gains the baseline is compared with,
-        so that both inner loops fly with the same gain budget (SPEC §4.8, issue: "gains
+        so that both inner loops fly with the same gain budget (docs/guide/paper.md, erratum 8,
+        issue: "gains
         bounded the same way as CHADC's").
 
     Returns

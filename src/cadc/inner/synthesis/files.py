@@ -117,7 +117,8 @@ def load_gains(
     path : str or Path
         TOML gains file.
     params : QuadrotorParams, optional
-        Vehicle to evaluate the gains on; the file's mass with SPEC §3 defaults otherwise.
+        Vehicle to evaluate the gains on; the file's mass with docs/guide/conventions.md defaults
+        otherwise.
 
     Returns
     -------
@@ -199,7 +200,8 @@ def shipped_gains(
     """cadc's tuned design of ``controller`` ("chadc" | "hinf-integral"), from the package.
 
     The files were written by ``cadc tune`` (the command is in their ``command`` key) for the
-    SPEC §3 vehicle; ``params`` only changes what the norms and poles are evaluated on.
+    docs/guide/conventions.md vehicle; ``params`` only changes what the norms and poles are
+    evaluated on.
     """
     if controller not in ("chadc", "hinf-integral"):
         raise ConfigError(f"controller: expected 'chadc' or 'hinf-integral', got {controller!r}")

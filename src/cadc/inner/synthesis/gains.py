@@ -19,7 +19,7 @@ from cadc.models import hover_linearisation
 from cadc.params import QuadrotorParams
 
 # ---------------------------------------------------------------------------------------------
-# The paper's gains (SPEC §5)
+# The paper's gains (docs/guide/paper.md)
 # ---------------------------------------------------------------------------------------------
 
 PAPER_K: FloatArray = readonly(
@@ -32,7 +32,7 @@ PAPER_K: FloatArray = readonly(
         ]
     )
 )
-"""(4, 12) the paper's feedback gain K (SPEC §5), columns in state order."""
+"""(4, 12) the paper's feedback gain K (docs/guide/paper.md), columns in state order."""
 
 _PAPER_LA = np.array(
     [
@@ -57,7 +57,8 @@ _PAPER_LB = np.array(
 PAPER_L: FloatArray = readonly(
     np.hstack([np.zeros((6, 3)), _PAPER_LA, np.zeros((6, 3)), _PAPER_LB])
 )
-"""(6, 12) the paper's observer gain L = [0 | La | 0 | Lb] (SPEC §5), rows in disturbance order."""
+"""(6, 12) the paper's observer gain L = [0 | La | 0 | Lb] (docs/guide/paper.md), rows in
+disturbance order."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -148,16 +149,17 @@ def evaluate_chadc(
 
 
 def paper_gains(params: QuadrotorParams | None = None) -> ChadcGains:
-    """The paper's printed K and L (SPEC §5), evaluated for ``params``.
+    """The paper's printed K and L (docs/guide/paper.md), evaluated for ``params``.
 
     They stabilise the hover linearisation for every mass; their H-infinity norm from ``d_bar``
-    to ``z`` is about 0.27 for m <= 2 kg (SPEC §4.6). They do not satisfy LMI (50) with
+    to ``z`` is about 0.27 for m <= 2 kg (docs/guide/paper.md, erratum 6). They do not satisfy LMI
+    (50) with
     lambda = 2, U = 0, so ``certified_gamma`` is ``None``.
 
     Parameters
     ----------
     params : QuadrotorParams, optional
-        Vehicle; SPEC §3 defaults when omitted.
+        Vehicle; docs/guide/conventions.md defaults when omitted.
 
     Returns
     -------
@@ -168,13 +170,14 @@ def paper_gains(params: QuadrotorParams | None = None) -> ChadcGains:
     return evaluate_chadc(PAPER_K, PAPER_L, params, gamma=0.8, lam=2.0, source="paper")
 
 
-# Integral H-infinity baseline (SPEC §4.8)
+# Integral H-infinity baseline (docs/guide/paper.md, erratum 8)
 # ---------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
 class IntegralHinfGains:
-    """State-feedback H-infinity gain with integral action, the baseline of SPEC §4.8.
+    """State-feedback H-infinity gain with integral action, the baseline of docs/guide/paper.md,
+    erratum 8.
 
     Attributes
     ----------

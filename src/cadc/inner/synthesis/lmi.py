@@ -291,7 +291,8 @@ def synthesize_chadc(
     Decision variables ``V1 > 0`` (12, 12), ``W2 > 0`` (6, 6), ``Y1`` (4, 12), ``Y2`` (6, 12);
     ``K = Y1 V1^-1``, ``L = W2^-1 Y2``. Strict inequalities are imposed with ``margin``.
 
-    Regularisation (SPEC §4.6). A pure feasibility solve of (50) returns gains in the thousands
+    Regularisation (docs/guide/paper.md, erratum 6). A pure feasibility solve of (50) returns gains
+    in the thousands
     (closed-loop poles near -300), so among the solutions of (50) at the requested ``gamma``
     the solve picks the one of least effort,
 
@@ -320,7 +321,7 @@ def synthesize_chadc(
     Parameters
     ----------
     params : QuadrotorParams, optional
-        Vehicle; SPEC §3 defaults when omitted.
+        Vehicle; docs/guide/conventions.md defaults when omitted.
     gamma : float
         H-infinity level of eq. (49), > 0.
     lam : float

@@ -25,7 +25,7 @@ def readonly(a: FloatArray) -> FloatArray:
 
 
 def corrected_B3(params: QuadrotorParams) -> FloatArray:
-    """(12, 2) ``B3`` of eq. (43), corrected as in SPEC §4.3.
+    """(12, 2) ``B3`` of eq. (43), corrected as in docs/guide/paper.md, erratum 3.
 
     The shifted angles give ``theta_n'' = u_theta + d_theta - (1/g) d_x''`` and
     ``phi_n'' = u_phi + d_phi + (1/g) d_y''``, so the entries sit in the ``dtheta`` and ``dphi``
@@ -51,7 +51,8 @@ def corrected_B3(params: QuadrotorParams) -> FloatArray:
 def closed_loop_chadc(
     K: FloatArray, L: FloatArray, params: QuadrotorParams
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Closed-loop augmented system of eqs. (46)-(48), with the corrected ``B3`` (SPEC §4.3).
+    """Closed-loop augmented system of eqs. (46)-(48), with the corrected ``B3``
+    (docs/guide/paper.md, erratum 3).
 
     State ``x_bar = [x_n (12), d_tilde (6)]``, input ``d_bar = [d_hat_2'' (2), d_dot (6)]``,
     output ``z = [x, y, z, psi]``.
@@ -87,7 +88,8 @@ def closed_loop_chadc(
 def integral_augmentation(
     params: QuadrotorParams, integral_weight: float = 0.3
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Error model (12) augmented with the integrals of the x, y, z, psi errors (SPEC §4.8).
+    """Error model (12) augmented with the integrals of the x, y, z, psi errors
+    (docs/guide/paper.md, erratum 8).
 
     State ``[x_e (12), int e (4)]`` with ``d/dt int e = C x_e``; performance output
     ``z = [x, y, z, psi, w int e]``.

@@ -82,7 +82,7 @@ class _Windowed(_DisturbanceBase):
 class StepDisturbance(_Windowed):
     """Constant ``force`` and ``torque`` on ``start <= t < stop``, zero otherwise."""
 
-    kind: Literal["step"] = "step"
+    kind: Literal["step"] = Field("step", description="the kind of disturbance")
     force: Vec3 = Field(_ZERO3, description="[N] body-frame force")
     torque: Vec3 = Field(_ZERO3, description="[N m] body-frame torque")
 
@@ -108,7 +108,7 @@ class StepDisturbance(_Windowed):
 class SineDisturbance(_Windowed):
     """``A sin(2 pi f (t - start) + phase)`` per component on ``start <= t < stop``."""
 
-    kind: Literal["sine"] = "sine"
+    kind: Literal["sine"] = Field("sine", description="the kind of disturbance")
     amplitude_force: Vec3 = Field(_ZERO3, description="[N] body-frame force amplitude")
     amplitude_torque: Vec3 = Field(_ZERO3, description="[N m] body-frame torque amplitude")
     frequency_hz: PositiveFloat = Field(description="[Hz] frequency f (required)")
@@ -142,7 +142,7 @@ class GustDisturbance(_DisturbanceBase):
     ``force`` / ``torque`` at mid-gust and falls back to zero.
     """
 
-    kind: Literal["gust"] = "gust"
+    kind: Literal["gust"] = Field("gust", description="the kind of disturbance")
     start: float = Field(0.0, description="[s] onset")
     duration: PositiveFloat = Field(description="[s] length of the gust (required)")
     force: Vec3 = Field(_ZERO3, description="[N] body-frame peak force")

@@ -30,10 +30,14 @@ class QuadrotorParams(FrozenModel):
         (5e-3, 5e-3, 9e-3), description="[kg m^2] diagonal inertia J"
     )
     arm_length: PositiveFloat = Field(0.22, description="[m] rotor-to-centre distance l")
-    thrust_coefficient: PositiveFloat = Field(3e-6, description="[N/(rad/s)^2] rho")
-    torque_coefficient: PositiveFloat = Field(1.5e-7, description="[N m/(rad/s)^2] kappa")
-    max_rotor_speed: PositiveFloat = Field(1200.0, description="[rad/s] omega_max")
-    gravity: PositiveFloat = Field(9.81, description="[m/s^2] g")
+    thrust_coefficient: PositiveFloat = Field(
+        3e-6, description="[N/(rad/s)^2] rho: rotor thrust rho omega^2"
+    )
+    torque_coefficient: PositiveFloat = Field(
+        1.5e-7, description="[N m/(rad/s)^2] kappa: rotor drag torque"
+    )
+    max_rotor_speed: PositiveFloat = Field(1200.0, description="[rad/s] omega_max: top rotor speed")
+    gravity: PositiveFloat = Field(9.81, description="[m/s^2] gravity g")
 
     @field_validator("inertia", mode="before")
     @classmethod

@@ -84,7 +84,7 @@ class StepReference(_ReferenceBase):
     built alone, an omitted start is the origin with zero yaw. For ``t >= at`` it is the target.
     """
 
-    kind: Literal["step"] = "step"
+    kind: Literal["step"] = Field("step", description="the kind of reference")
     position: Vec3 = Field(description="[m] target position, NED")
     yaw_deg: float = Field(0.0, description="[deg] target yaw")
     at: float = Field(0.0, description="[s] instant of the step")
@@ -137,7 +137,7 @@ class WaypointsReference(_ReferenceBase):
     Holds the first point before ``times[0]`` and the last after ``times[-1]``.
     """
 
-    kind: Literal["waypoints"] = "waypoints"
+    kind: Literal["waypoints"] = Field("waypoints", description="the kind of reference")
     times: tuple[float, ...] = Field(min_length=1, description="[s] strictly increasing")
     points: tuple[Vec3, ...] = Field(min_length=1, description="[m] one NED point per time")
     yaw_deg: float = Field(0.0, description="[deg] yaw, constant")
@@ -205,7 +205,7 @@ class CircleReference(_ReferenceBase):
     due north of the centre at ``(cx + r, cy, cz)`` at t = 0; constant yaw ``yaw_deg``.
     """
 
-    kind: Literal["circle"] = "circle"
+    kind: Literal["circle"] = Field("circle", description="the kind of reference")
     center: Vec3 = Field(description="[m] centre, NED")
     radius: PositiveFloat = Field(description="[m] radius r")
     period: PositiveFloat = Field(description="[s] time per revolution P")

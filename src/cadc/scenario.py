@@ -79,15 +79,19 @@ class PlantSettings(FrozenModel):
     model: Literal["rigid-body", "nominal"] = Field(
         "rigid-body", description='"rigid-body" (eqs 1-4, mixing, limits) or "nominal" (eq 6)'
     )
-    mass: PositiveFloat | None = Field(None, description="[kg]")
+    mass: PositiveFloat | None = Field(None, description="[kg] simulated mass")
     inertia: tuple[PositiveFloat, PositiveFloat, PositiveFloat] | None = Field(
-        None, description="[kg m^2] diagonal"
+        None, description="[kg m^2] simulated diagonal inertia"
     )
-    arm_length: PositiveFloat | None = Field(None, description="[m]")
-    thrust_coefficient: PositiveFloat | None = Field(None, description="[N/(rad/s)^2]")
-    torque_coefficient: PositiveFloat | None = Field(None, description="[N m/(rad/s)^2]")
-    max_rotor_speed: PositiveFloat | None = Field(None, description="[rad/s]")
-    gravity: PositiveFloat | None = Field(None, description="[m/s^2]")
+    arm_length: PositiveFloat | None = Field(None, description="[m] simulated arm length")
+    thrust_coefficient: PositiveFloat | None = Field(
+        None, description="[N/(rad/s)^2] simulated rho"
+    )
+    torque_coefficient: PositiveFloat | None = Field(
+        None, description="[N m/(rad/s)^2] simulated kappa"
+    )
+    max_rotor_speed: PositiveFloat | None = Field(None, description="[rad/s] simulated omega_max")
+    gravity: PositiveFloat | None = Field(None, description="[m/s^2] simulated g")
     drag: DragSettings | None = Field(None, description="air drag; None: no drag")
     motors: MotorSettings | None = Field(None, description="rotor dynamics; None: ideal rotors")
 
@@ -246,7 +250,7 @@ class Scenario(FrozenModel):
     disturbances: tuple[Disturbance, ...] = ()
     # The real world (docs/real-world.md, cadc.world): each table optional, None = the paper's
     # ideal world.
-    seed: int = Field(0, ge=0, strict=True, description="root of the flight's random streams")
+    seed: int = Field(0, ge=0, strict=True, description="[-] root of the flight's random streams")
     wind: WindSettings | None = Field(None, description="[wind]; None: still air")
     sensors: SensorSettings | None = Field(None, description="[sensors]; None: the exact state")
     faults: FaultSettings | None = Field(None, description="[faults]; None: no faults")

@@ -24,31 +24,44 @@ class MpcSettings(FrozenModel):
 
     horizon: PositiveFloat = Field(6.0, description="[s] prediction horizon T")
     replan_interval: PositiveFloat = Field(1.0, description="[s] sampling interval delta")
-    degree: int = Field(7, ge=4, le=15, description="B-spline degree mu (snap needs >= 4)")
+    degree: int = Field(7, ge=4, le=15, description="[-] B-spline degree mu (snap needs >= 4)")
     interior_knots: tuple[float, ...] = Field(
-        DEFAULT_INTERIOR_KNOTS, description="interior knots in (0, 1), strictly increasing"
+        DEFAULT_INTERIOR_KNOTS,
+        description="[-] interior knots, fractions of the horizon in (0, 1), increasing",
     )
-    terminal_weight: float = Field(1.0, ge=0.0, description="Q in eq. (21), times identity")
-    tracking_weight: PositiveFloat = Field(1.0, description="R in eq. (21), times identity")
-    acceleration_weight: float = Field(1.0, ge=0.0, description="S in eq. (21), times identity")
+    terminal_weight: float = Field(1.0, ge=0.0, description="[-] Q in eq. (21), times identity")
+    tracking_weight: PositiveFloat = Field(1.0, description="[-] R in eq. (21), times identity")
+    acceleration_weight: float = Field(1.0, ge=0.0, description="[-] S in eq. (21), times identity")
     max_tilt_deg: float = Field(45.0, gt=0.0, lt=90.0, description="[deg] |phi|, |theta| bound")
     solver: str = Field("daqp", description="QP backend: daqp, qpoases, or a qpsolvers name")
-    initial_condition: Literal["plan", "measured"] = "plan"
-    continuity: Literal[2, 4] = Field(4, description="derivatives matched at a re-plan")
-    constraint_form: Literal["continuous", "samples"] = "continuous"
-    samples: int = Field(40, ge=2, le=1000, description="sample points (constraint_form=samples)")
+    initial_condition: Literal["plan", "measured"] = Field(
+        "plan",
+        description='where a re-plan starts: "plan" continues the previous plan at the re-plan '
+        'instant, "measured" starts from the measured state',
+    )
+    continuity: Literal[2, 4] = Field(
+        4, description="derivatives matched at a re-plan: 2 (the paper's eq. 34) or 4"
+    )
+    constraint_form: Literal["continuous", "samples"] = Field(
+        "continuous",
+        description='"continuous": set (20) holds at every instant; "samples": at sample points '
+        "only (the paper's form)",
+    )
+    samples: int = Field(
+        40, ge=2, le=1000, description="[-] sample points (constraint_form=samples)"
+    )
     hull_refinement: int = Field(
         4,
         ge=0,
         le=64,
-        description="knots inserted per span to tighten the convex hull, in the spans that "
+        description="[-] knots inserted per span to tighten the convex hull, in the spans that "
         "overlap the first replan_interval (the part of each plan that is flown)",
     )
     hull_refinement_tail: int | None = Field(
         None,
         ge=0,
         le=64,
-        description="knots inserted per span in the later spans (default: hull_refinement)",
+        description="[-] knots inserted per span in the later spans (default: hull_refinement)",
     )
     vertical_accel_margin: PositiveFloat = Field(
         0.5, description="[m/s^2] epsilon in z'' <= g - epsilon (thrust floor m epsilon)"
@@ -123,20 +136,22 @@ def hover_feasibility_problem(settings: MpcSettings, mass: float, gravity: float
 class InnerSettings(FrozenModel):
     """The inner loop of section 5 (or the integral H-infinity baseline)."""
 
-    controller: Literal["chadc", "hinf-integral"] = "chadc"
+    controller: Literal["chadc", "hinf-integral"] = Field(
+        "chadc", description="the inner loop: CHADC or the integral H-infinity baseline"
+    )
     gains: str = Field(
         "cadc",
         description='"cadc" (cadc\'s tuned designs, shipped), "paper" (the printed gains; the '
         'baseline at their gain budget), "synthesize" or a gains TOML path',
     )
-    gamma: PositiveFloat = Field(0.8, description="H-infinity level gamma of Theorem 5.1")
-    lam: PositiveFloat = Field(2.0, description="lambda of Theorem 5.1")
+    gamma: PositiveFloat = Field(0.8, description="[-] H-infinity level gamma of Theorem 5.1")
+    lam: PositiveFloat = Field(2.0, description="[-] lambda of Theorem 5.1")
     integral_weight: PositiveFloat = Field(
-        0.3, description="w on the error integrals in z of the baseline"
+        0.3, description="[-] w on the error integrals in z of the baseline"
     )
     baseline_max_gain: PositiveFloat | None = Field(
         None,
-        description="hinf-integral only: bound on the largest gain entry of the synthesised "
+        description="[SI] hinf-integral only: bound on the largest gain entry of the synthesised "
         "baseline; default: the largest entry of the CHADC gains of the same gains setting",
     )
     observer_enabled: bool = Field(

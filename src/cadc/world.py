@@ -91,12 +91,12 @@ class WindSettings(FrozenModel):
 
     mean: Vec3 = Field((0.0, 0.0, 0.0), description="[m/s] NED, at 6 m (20 ft) above ground")
     turbulence: Literal["none", "light", "moderate", "severe"] | None = Field(
-        None, description='"none" | "light" | "moderate" | "severe" (W20 = 7.7/15.4/23.2 m/s)'
+        None, description="named intensity (W20 = 7.7/15.4/23.2 m/s); omitted: none, or w20"
     )
     w20: NonNegativeFloat | None = Field(None, description="[m/s] instead of a named intensity")
     model: Literal["dryden"] = Field("dryden", description="MIL-F-8785C low-altitude Dryden")
     shear: Literal["log", "none"] = Field(
-        "log", description='"log": MIL-F-8785C profile W20 ln(h/z0)/ln(20/z0) | "none"'
+        "log", description='"log": MIL-F-8785C profile W20 ln(h/z0)/ln(20/z0); "none": uniform'
     )
     min_airspeed: PositiveFloat = Field(
         1.0, description="[m/s] floor on the airspeed that sets the Dryden timescales (hover)"
@@ -142,12 +142,12 @@ class MotorSettings(FrozenModel):
     """``[plant.motors]``: first-order rotor speeds, limits and per-rotor thrust scale."""
 
     time_constant: NonNegativeFloat = Field(0.0, description="[s] tau; 0: ideal (as before)")
-    min_speed: NonNegativeFloat = Field(0.0, description="[rad/s]")
+    min_speed: NonNegativeFloat = Field(0.0, description="[rad/s] lowest rotor speed")
     max_speed: PositiveFloat | None = Field(
         None, description="[rad/s] omitted: the plant's max_rotor_speed"
     )
     thrust_scale: NonNeg4 = Field(
-        (1.0, 1.0, 1.0, 1.0), description="per rotor; < 1 is a degraded rotor"
+        (1.0, 1.0, 1.0, 1.0), description="[-] per rotor; < 1 is a degraded rotor"
     )
 
     @field_validator("max_speed")
@@ -163,16 +163,20 @@ class SensorSettings(FrozenModel):
     """``[sensors]``: what the controllers see; the plant keeps the true state."""
 
     position_noise: NonNegativeFloat = Field(0.0, description="[m] standard deviation per axis")
-    velocity_noise: NonNegativeFloat = Field(0.0, description="[m/s]")
-    attitude_noise_deg: NonNegativeFloat = Field(0.0, description="[deg]")
-    rate_noise_deg: NonNegativeFloat = Field(0.0, description="[deg/s] on the body rates")
-    position_bias: Vec3 = Field((0.0, 0.0, 0.0), description="[m]")
-    velocity_bias: Vec3 = Field((0.0, 0.0, 0.0), description="[m/s]")
-    attitude_bias_deg: Vec3 = Field((0.0, 0.0, 0.0), description="[deg]")
-    rate_bias_deg: Vec3 = Field((0.0, 0.0, 0.0), description="[deg/s] on the body rates")
-    delay_steps: int = Field(0, ge=0, strict=True, description="whole inner steps")
+    velocity_noise: NonNegativeFloat = Field(0.0, description="[m/s] standard deviation")
+    attitude_noise_deg: NonNegativeFloat = Field(0.0, description="[deg] standard deviation")
+    rate_noise_deg: NonNegativeFloat = Field(
+        0.0, description="[deg/s] standard deviation, body rates"
+    )
+    position_bias: Vec3 = Field((0.0, 0.0, 0.0), description="[m] constant offset")
+    velocity_bias: Vec3 = Field((0.0, 0.0, 0.0), description="[m/s] constant offset")
+    attitude_bias_deg: Vec3 = Field((0.0, 0.0, 0.0), description="[deg] offset, roll pitch yaw")
+    rate_bias_deg: Vec3 = Field((0.0, 0.0, 0.0), description="[deg/s] offset, body rates")
+    delay_steps: int = Field(
+        0, ge=0, strict=True, description="[steps] delay, in whole inner steps"
+    )
     dropout_probability: Probability = Field(
-        0.0, description="per step: the whole measurement is missing"
+        0.0, description="[-] per step: the whole measurement is missing"
     )
 
     @field_validator("delay_steps", mode="before")
@@ -214,19 +218,21 @@ class RotorFault(FrozenModel):
     Rotors are numbered 1-4 in the order of cadc's mixing matrix.
     """
 
-    rotor: int = Field(ge=1, le=4, strict=True, description="1-4, in cadc's mixing order")
-    at: NonNegativeFloat = Field(0.0, description="[s]")
-    thrust_scale: NonNegativeFloat = Field(description="factor on the rotor's thrust")
+    rotor: int = Field(
+        ge=1, le=4, strict=True, description="[-] rotor number, 1-4 in cadc's mixing order"
+    )
+    at: NonNegativeFloat = Field(0.0, description="[s] onset of the fault")
+    thrust_scale: NonNegativeFloat = Field(description="[-] factor on the rotor's thrust")
 
 
 class FaultSettings(FrozenModel):
     """``[faults]``: bad measurement values, failed QPs, degraded rotors."""
 
     nan_probability: Probability = Field(
-        0.0, description="per step and channel: the value arrives as NaN or +-inf"
+        0.0, description="[-] per step and channel: the value arrives as NaN or +-inf"
     )
     qp_failure_probability: Probability = Field(
-        0.0, description="per re-plan: the QP is made to fail"
+        0.0, description="[-] per re-plan: the QP is made to fail"
     )
     rotor: tuple[RotorFault, ...] = Field((), description="rotor faults")
 

@@ -1,5 +1,4 @@
-"""Campaign files (docs/guide/campaigns.md): a base scenario, what to vary, which controllers, how
-many flights.
+"""Campaign files (docs/guide/campaigns.md): a base scenario, what to vary, controllers, flights.
 
 A campaign is a TOML file validated like a scenario (unknown keys are errors)::
 
@@ -74,20 +73,21 @@ UNBOUNDED_STDS = 1000.0
 
 Number = float | list[float]
 Controller = Literal["chadc", "hinf-integral"]
+Distribution = Literal["uniform", "normal", "loguniform", "choice"]
 
 
 class Vary(FrozenModel):
     """One ``[[vary]]`` entry: a scenario key and the distribution of its value per flight."""
 
     key: str = Field(description='scenario key path, e.g. "plant.mass", "disturbances.2.force"')
-    distribution: Literal["uniform", "normal", "loguniform", "choice"]
+    distribution: Distribution = Field(description="how the value is drawn (required)")
     mode: Literal["set", "scale"] = Field(
         "set", description='"set": the draw is the value; "scale": it multiplies the base value'
     )
-    low: Number | None = Field(None, description="uniform, loguniform; normal: truncation")
-    high: Number | None = Field(None, description="uniform, loguniform; normal: truncation")
-    mean: Number | None = Field(None, description="normal")
-    std: Number | None = Field(None, description="normal, > 0")
+    low: Number | None = Field(None, description="[key's] uniform, loguniform; normal: truncation")
+    high: Number | None = Field(None, description="[key's] uniform, loguniform; normal: truncation")
+    mean: Number | None = Field(None, description="[key's] normal")
+    std: Number | None = Field(None, description="[key's] normal, > 0")
     values: list[Any] | None = Field(None, description="choice: the values to pick from")
 
     @model_validator(mode="after")
@@ -195,15 +195,17 @@ def _arr(v: Number | None, default: float | None = None) -> Any:
 class Campaign(FrozenModel):
     """A campaign file (docs/guide/campaigns.md), validated; :func:`load_campaign` reads one."""
 
-    name: str
-    description: str = ""
+    name: str = Field(description="campaign name (required)")
+    description: str = Field("", description="one line saying what the campaign studies")
     scenario: str | dict[str, Any] = Field(
         description="a built-in scenario name, a path, or an inline scenario table"
     )
-    flights: PositiveInt
-    seed: NonNegativeInt = 0
-    controllers: list[Controller] = Field(["chadc", "hinf-integral"], min_length=1)
-    vary: tuple[Vary, ...] = ()
+    flights: PositiveInt = Field(description="[-] number of flights (required)")
+    seed: NonNegativeInt = Field(0, description="[-] root of the flights' random streams")
+    controllers: list[Controller] = Field(
+        ["chadc", "hinf-integral"], min_length=1, description="flown on the same flights (paired)"
+    )
+    vary: tuple[Vary, ...] = Field((), description="the keys varied")
 
     @model_validator(mode="after")
     def _distinct(self) -> Campaign:

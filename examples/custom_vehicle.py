@@ -1,4 +1,10 @@
-"""Synthesise CHADC gains for a heavier vehicle and fly a circle with a gust, from Python."""
+"""
+A heavier vehicle, its own gains, a circle and a gust
+=====================================================
+
+Synthesise CHADC gains for a heavier vehicle (Theorem 5.1's LMIs) and fly a circle with a gust,
+all from Python, then draw the flight.
+"""
 
 import cadc
 from cadc.scenario import Scenario
@@ -18,3 +24,4 @@ scenario = Scenario(
 )
 result = cadc.simulate(scenario)
 print(f"{result.status.value}: tracking RMSE {result.metrics['tracking_rmse_m']:.3f} m")
+fig = result.plot()

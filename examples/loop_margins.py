@@ -1,4 +1,8 @@
-"""Loop margins of CHADC's inner loop with python-control (pip install 'cadc[control]').
+"""
+Loop margins with python-control
+================================
+
+Loop margins of CHADC's inner loop with python-control (pip install 'cadc[control]').
 
 Each plant input is opened in turn with the other channels closed (plant + disturbance
 observer + law, about hover); python-control reads the gain and phase margins and the H-inf

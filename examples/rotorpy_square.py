@@ -1,4 +1,8 @@
-"""RotorPy's Hummingbird (0.5 kg, X frame, drag, motor lag) flies the paper's square with cadc
+"""
+The paper's square in RotorPy
+=============================
+
+RotorPy's Hummingbird (0.5 kg, X frame, drag, motor lag) flies the paper's square with cadc
 (pip install 'cadc[rotorpy]'): RotorPy's simulator, RotorPy's wind, cadc's MPC and CHADC.
 
 cadc's vehicle model is built from RotorPy's parameter dict and the CHADC gains are

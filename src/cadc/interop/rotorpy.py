@@ -151,16 +151,21 @@ class RotorpyReference:
 class RotorpyController:
     """cadc's controller behind RotorPy's interface (use ``control_abstraction="cmd_ctbm"``).
 
-    Parameters
-    ----------
-    quad_params : dict — RotorPy's vehicle parameters (:func:`params_from_rotorpy`)
-    reference : a §6 reference (NED, as cadc's scenarios) or an object with ``evaluate_many``
-    dt : float — [s] RotorPy's step, ``1 / sim_rate``; divides ``mpc.replan_interval``
-    mpc : MpcSettings, optional — the outer loop (cadc's defaults)
-    inner : InnerSettings, optional — default: CHADC with gains synthesised for the vehicle
-
     ``update`` never raises: a state it cannot read is a rejected measurement (NaN), as in
     cadc's simulator. ``commands`` keeps every :class:`~cadc.controller.Command`.
+
+    Parameters
+    ----------
+    quad_params : dict
+        RotorPy's vehicle parameters (:func:`params_from_rotorpy`).
+    reference : Reference or object
+        A scenario's reference (NED, as cadc's scenarios) or an object with ``evaluate_many``.
+    dt : float
+        [s] RotorPy's step, ``1 / sim_rate``; divides ``mpc.replan_interval``.
+    mpc : MpcSettings, optional
+        The outer loop (cadc's defaults).
+    inner : InnerSettings, optional
+        Default: CHADC with gains synthesised for the vehicle.
     """
 
     def __init__(

@@ -309,7 +309,7 @@ def synthesize_chadc(
     controller pole -1.19 +- 3.79j, fastest modulus 10.3; observer eigenvalues 0.87 and 5.0).
     ``L`` reads only the rows the disturbance enters (``Y2 = Y2d Bd^T``), like the paper's L:
     the other rows of the model are exact kinematics. With the defaults the gains are of the
-    paper's size (max |K| about 112, poles -2.4 to -5.7; observer eigenvalues about 0.63, the
+    paper's size (max ``|K|`` about 112, poles -2.4 to -5.7; observer eigenvalues about 0.63, the
     paper's 0.87) and the H-infinity norm about 0.17 (the paper's gains: 0.27).
     Alternatives tried: minimising the certified gamma pushes every pole to the region's edge
     and the answer depends on the solver's stopping point; bounds ``V1 >= I`` with a bound on

@@ -58,7 +58,7 @@ class Command:
     torques : (3,) ndarray — [N m] body torques (FRD) the rotors give
     u : (4,) ndarray — applied [thrust N, u_phi, u_theta, u_psi rad/s^2] of eq. (5)
     u_commanded : (4,) ndarray — what the law asked for, before the rotor limits
-    x_ref : (12,) ndarray — the reference state the inner loop followed (§2 layout)
+    x_ref : (12,) ndarray — the reference state the inner loop followed (state layout)
     u_ref : (4,) ndarray — the reference input (feed-forward)
     ref_accel : (3,) ndarray — [m/s^2] the plan's acceleration
     d_hat : (6,) ndarray — the disturbance estimate (NaN for the baseline, which has none)
@@ -81,10 +81,22 @@ class Command:
 
 
 def as_reference(reference: Any, name: str = "reference") -> ReferenceLike:
-    """A §6 reference (a model or its table as a dict) or an object with ``evaluate_many``.
+    """A scenario's reference (a model or its table as a dict) or an object with
+    ``evaluate_many``, checked.
 
-    Raises :class:`ConfigError` naming ``name`` when it is neither, or when it does not return
-    finite (k, 4) values at t = 0.
+    Parameters
+    ----------
+    reference : Reference, dict or object
+        A ``StepReference``, ``WaypointsReference`` or ``CircleReference``, its table as a dict
+        with ``kind``, or an object with ``evaluate_many(ts) -> (k, 4)``.
+    name : str
+        The argument's name, for the error message.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``name`` when it is neither, or when it does not return finite (k, 4) values at
+        t = 0.
     """
     if isinstance(reference, dict):
         try:
@@ -93,7 +105,7 @@ def as_reference(reference: Any, name: str = "reference") -> ReferenceLike:
             raise ConfigError(f"{name}: {format_validation_error(exc)}") from None
     if not callable(getattr(reference, "evaluate_many", None)):
         raise ConfigError(
-            f"{name}: expected a §6 reference (StepReference, WaypointsReference, "
+            f"{name}: expected a reference (StepReference, WaypointsReference, "
             f"CircleReference or its table as a dict with 'kind') or an object with "
             f"evaluate_many(ts) -> (k, 4), got {type(reference).__name__}"
         )
@@ -124,10 +136,11 @@ class Controller:
     params : QuadrotorParams — the controller's model of the vehicle
     mpc : MpcSettings — the outer loop (``replan_interval`` a multiple of ``dt``)
     inner : InnerSettings — the inner loop (controller, gains)
-    reference : §6 reference, its dict, or an object with ``evaluate_many(ts) -> (k, 4)``
+    reference : a scenario's reference, its dict, or an object with ``evaluate_many(ts) -> (k, 4)``
     dt : float — [s] the period at which :meth:`update` is called
     solver : str, optional — QP backend, overriding ``mpc.solver``
     gains : ChadcGains or IntegralHinfGains, optional — instead of resolving ``inner.gains``
+    compiled : bool — each :meth:`update` one compiled call (default) or the Python blocks
 
     Raises
     ------
@@ -239,10 +252,17 @@ class Controller:
         return self._last
 
     def reset(self, t: float, state: Any) -> None:
-        """Start (again) at time ``t`` [s] from ``state`` (12,) (§2 layout): plan, observer.
+        """Start (again) at time ``t`` from ``state``: plan, observer.
 
         Raises ShapeError / ConfigError for a state of the wrong shape or with non-finite
         entries (the start must be known; the online :meth:`update` never raises).
+
+        Parameters
+        ----------
+        t : float
+            [s] the time of the start.
+        state : (12,) array_like
+            The vehicle's state, in cadc's state layout (NED, Euler angles).
         """
         x = np.asarray(state, dtype=float)
         if x.shape != (12,):
@@ -273,8 +293,14 @@ class Controller:
         self._t_last = t
 
     def set_reference(self, reference: Any) -> None:
-        """Fly ``reference`` (any §6 reference, its dict, or an object with ``evaluate_many``)
-        from the next re-plan on. Raises ConfigError naming ``reference`` when it is bad."""
+        """Fly ``reference`` from the next re-plan on.
+
+        Parameters
+        ----------
+        reference : Reference, dict or object
+            A scenario's reference, its table as a dict, or an object with ``evaluate_many``.
+            Raises ConfigError naming ``reference`` when it is bad.
+        """
         self._pending = as_reference(reference)
 
     # ------------------------------------------------------------------ online
@@ -291,13 +317,20 @@ class Controller:
         self._next_replan = t + self.replan_interval
 
     def update(self, t: float, measurement: Any) -> Command:
-        """One control step at time ``t`` [s] from ``measurement`` (12,) (§2 layout).
+        """One control step at time ``t`` from ``measurement``.
 
         Re-plans first when ``replan_interval`` has passed since the last re-plan (the first
         call without :meth:`reset` starts there, as the simulator's first step). Never raises: a
         measurement that is not 12 finite numbers flies the feed-forward with the observer held
         (``StepFlag.MEASUREMENT_REJECTED``), as in the simulator; a non-finite ``t`` counts as
         one ``dt`` after the previous call.
+
+        Parameters
+        ----------
+        t : float
+            [s] the time of the measurement.
+        measurement : (12,) array_like
+            The measured state, in cadc's state layout; may hold NaN.
         """
         try:
             t = float(t)

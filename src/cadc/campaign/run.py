@@ -382,6 +382,8 @@ def run_campaign(
     logs : bool — per-flight logs in ``out/logs`` (on a cluster: a folder the workers share)
     progress : callable(done, total), optional — after each finished batch
     max_batches : int, optional — stop after this many batches (as if killed; for tests)
+    engine : str — "compiled" (default) or "numpy", as :func:`cadc.simulate`
+    target_batch_s : float — [s] the wall time a batch of flights aims at
 
     Returns
     -------

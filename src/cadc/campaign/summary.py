@@ -83,7 +83,17 @@ def _pair(cols: dict[str, Any], a: str, b: str, rng: np.random.Generator) -> dic
 
 
 def summarize(table: pa.Table, controllers: list[str], seed: int) -> dict[str, Any]:
-    """``summary.json`` of a campaign table (``flights.parquet``)."""
+    """``summary.json`` of a campaign table (``flights.parquet``).
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The campaign's table, one row per flight and controller.
+    controllers : list of str
+        The controllers to summarise, in the campaign's order (pairs are taken in this order).
+    seed : int
+        Seed of the bootstrap that gives the intervals.
+    """
     data = table.to_pydict()
     n_rows = table.num_rows
     per: dict[str, Any] = {}

@@ -50,6 +50,13 @@ def hover_system(params: QuadrotorParams, name: str = "plant") -> Any:
     Inputs ``thrust [N], u_phi, u_theta, u_psi [rad/s^2], d_x .. d_psi``; states and outputs
     the 12 state names of docs/guide/conventions.md (``x, y, z, vx, ...``), output matrix the
     identity.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        The vehicle the plant is linearised for.
+    name : str
+        The system's name in python-control (for :func:`control.interconnect`).
     """
     ct = _ct()
     A, B, Bd = hover_linearisation(params)
@@ -124,6 +131,13 @@ def chadc_loop(gains: ChadcGains, params: QuadrotorParams) -> Any:
 
     Built with :func:`control.interconnect` from the named blocks ``plant``, ``observer`` and
     ``law``; its states are the plant's 12 and the observer's 6.
+
+    Parameters
+    ----------
+    gains : ChadcGains
+        The inner loop's gains (``paper_gains``, ``synthesize_chadc``, a gains file).
+    params : QuadrotorParams
+        The vehicle the plant is linearised for.
     """
     if not isinstance(gains, ChadcGains):
         raise ConfigError(f"gains: expected ChadcGains, got {type(gains).__name__}")
@@ -132,7 +146,15 @@ def chadc_loop(gains: ChadcGains, params: QuadrotorParams) -> Any:
 
 def baseline_loop(gains: IntegralHinfGains, params: QuadrotorParams) -> Any:
     """The baseline's closed loop, ``d -> [x, y, z, psi]``: plant + error integrators + law
-    ``u = K [x; int e]`` (docs/guide/paper.md, erratum 8)."""
+    ``u = K [x; int e]`` (docs/guide/paper.md, erratum 8).
+
+    Parameters
+    ----------
+    gains : IntegralHinfGains
+        The inner loop's gains (``synthesize_integral_hinf`` or a gains file).
+    params : QuadrotorParams
+        The vehicle the plant is linearised for.
+    """
     if not isinstance(gains, IntegralHinfGains):
         raise ConfigError(f"gains: expected IntegralHinfGains, got {type(gains).__name__}")
     return _loop(gains, params, "baseline_loop")
@@ -152,7 +174,17 @@ def broken_loop(
 ) -> Any:
     """The loop opened at one plant input (``thrust``, ``u_phi``, ``u_theta`` or ``u_psi``),
     the other channels closed: ``L(s)`` in python-control's negative-feedback convention, so
-    :func:`control.stability_margins` reads the gain and phase margins of that channel."""
+    :func:`control.stability_margins` reads the gain and phase margins of that channel.
+
+    Parameters
+    ----------
+    gains : ChadcGains or IntegralHinfGains
+        The inner loop's gains (CHADC's or the baseline's).
+    params : QuadrotorParams
+        The vehicle the plant is linearised for.
+    channel : str
+        The plant input the loop is opened at.
+    """
     if channel not in INPUT_NAMES:
         raise ConfigError(f"channel: expected one of {INPUT_NAMES}, got {channel!r}")
     ct = _ct()
@@ -169,7 +201,15 @@ def broken_loop(
 def augmented_chadc_system(gains: ChadcGains, params: QuadrotorParams) -> Any:
     """The closed-loop augmented system (46)-(48), the one Theorem 5.1 bounds by gamma:
     states ``x_n (12), d_tilde (6)``, inputs ``[d_hat_x'', d_hat_y'', d_dot (6)]``, outputs
-    ``x, y, z, psi``."""
+    ``x, y, z, psi``.
+
+    Parameters
+    ----------
+    gains : ChadcGains
+        The inner loop's gains (K and L).
+    params : QuadrotorParams
+        The vehicle the plant is linearised for.
+    """
     ct = _ct()
     Abar, Bbar, Cm = closed_loop_chadc(gains.K, gains.L, params)
     return ct.ss(

@@ -53,7 +53,13 @@ _REQUIRED = ("mass", "Ixx", "Iyy", "Izz", "k_eta", "k_m", "rotor_speed_max", "ro
 
 
 def euler_from_rotation(R: FloatArray) -> FloatArray:
-    """``[phi, theta, psi]`` [rad] of a body -> NED rotation ``R = Ry(theta) Rx(phi) Rz(psi)``."""
+    """``[phi, theta, psi]`` [rad] of a body -> NED rotation ``R = Ry(theta) Rx(phi) Rz(psi)``.
+
+    Parameters
+    ----------
+    R : (3, 3) ndarray
+        The rotation matrix, body -> NED.
+    """
     phi = math.asin(max(-1.0, min(1.0, -R[1, 2])))
     theta = math.atan2(R[0, 2], R[2, 2])
     psi = math.atan2(R[1, 0], R[1, 1])
@@ -61,7 +67,13 @@ def euler_from_rotation(R: FloatArray) -> FloatArray:
 
 
 def state_from_rotorpy(state: Mapping[str, Any]) -> FloatArray:
-    """RotorPy's state dict (``x``, ``v``, ``q`` [i, j, k, w], ``w``) -> cadc's state (12,)."""
+    """RotorPy's state dict (``x``, ``v``, ``q`` [i, j, k, w], ``w``) -> cadc's state (12,).
+
+    Parameters
+    ----------
+    state : mapping
+        RotorPy's state (world z-up, body forward-left-up).
+    """
     x = np.empty(12)
     x[0:3] = FLIP @ np.asarray(state["x"], dtype=float)
     x[3:6] = FLIP @ np.asarray(state["v"], dtype=float)
@@ -73,7 +85,13 @@ def state_from_rotorpy(state: Mapping[str, Any]) -> FloatArray:
 
 
 def state_to_rotorpy(x: FloatArray) -> dict[str, FloatArray]:
-    """cadc's state (12,) -> RotorPy's ``x``, ``v``, ``q`` [i, j, k, w], ``w`` (the inverse)."""
+    """cadc's state (12,) -> RotorPy's ``x``, ``v``, ``q`` [i, j, k, w], ``w`` (the inverse).
+
+    Parameters
+    ----------
+    x : (12,) ndarray
+        cadc's state (NED, FRD, Euler angles).
+    """
     x = np.asarray(x, dtype=float)
     R = FLIP @ rotation_matrix(x[6:9]) @ FLIP
     return {
@@ -96,6 +114,13 @@ def params_from_rotorpy(quad_params: Mapping[str, Any], gravity: float = 9.81) -
 
     Raises ConfigError naming the key when one is missing, non-finite or not what cadc models
     (off-diagonal inertia, a rotor count other than 4, rotors not in the body plane).
+
+    Parameters
+    ----------
+    quad_params : mapping
+        A RotorPy parameter dict.
+    gravity : float
+        [m/s^2] g, which RotorPy's dict does not hold.
     """
     missing = [k for k in _REQUIRED if k not in quad_params]
     if missing:
@@ -129,13 +154,28 @@ def params_from_rotorpy(quad_params: Mapping[str, Any], gravity: float = 9.81) -
 class RotorpyReference:
     """A cadc (NED) reference as a RotorPy trajectory: ``update(t)`` -> flat-output dict in
     RotorPy's frame (position and yaw; derivatives by central differences). RotorPy logs it
-    and checks the flight against it; the cadc controller plans from the reference itself."""
+    and checks the flight against it; the cadc controller plans from the reference itself.
+
+    Parameters
+    ----------
+    reference : Reference or object
+        A scenario's reference, or an object with ``evaluate_many``.
+    h : float
+        [s] step of the central differences.
+    """
 
     def __init__(self, reference: Any, h: float = 1e-3) -> None:
         self.reference = reference
         self.h = h
 
     def update(self, t: float) -> dict[str, Any]:
+        """The flat outputs at ``t`` in RotorPy's frame.
+
+        Parameters
+        ----------
+        t : float
+            [s] time.
+        """
         h = self.h
         y = self.reference.evaluate_many(np.array([t - h, t, t + h]))
         pos = FLIP @ y[1, :3]
@@ -197,7 +237,17 @@ class RotorpyController:
     def update(self, t: float, state: Mapping[str, Any], flat_output: Any = None) -> dict[str, Any]:
         """RotorPy's controller step: its state dict -> ``cmd_thrust`` [N], ``cmd_moment``
         (3,) [N m, FLU body], ``cmd_q`` [i, j, k, w] (the reference attitude), ``cmd_w``,
-        ``cmd_motor_speeds`` and ``cmd_motor_thrusts`` (RotorPy's allocation)."""
+        ``cmd_motor_speeds`` and ``cmd_motor_thrusts`` (RotorPy's allocation).
+
+        Parameters
+        ----------
+        t : float
+            [s] RotorPy's time.
+        state : mapping
+            RotorPy's state dict; one it cannot read is a rejected measurement.
+        flat_output : dict, optional
+            RotorPy's reference; unused (cadc plans from its own reference).
+        """
         try:
             x = state_from_rotorpy(state)
         except Exception:  # a malformed state dict: a rejected measurement, never a crash
@@ -222,7 +272,25 @@ class RotorpyController:
 
 @dataclass(frozen=True)
 class RotorpyFlight:
-    """A RotorPy flight of cadc: arrays over the steps; NED/FRD and cadc's Euler angles."""
+    """A RotorPy flight of cadc: arrays over the steps; NED/FRD and cadc's Euler angles.
+
+    Attributes
+    ----------
+    t : (n,) ndarray
+        [s] time of each step.
+    x, x_ref : (n, 12) ndarray
+        The state as cadc reads it, and the reference state the inner loop followed.
+    y_ref : (n, 4) ndarray
+        The user's reference ``[x, y, z, psi]``.
+    flags : (n,) ndarray
+        :class:`~cadc.flags.StepFlag` bits.
+    exit_status : str
+        RotorPy's exit status.
+    non_finite_commands : int
+        Steps whose command was not finite.
+    extras : dict
+        The vehicle model, the number of re-plans and of failed ones.
+    """
 
     t: FloatArray  # (n,) [s]
     x: FloatArray  # (n, 12) state as cadc reads it
@@ -271,9 +339,25 @@ def fly(
     """Fly cadc in RotorPy's simulator (``rotorpy.environments.Environment``, its Multirotor
     with aerodynamics and motor lag, ``cmd_ctbm``) for ``duration`` seconds.
 
-    ``reference`` is NED, as cadc's scenarios; ``wind`` a RotorPy wind profile (e.g.
-    ``rotorpy.wind.default_winds.ConstantWind``), none by default; ``initial_state`` (12,) the
-    cadc state to start from (hover at the origin by default).
+    Parameters
+    ----------
+    quad_params : mapping
+        RotorPy's vehicle parameters (``rotorpy.vehicles.*_params``).
+    reference : Reference or object
+        NED, as cadc's scenarios.
+    duration : float
+        [s] flight time.
+    wind : object, optional
+        A RotorPy wind profile (e.g. ``rotorpy.wind.default_winds.ConstantWind``); none by
+        default.
+    sim_rate : float
+        [Hz] RotorPy's step rate, which is also the controller's.
+    mpc, inner : MpcSettings, InnerSettings, optional
+        The outer and inner loops (defaults: cadc's; CHADC with gains for the vehicle).
+    initial_state : (12,) ndarray, optional
+        The cadc state to start from (hover at the origin by default).
+    aero : bool
+        RotorPy's aerodynamics (frame and rotor drag) on.
     """
     require("rotorpy", "rotorpy")
     from rotorpy.environments import Environment

@@ -75,14 +75,43 @@ class SimulationResult:
 
     Attributes
     ----------
-    t : (k,) [s]; x, x_ref : (k, 12) state and reference state; u_cmd, u_applied : (k, 4);
-    d_true, d_hat : (k, 6) lumped disturbance and its estimate (NaN without an observer);
-    y_ref : (k, 4) the user's reference [m, rad]; ref_accel : (k, 3) plan acceleration [m/s^2];
-    flags : (k,) int bitmask (:class:`cadc.flags.StepFlag`); wind : (k, 3) NED wind at the
-    vehicle [m/s]; x_meas : (k, 12) what the controllers measured (NaN where missing; the
-    same array as ``x`` in a flight without a sensor model, where they measure the truth);
-    rotor_speeds : (k, 4) actual rotor speeds [rad/s];
-    metrics : :class:`~cadc.sim.metrics.Metrics`.
+    scenario, controller : str
+        The scenario's name and the inner loop flown.
+    status : SimStatus
+        How the run ended; ``message`` says why when it did not complete.
+    message : str
+        Empty for a completed run.
+    t : (k,) ndarray
+        [s] time of each step.
+    x, x_ref : (k, 12) ndarray
+        State and reference state (cadc's state layout).
+    u_cmd, u_applied : (k, 4) ndarray
+        Commanded input and the input the rotors applied (eq. 5 layout).
+    d_true, d_hat : (k, 6) ndarray
+        Lumped disturbance and its estimate (NaN without an observer).
+    y_ref : (k, 4) ndarray
+        The user's reference [m, rad].
+    ref_accel : (k, 3) ndarray
+        [m/s^2] the plan's acceleration.
+    flags : (k,) int ndarray
+        Bitmask of :class:`cadc.flags.StepFlag`.
+    wind : (k, 3) ndarray
+        [m/s] NED wind at the vehicle.
+    x_meas : (k, 12) ndarray
+        What the controllers measured (NaN where missing; the same array as ``x`` in a flight
+        without a sensor model, where they measure the truth).
+    rotor_speeds : (k, 4) ndarray
+        [rad/s] actual rotor speeds.
+    mpc_solve_times_s : ndarray
+        [s] wall time of each re-plan.
+    mpc_failures : int
+        Re-plans that failed.
+    mpc_events : list of (float, str, str)
+        (time [s], status, detail) of each re-plan that gave no fresh optimal plan.
+    wall_time_s, duration_s : float
+        [s] wall time of the run and simulated time flown.
+    metrics : Metrics
+        :class:`~cadc.sim.metrics.Metrics`.
     """
 
     scenario: str
@@ -114,7 +143,13 @@ class SimulationResult:
         return self.status is SimStatus.COMPLETED
 
     def decimated(self, every: int) -> SimulationResult:
-        """This result at every ``every``-th inner step: the arrays are views, not copies."""
+        """This result at every ``every``-th inner step: the arrays are views, not copies.
+
+        Parameters
+        ----------
+        every : int
+            Keep one step in ``every`` (1 or less: this result).
+        """
         if every <= 1:
             return self
         n = len(self.t)
@@ -141,16 +176,44 @@ class SimulationResult:
         return np.column_stack([b.astype(float, copy=False) for b in self.log_blocks()])
 
     def write_csv(self, path: str | Path, every: int = 1) -> None:
-        """Write ``log.csv``: one row per inner step (docs/reference/cli.md), or per ``every``-th
-        step."""
+        """Write ``log.csv``: one row per inner step (docs/reference/cli.md).
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
+        every : int
+            Write every ``every``-th step only.
+        """
         write_csv(self, path, every)
 
     def write_log(self, path: str | Path, fmt: str | None = None, every: int = 1) -> Path:
-        """Write ``log.parquet`` or ``log.csv`` (``fmt`` None: from the suffix of ``path``)."""
+        """Write ``log.parquet`` or ``log.csv``.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
+        fmt : {"parquet", "csv"}, optional
+            None: from the suffix of ``path``.
+        every : int
+            Write every ``every``-th step only.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
         return write_log(self, path, fmt, every)
 
     def write_metrics(self, path: str | Path) -> None:
-        """Write ``metrics.json`` (strict JSON: a non-finite value is written as null)."""
+        """Write ``metrics.json`` (strict JSON: a non-finite value is written as null).
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write.
+        """
         Path(path).write_text(to_json(self.metrics.to_dict()) + "\n", encoding="utf-8")
 
     def plot(self, fig: Any = None) -> Any:

@@ -14,7 +14,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE / "_ext"))
-os.environ.setdefault("MPLBACKEND", "Agg")
+if not os.environ.get("MPLBACKEND"):  # headless: the examples draw figures
+    os.environ["MPLBACKEND"] = "Agg"
 
 project = "cadc"
 author = "the cadc developers"
@@ -28,7 +29,6 @@ version = release
 extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
-    "sphinx.ext.autosummary",
     "sphinx.ext.napoleon",
     "sphinx.ext.doctest",
     "sphinx.ext.mathjax",
@@ -38,6 +38,7 @@ extensions = [
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
+smartquotes = False  # keep "--out" and quotes in generated text as written
 exclude_patterns = [
     "_build",
     "scripts",
@@ -60,9 +61,6 @@ napoleon_use_ivar = True
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
-autosummary_generate = False
-# pydantic models carry many inherited members; documented fields come from cadc.schema instead
-autodoc_pydantic_model_show_json = False
 nitpicky = False
 suppress_warnings = ["myst.header"]
 

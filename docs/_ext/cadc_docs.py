@@ -62,7 +62,7 @@ def _table(
 
 
 def _clean(text: str) -> str:
-    return _SELF_REF.sub("", text).replace("``", "")
+    return _SELF_REF.sub("", text).replace("``", "").replace("`", "")
 
 
 class KeysDirective(Directive):

@@ -73,3 +73,28 @@ def test_every_docs_page_is_reachable_from_a_toctree():
         if name == "index" or name.startswith("guide/extra/"):
             continue  # the glob of the "More guides" section takes every page in guide/extra
         assert name in listed, f"docs/{name}.md is in no toctree of docs/index.md"
+
+
+def _toml_blocks() -> list[tuple[str, str]]:
+    out = []
+    for page in PAGES:
+        for block in re.findall(r"```toml\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
+            out.append((page.relative_to(ROOT).as_posix(), block))
+    return out
+
+
+def test_the_guide_toml_examples_are_valid(tmp_path):
+    """Every scenario or campaign file shown in the guide loads as it is printed."""
+    from cadc.campaign import load_campaign
+    from cadc.scenario import load_scenario
+
+    blocks = _toml_blocks()
+    assert len(blocks) >= 2
+    for i, (where, text) in enumerate(blocks):
+        path = tmp_path / f"example-{i}.toml"
+        path.write_text(text, encoding="utf-8")
+        if "flights" in text and "scenario" in text:
+            plan = load_campaign(path)
+            assert plan.flights > 0, where
+        else:
+            assert load_scenario(path).duration > 0, where

@@ -270,7 +270,67 @@ class CliDirective(Directive):
         return out
 
 
+_SECTIONS = {"Parameters", "Returns", "Attributes", "Yields", "Raises", "Other Parameters"}
+_DASH = re.compile(r"^(\s*)(\S.*?)\s+\u2014\s+(.*)$")
+
+
+def one_line_entries(lines: list[str]) -> list[str]:
+    """cadc's one-line numpy entries, ``name : type \u2014 what it is``, as napoleon reads them:
+    the description on its own indented line (continuation lines at the entry's indentation,
+    as some Returns entries write them, are indented too).
+
+    Parameters
+    ----------
+    lines : list of str
+        A docstring's lines.
+    """
+    out: list[str] = []
+    section = None
+    base = None
+    in_entry = False
+    for i, line in enumerate(lines):
+        nxt = lines[i + 1] if i + 1 < len(lines) else ""
+        if line.strip() in _SECTIONS and nxt.strip() and set(nxt.strip()) == {"-"}:
+            section, base, in_entry = line.strip(), None, False
+            out.append(line)
+            continue
+        if section is None or not line.strip() or set(line.strip()) == {"-"}:
+            if not line.strip():
+                in_entry = False
+                if section is not None and out and out[-1].strip() == "":
+                    section = None  # a blank line after a blank: the section is over
+            out.append(line)
+            continue
+        indent = len(line) - len(line.lstrip())
+        if base is None:
+            base = indent
+        if indent < base:
+            section = None
+            out.append(line)
+            continue
+        m = _DASH.match(line)
+        if indent == base and m:
+            out.append(m.group(1) + m.group(2))
+            out.append(m.group(1) + "    " + m.group(3))
+            in_entry = True
+        elif indent == base and in_entry and " : " not in line and section == "Returns":
+            out.append(" " * (base + 4) + line.strip())
+        else:
+            if indent == base:  # an entry without a dash: its description follows, indented
+                in_entry = False
+            out.append(line)
+    return out
+
+
+def _process_docstring(
+    app: Any, what: str, name: str, obj: Any, options: Any, lines: list[str]
+) -> None:
+    lines[:] = one_line_entries(lines)
+
+
 def setup(app: Any) -> dict[str, Any]:
+    # before napoleon (priority 500) turns the numpy sections into fields
+    app.connect("autodoc-process-docstring", _process_docstring, priority=400)
     app.add_directive("cadc-keys", KeysDirective)
     app.add_directive("cadc-builtins", BuiltinsDirective)
     app.add_directive("cadc-bench", BenchDirective)

@@ -1,6 +1,7 @@
 """Physical disturbances: a force ``F_d`` [N] and a torque ``M_d`` [N m] in the body frame.
 
-They enter eqs. (1)-(2) as printed (SPEC §2): ``m zeta'' = m g e_z + R (F_0 + F_d)`` and
+They enter eqs. (1)-(2) as printed (docs/guide/conventions.md): ``m zeta'' = m g e_z + R (F_0 +
+F_d)`` and
 ``J Omega' = -Omega x J Omega + M_0 + M_d``. A scenario lists any number of them as
 ``[[disturbances]]`` tables; they are summed (:func:`sample_disturbances`). Each kind is a frozen,
 validated model with a ``kind`` discriminator, :meth:`force_torque` at one instant and a
@@ -81,7 +82,7 @@ class _Windowed(_DisturbanceBase):
 class StepDisturbance(_Windowed):
     """Constant ``force`` and ``torque`` on ``start <= t < stop``, zero otherwise."""
 
-    kind: Literal["step"] = "step"
+    kind: Literal["step"] = Field("step", description="the kind of disturbance")
     force: Vec3 = Field(_ZERO3, description="[N] body-frame force")
     torque: Vec3 = Field(_ZERO3, description="[N m] body-frame torque")
 
@@ -107,7 +108,7 @@ class StepDisturbance(_Windowed):
 class SineDisturbance(_Windowed):
     """``A sin(2 pi f (t - start) + phase)`` per component on ``start <= t < stop``."""
 
-    kind: Literal["sine"] = "sine"
+    kind: Literal["sine"] = Field("sine", description="the kind of disturbance")
     amplitude_force: Vec3 = Field(_ZERO3, description="[N] body-frame force amplitude")
     amplitude_torque: Vec3 = Field(_ZERO3, description="[N m] body-frame torque amplitude")
     frequency_hz: PositiveFloat = Field(description="[Hz] frequency f (required)")
@@ -141,7 +142,7 @@ class GustDisturbance(_DisturbanceBase):
     ``force`` / ``torque`` at mid-gust and falls back to zero.
     """
 
-    kind: Literal["gust"] = "gust"
+    kind: Literal["gust"] = Field("gust", description="the kind of disturbance")
     start: float = Field(0.0, description="[s] onset")
     duration: PositiveFloat = Field(description="[s] length of the gust (required)")
     force: Vec3 = Field(_ZERO3, description="[N] body-frame peak force")

@@ -1,4 +1,4 @@
-"""Quadrotor parameters (SPEC §3): frozen and validated."""
+"""Quadrotor parameters (docs/guide/conventions.md): frozen and validated."""
 
 from __future__ import annotations
 
@@ -18,21 +18,26 @@ P_SIZE = 38
 
 
 class QuadrotorParams(FrozenModel):
-    """Rigid-body quadrotor parameters [SI]; defaults are the paper's Table 1 (SPEC §3).
+    """Rigid-body quadrotor parameters [SI]; defaults are the paper's Table 1
+    (docs/guide/conventions.md).
 
     The mass is not in Table 1: 0.5 kg is assumed (the Luukkonen parameter set the other values
     come from has 0.468 kg). The rotor coefficients are read per (rad/s)^2, not per rpm^2.
     """
 
-    mass: PositiveFloat = Field(0.5, description="[kg] vehicle mass (assumed, SPEC §3)")
+    mass: PositiveFloat = Field(0.5, description="[kg] vehicle mass m (assumed)")
     inertia: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(
         (5e-3, 5e-3, 9e-3), description="[kg m^2] diagonal inertia J"
     )
     arm_length: PositiveFloat = Field(0.22, description="[m] rotor-to-centre distance l")
-    thrust_coefficient: PositiveFloat = Field(3e-6, description="[N/(rad/s)^2] rho")
-    torque_coefficient: PositiveFloat = Field(1.5e-7, description="[N m/(rad/s)^2] kappa")
-    max_rotor_speed: PositiveFloat = Field(1200.0, description="[rad/s] omega_max")
-    gravity: PositiveFloat = Field(9.81, description="[m/s^2] g")
+    thrust_coefficient: PositiveFloat = Field(
+        3e-6, description="[N/(rad/s)^2] rho: rotor thrust rho omega^2"
+    )
+    torque_coefficient: PositiveFloat = Field(
+        1.5e-7, description="[N m/(rad/s)^2] kappa: rotor drag torque"
+    )
+    max_rotor_speed: PositiveFloat = Field(1200.0, description="[rad/s] omega_max: top rotor speed")
+    gravity: PositiveFloat = Field(9.81, description="[m/s^2] gravity g")
 
     @field_validator("inertia", mode="before")
     @classmethod

@@ -1,4 +1,4 @@
-"""A campaign's numbers (SPEC §10): per controller and per pair of controllers.
+"""A campaign's numbers (docs/guide/campaigns.md): per controller and per pair of controllers.
 
 Per controller: counts by status, and p50 / p90 / p99 / max of the main metrics over its
 completed flights. Per pair ``(a, b)`` (in the campaign's order): the paired win rate of ``a``
@@ -83,7 +83,17 @@ def _pair(cols: dict[str, Any], a: str, b: str, rng: np.random.Generator) -> dic
 
 
 def summarize(table: pa.Table, controllers: list[str], seed: int) -> dict[str, Any]:
-    """``summary.json`` of a campaign table (``flights.parquet``)."""
+    """``summary.json`` of a campaign table (``flights.parquet``).
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The campaign's table, one row per flight and controller.
+    controllers : list of str
+        The controllers to summarise, in the campaign's order (pairs are taken in this order).
+    seed : int
+        Seed of the bootstrap that gives the intervals.
+    """
     data = table.to_pydict()
     n_rows = table.num_rows
     per: dict[str, Any] = {}

@@ -291,7 +291,8 @@ def synthesize_chadc(
     Decision variables ``V1 > 0`` (12, 12), ``W2 > 0`` (6, 6), ``Y1`` (4, 12), ``Y2`` (6, 12);
     ``K = Y1 V1^-1``, ``L = W2^-1 Y2``. Strict inequalities are imposed with ``margin``.
 
-    Regularisation (SPEC §4.6). A pure feasibility solve of (50) returns gains in the thousands
+    Regularisation (docs/guide/paper.md, erratum 6). A pure feasibility solve of (50) returns gains
+    in the thousands
     (closed-loop poles near -300), so among the solutions of (50) at the requested ``gamma``
     the solve picks the one of least effort,
 
@@ -308,7 +309,7 @@ def synthesize_chadc(
     controller pole -1.19 +- 3.79j, fastest modulus 10.3; observer eigenvalues 0.87 and 5.0).
     ``L`` reads only the rows the disturbance enters (``Y2 = Y2d Bd^T``), like the paper's L:
     the other rows of the model are exact kinematics. With the defaults the gains are of the
-    paper's size (max |K| about 112, poles -2.4 to -5.7; observer eigenvalues about 0.63, the
+    paper's size (max ``|K|`` about 112, poles -2.4 to -5.7; observer eigenvalues about 0.63, the
     paper's 0.87) and the H-infinity norm about 0.17 (the paper's gains: 0.27).
     Alternatives tried: minimising the certified gamma pushes every pole to the region's edge
     and the answer depends on the solver's stopping point; bounds ``V1 >= I`` with a bound on
@@ -320,7 +321,7 @@ def synthesize_chadc(
     Parameters
     ----------
     params : QuadrotorParams, optional
-        Vehicle; SPEC §3 defaults when omitted.
+        Vehicle; docs/guide/conventions.md defaults when omitted.
     gamma : float
         H-infinity level of eq. (49), > 0.
     lam : float

@@ -150,7 +150,13 @@ def test_infeasible_start_is_a_status_not_an_exception():
 
 
 def test_samples_form_is_available():
-    s = MpcSettings(interior_knots=(0.3, 0.6), continuity=2, constraint_form="samples", samples=40, feedback_margin_deg=0.0)
+    s = MpcSettings(
+        interior_knots=(0.3, 0.6),
+        continuity=2,
+        constraint_form="samples",
+        samples=40,
+        feedback_margin_deg=0.0,
+    )
     mpc = FlatnessMPC(s, P, _step(20.0))
     res = mpc.step(0.0, np.zeros(12), P.hover_thrust)
     assert res.status is MpcStatus.OPTIMAL

@@ -74,7 +74,10 @@ def test_the_ceiling_row_is_the_largest_thrust_at_the_tilt_bound():
 
 
 def test_the_floor_row_keeps_the_thrust_margin():
-    settings, params = MpcSettings(vertical_accel_margin=1.5, feedback_margin_deg=0.0), QuadrotorParams()
+    settings, params = (
+        MpcSettings(vertical_accel_margin=1.5, feedback_margin_deg=0.0),
+        QuadrotorParams(),
+    )
     C, b = constraint_rows(settings, params)
     assert b[4] == pytest.approx(params.gravity - 1.5)  # thrust >= m * 1.5
     np.testing.assert_array_equal(C[4], [0, 0, 1, 0])

@@ -69,8 +69,8 @@ class MpcSettings(FrozenModel):
     disturbance_rows: bool = Field(
         True,
         description="bound the thrust the vehicle must fly, the plan's acceleration minus the "
-        "observer's force estimate, instead of the plan's alone (docs/envelope.md); False: "
-        "the paper's rows (set 20 on the plan)",
+        "observer's force estimate, instead of the plan's alone (docs/guide/extra/envelope.md); "
+        "False: the paper's rows (set 20 on the plan)",
     )
     feedback_margin_deg: float = Field(
         5.0,
@@ -184,26 +184,27 @@ class InnerSettings(FrozenModel):
         "envelope",
         description='"envelope": the law\'s feedback and compensation mapped through the exact '
         "flatness inverse, exact observer velocity rows, attitude-first rotor allocation and a "
-        'recovery mode (docs/envelope.md); "linear": the paper\'s hover-linearised law (44) '
-        "with plain rotor clipping (the paper-* scenarios pin it)",
+        "recovery mode (docs/guide/extra/envelope.md); "
+        '"linear": the paper\'s hover-linearised law (44) with plain rotor clipping (the paper-* '
+        "scenarios pin it)",
     )
     max_tilt_deg: float = Field(
         60.0,
         gt=0.0,
         lt=90.0,
-        description="envelope scheme: the largest tilt [deg] the inner loop may ask for (the "
+        description="[deg] envelope scheme: the largest tilt the inner loop may ask for (the "
         "plan's bound plus the feedback margin)",
     )
     recovery_tilt_deg: float = Field(
         75.0,
         gt=0.0,
         lt=90.0,
-        description="envelope scheme: beyond this measured tilt [deg] the vehicle is levelled "
+        description="[deg] envelope scheme: beyond this measured tilt the vehicle is levelled "
         "first (flag RECOVERY)",
     )
     thrust_floor: PositiveFloat = Field(
         2.0,
-        description="envelope scheme: the smallest upward specific force [m/s^2] the law asks "
+        description="[m/s^2] envelope scheme: the smallest upward specific force the law asks "
         "for (no free fall, no inverted flight)",
     )
 

@@ -96,7 +96,7 @@ def test_a_vehicle_that_cannot_hover_diverges_with_a_status():
     r = simulate(Scenario.model_validate(raw))
     # the rotors saturate while the error grows: said plainly (issue 14)
     assert r.status is SimStatus.BEYOND_AUTHORITY
-    assert "beyond authority" in r.message and "saturated axis z" in r.message
+    assert "beyond authority" in r.message and "mostly along z" in r.message
     assert r.t.size < sc.n_steps
 
 

@@ -60,8 +60,9 @@ def _fly_by_hand(sc, compiled, gains=None):
         _short("paper-square", 2.5),
         _short("paper-square", 2.5, inner__controller="hinf-integral"),
         _short("paper-step20", 1.5),
+        _short("paper-square", 2.5, inner__controller="se3"),
     ],
-    ids=["square-chadc", "square-hinf", "step20"],
+    ids=["square-chadc", "square-hinf", "step20", "square-se3"],
 )
 def test_controller_flight_equals_simulate(sc):
     gains = load_gains(BASELINE_GAINS) if sc.inner.controller == "hinf-integral" else None

@@ -25,6 +25,9 @@ def _short(name, seconds, **changes):
         (_short("paper-square", 2.0, plant__model="nominal", plant__mass=0.55), "chadc"),
         (_short("paper-square", 2.0, inner__observer_enabled=False), "chadc"),
         (_short("paper-step20", 1.5, plant__max_rotor_speed=1000.0), "hinf-integral"),
+        (_short("paper-square", 2.5), "se3"),
+        (_short("windy-square", 2.0), "se3"),
+        (_short("paper-step20", 1.5, plant__max_rotor_speed=1000.0), "se3"),
     ],
     ids=[
         "square-chadc",
@@ -33,6 +36,9 @@ def _short(name, seconds, **changes):
         "nominal-plant-mismatch",
         "no-observer",
         "weaker-plant-rotors",
+        "square-se3",
+        "windy-se3",
+        "weaker-plant-rotors-se3",
     ],
 )
 def test_engines_agree(scenario, controller):

@@ -229,7 +229,7 @@ def test_a_disturbance_beyond_the_rotors_authority_is_said_plainly(engine):
     r = simulate(sc, engine=engine)
     assert r.status is SimStatus.BEYOND_AUTHORITY, r.message
     assert r.metrics.status == "beyond_authority"
-    assert "saturated axis x" in r.message and "beyond authority" in r.message
+    assert "mostly along x" in r.message and "beyond authority" in r.message
 
 
 @pytest.mark.slow

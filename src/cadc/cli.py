@@ -46,6 +46,7 @@ out = Console(width=None if sys.stdout.isatty() else 160, markup=False)  # text 
 class Controller(StrEnum):
     chadc = "chadc"
     hinf_integral = "hinf-integral"
+    se3 = "se3"  # flies (cadc run); its gains are a table, not synthesised (synth, tune: exit 2)
 
 
 class LogFormat(StrEnum):

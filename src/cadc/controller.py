@@ -29,10 +29,9 @@ from cadc._typing import FloatArray
 from cadc.errors import ConfigError, ShapeError, format_validation_error
 from cadc.flags import StepFlag
 from cadc.flat.plan import Plan, reference_at
-from cadc.inner.build import build_inner_controller
+from cadc.inner.build import Gains, build_inner_controller
 from cadc.inner.control import CompositeController, InnerController
 from cadc.inner.step import control_step_nb, law_arrays
-from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
 from cadc.outer.mpc import FlatnessMPC, MpcResult, ReferenceLike
 from cadc.params import QuadrotorParams
 from cadc.references import Reference
@@ -116,7 +115,8 @@ def _frozen(a: FloatArray) -> FloatArray:
 
 
 class Controller:
-    """cadc's closed-loop controller for one vehicle: MPC outer loop + CHADC/baseline inner loop.
+    """cadc's closed-loop controller for one vehicle: MPC outer loop + CHADC/baseline/SE(3) inner
+    loop.
 
     Parameters
     ----------
@@ -126,7 +126,8 @@ class Controller:
     reference : §6 reference, its dict, or an object with ``evaluate_many(ts) -> (k, 4)``
     dt : float — [s] the period at which :meth:`update` is called
     solver : str, optional — QP backend, overriding ``mpc.solver``
-    gains : ChadcGains or IntegralHinfGains, optional — instead of resolving ``inner.gains``
+    gains : ChadcGains, IntegralHinfGains or Se3Gains, optional — instead of resolving
+        ``inner.gains`` (``inner.se3`` for the SE(3) controller)
 
     Raises
     ------
@@ -144,7 +145,7 @@ class Controller:
         dt: float,
         *,
         solver: str | None = None,
-        gains: ChadcGains | IntegralHinfGains | None = None,
+        gains: Gains | None = None,
         compiled: bool = True,
     ) -> None:
         vehicle: QuadrotorParams = _settings("params", QuadrotorParams, params)
@@ -172,7 +173,7 @@ class Controller:
         scenario: Scenario,
         *,
         solver: str | None = None,
-        gains: ChadcGains | IntegralHinfGains | None = None,
+        gains: Gains | None = None,
         compiled: bool = True,
     ) -> Controller:
         """The controller a scenario flies: its vehicle model, [mpc], [inner], reference, dt."""

@@ -349,7 +349,7 @@ class Scenario(FrozenModel):
         return self.plant.params(self.vehicle)
 
     def with_controller(self, name: str) -> Scenario:
-        """A copy with ``inner.controller`` replaced (validated: "chadc" | "hinf-integral")."""
+        """A copy with ``inner.controller`` replaced (validated: chadc, hinf-integral, se3)."""
         raw = {**self.inner.model_dump(), "controller": name}
         inner = InnerSettings.from_dict(raw, "inner")  # errors name inner.controller
         return self.model_copy(update={"inner": inner})

@@ -118,10 +118,41 @@ def hover_feasibility_problem(settings: MpcSettings, mass: float, gravity: float
     return None
 
 
-class InnerSettings(FrozenModel):
-    """The inner loop of section 5 (or the integral H-infinity baseline)."""
+Vector3 = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
 
-    controller: Literal["chadc", "hinf-integral"] = "chadc"
+
+class Se3Settings(FrozenModel):
+    """Gains of the geometric SE(3) tracking controller (Lee, Leok & McClamroch 2010), per axis.
+
+    Normalised as RotorPy's ``SE3Control``: the desired force is ``m (-kp e_x - kv e_v + ...)``
+    and the torque ``J (-kR e_R - kOmega e_Omega) + ...``, so the gains are the squared natural
+    frequencies and the damping rates of the error dynamics and carry over between vehicles.
+
+    The defaults are RotorPy's gains (its Hummingbird has cadc's 0.5 kg) tuned for cadc's
+    vehicle: the position loop at 1.5 times RotorPy's bandwidth (kp x 2.25, kv x 1.5, the same
+    damping), roll and pitch as RotorPy's, yaw at half its bandwidth (kR x 0.25, kOmega x 0.5),
+    chosen by ``docs/scripts/se3_gains.py`` and two 40-flight campaigns (docs/se3.md). Their
+    gain budget read from the linearisation at hover is 462 (:func:`cadc.inner.se3.se3_hover_gain`).
+    """
+
+    kp: Vector3 = Field(
+        (14.625, 14.625, 33.75), description="[1/s^2] position gain per unit mass (x, y, z; NED)"
+    )
+    kv: Vector3 = Field(
+        (6.0, 6.0, 13.5), description="[1/s] velocity gain per unit mass (x, y, z; NED)"
+    )
+    kR: Vector3 = Field(
+        (310.0, 310.0, 77.5), description="[1/s^2] attitude gain per unit inertia (body FRD)"
+    )
+    kOmega: Vector3 = Field(
+        (57.0, 57.0, 28.5), description="[1/s] body-rate gain per unit inertia (body FRD)"
+    )
+
+
+class InnerSettings(FrozenModel):
+    """The inner loop of section 5, the integral H-infinity baseline, or the SE(3) controller."""
+
+    controller: Literal["chadc", "hinf-integral", "se3"] = "chadc"
     gains: str = Field(
         "cadc",
         description='"cadc" (cadc\'s tuned designs, shipped), "paper" (the printed gains; the '
@@ -139,6 +170,9 @@ class InnerSettings(FrozenModel):
     )
     observer_enabled: bool = Field(
         True, description="CHADC only: False turns the disturbance observer off (ablation)"
+    )
+    se3: Se3Settings = Field(
+        default_factory=Se3Settings, description="se3 only: the gains of the SE(3) controller"
     )
 
     @field_validator("gains")

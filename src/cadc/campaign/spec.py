@@ -6,7 +6,7 @@ A campaign is a TOML file validated like a scenario (unknown keys are errors)::
     scenario = "paper-square"      # a built-in name, a path (relative to this file), or a table
     flights = 100
     seed = 2026
-    controllers = ["chadc", "hinf-integral"]
+    controllers = ["chadc", "hinf-integral"]   # and/or "se3"
 
     [[vary]]
     key = "plant.mass"             # any scenario key path; list items by index
@@ -72,7 +72,7 @@ _PACKAGE = "cadc.campaigns"
 UNBOUNDED_STDS = 1000.0
 
 Number = float | list[float]
-Controller = Literal["chadc", "hinf-integral"]
+Controller = Literal["chadc", "hinf-integral", "se3"]
 
 
 class Vary(FrozenModel):

@@ -31,7 +31,11 @@ MAIN_METRICS = (
 BOOTSTRAP_RESAMPLES = 2000
 COMPLETED = "completed"
 
-_NAMES = {"chadc": "CHADC", "hinf-integral": "the integral H∞ baseline"}
+_NAMES = {
+    "chadc": "CHADC",
+    "hinf-integral": "the integral H∞ baseline",
+    "se3": "the SE(3) controller",
+}
 
 
 def _quantiles(v: np.ndarray) -> dict[str, float | None]:

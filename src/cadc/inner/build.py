@@ -7,14 +7,23 @@ import numpy as np
 
 from cadc.errors import ConfigError
 from cadc.inner.control import CompositeController, InnerController, IntegralHinfController
+from cadc.inner.se3 import Se3Controller, Se3Gains
 from cadc.inner.synthesis import ChadcGains, IntegralHinfGains, load_gains, paper_gains
 from cadc.inner.synthesis.files import shipped_gains
 from cadc.params import QuadrotorParams
 from cadc.settings import InnerSettings
 
+Gains = ChadcGains | IntegralHinfGains | Se3Gains
 
-def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains | IntegralHinfGains:
+
+def _wanted(controller: str) -> type:
+    return {"chadc": ChadcGains, "hinf-integral": IntegralHinfGains, "se3": Se3Gains}[controller]
+
+
+def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> Gains:
     """The gains an ``[inner]`` table asks for: the paper's, synthesised, or read from a file.
+
+    ``controller = "se3"`` takes its gains from ``[inner.se3]`` (``gains`` does not apply).
 
     The paper prints no baseline gains: for ``controller = "hinf-integral"`` both ``"paper"``
     and ``"synthesize"`` synthesise it (SPEC §4.8) at the smallest gamma the bounded real lemma
@@ -26,6 +35,8 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
     with the package: the CHADC design and the equally budgeted, equally tuned baseline. For a
     vehicle model other than SPEC §3's the same design parameters are synthesised for it.
     """
+    if inner.controller == "se3":
+        return Se3Gains.from_settings(inner.se3)
     if inner.gains == "cadc":
         shipped = shipped_gains(inner.controller)
         if params == QuadrotorParams(mass=shipped.mass):
@@ -50,14 +61,13 @@ def resolve_gains(inner: InnerSettings, params: QuadrotorParams) -> ChadcGains |
             max_gain=float(np.max(np.abs(chadc.K))) if budget is None else budget,
             radius=12.0,
         )
-    gains = load_gains(inner.gains)
-    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
-    if not isinstance(gains, wanted):
+    loaded = load_gains(inner.gains)
+    if not isinstance(loaded, _wanted(inner.controller)):
         raise ConfigError(
             f"inner.gains: {inner.gains} holds gains of another controller than "
             f"inner.controller = {inner.controller!r}"
         )
-    return gains
+    return loaded
 
 
 def _resynthesize(
@@ -95,16 +105,17 @@ def build_inner_controller(
     inner: InnerSettings,
     params: QuadrotorParams,
     dt: float,
-    gains: ChadcGains | IntegralHinfGains | None = None,
+    gains: Gains | None = None,
 ) -> InnerController:
     """The inner controller of ``inner``, with ``gains`` if given, else :func:`resolve_gains`."""
     if gains is None:
         gains = resolve_gains(inner, params)
-    wanted = ChadcGains if inner.controller == "chadc" else IntegralHinfGains
-    if not isinstance(gains, wanted):
+    if not isinstance(gains, _wanted(inner.controller)):
         raise ConfigError(
             f"gains: got {type(gains).__name__} for inner.controller = {inner.controller!r}"
         )
     if isinstance(gains, ChadcGains):
         return CompositeController(gains.K, gains.L, params, dt, observer=inner.observer_enabled)
+    if isinstance(gains, Se3Gains):
+        return Se3Controller(gains, params, dt)
     return IntegralHinfController(gains.K, params, dt)

@@ -27,8 +27,9 @@ from cadc.models.actuators import actuate
 from cadc.models.linearisation import hover_linearisation
 from cadc.params import QuadrotorParams
 
-#: Law kinds of the compiled twins (:func:`feedback_nb`)
-LAW_CHADC, LAW_CHADC_NO_OBSERVER, LAW_INTEGRAL = 0, 1, 2
+#: Law kinds of the compiled twins (:func:`feedback_nb`; SE(3), :mod:`cadc.inner.se3`, is
+#: dispatched beside it by :func:`cadc.inner.step.law_feedback_nb`)
+LAW_CHADC, LAW_CHADC_NO_OBSERVER, LAW_INTEGRAL, LAW_SE3 = 0, 1, 2, 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +114,10 @@ class _ActuatedController:
         if out.saturated:
             flags |= StepFlag.SATURATED
         return out.u_commanded, out.u_applied, out.rotor_sq_commanded, out.rotor_sq_applied, flags
+
+
+#: the shared step for laws in other modules (the SE(3) controller, :mod:`cadc.inner.se3`)
+ActuatedController = _ActuatedController
 
 
 class CompositeController(_ActuatedController):

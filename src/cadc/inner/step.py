@@ -22,6 +22,7 @@ from cadc.inner.control import (
     LAW_CHADC,
     LAW_CHADC_NO_OBSERVER,
     LAW_INTEGRAL,
+    LAW_SE3,
     CompositeController,
     InnerController,
     IntegralHinfController,
@@ -29,13 +30,15 @@ from cadc.inner.control import (
     feedback_nb,
     law_update_nb,
 )
+from cadc.inner.se3 import Se3Controller, se3_feedback_nb
 from cadc.models.actuators import actuate_nb
 from cadc.params import P_GRAVITY, P_MASS
 
 
 class LawArrays(NamedTuple):
-    """A law for the compiled twins: its kind (``LAW_*``), gains ``K`` (4, 12) or (4, 16),
-    ``L`` (6, 12), the discretised observer ``Phi`` (6, 6), ``Gamma`` (6, 16)."""
+    """A law for the compiled twins: its kind (``LAW_*``), gains ``K`` (4, 12) or (4, 16)
+    (SE(3): (4, 3), rows kp, kv, kR, kOmega), ``L`` (6, 12), the discretised observer ``Phi``
+    (6, 6), ``Gamma`` (6, 16)."""
 
     law: int
     K: FloatArray
@@ -52,10 +55,28 @@ def law_arrays(inner: InnerController) -> LawArrays:
         return LawArrays(
             law, constant(inner.K), constant(obs.L), constant(obs.Phi), constant(obs.Gamma)
         )
+    zeros = (constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16)))
     if isinstance(inner, IntegralHinfController):
-        zeros = (constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16)))
         return LawArrays(LAW_INTEGRAL, constant(inner.K), *zeros)
+    if isinstance(inner, Se3Controller):
+        return LawArrays(LAW_SE3, constant(inner.gains.matrix), *zeros)
     raise TypeError(f"no compiled law for {type(inner).__name__}; use compiled=False")
+
+
+@twin
+def law_feedback_nb(  # pragma: no cover - compiled
+    law, x, x_ref, u_ref, x_e, xi, integral, K, L, cp, u_fb, d_hat, work
+):
+    """The feedback ``u_fb`` (4,) and the estimate ``d_hat`` (6,) of any law kind: SE(3) from
+    the measurement and the reference pair (:func:`~cadc.inner.se3.se3_feedback_nb`; no
+    estimate, NaN), the others from the error state ``x_e`` (:func:`feedback_nb`).
+    ``work`` (>= 48,)."""
+    if law == LAW_SE3:
+        se3_feedback_nb(x, x_ref, u_ref, K, cp, u_fb, work)
+        for i in range(6):
+            d_hat[i] = np.nan
+        return
+    feedback_nb(law, x_e, xi, integral, K, L, cp[P_MASS], cp[P_GRAVITY], u_fb, d_hat, work)
 
 
 @twin
@@ -103,7 +124,7 @@ def control_step_nb(
             finite = False
     if finite:
         error_state_nb(x, xr, xe)
-        feedback_nb(law, xe, xi, integral, K, L, m, g, ufb, d_hat, work)
+        law_feedback_nb(law, x, xr, ur, xe, xi, integral, K, L, cp, ufb, d_hat, work)
         for i in range(4):
             ucmd[i] = ur[i] + ufb[i]
     else:

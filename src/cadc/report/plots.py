@@ -27,8 +27,9 @@ _COLORS = {
     "plan": "tab:green",
     "chadc": "tab:blue",
     "hinf-integral": "tab:red",
+    "se3": "tab:purple",
 }
-_LABELS = {"chadc": "CHADC", "hinf-integral": "integral H∞"}
+_LABELS = {"chadc": "CHADC", "hinf-integral": "integral H∞", "se3": "SE(3)"}
 
 
 def _label(r: SimulationResult) -> str:

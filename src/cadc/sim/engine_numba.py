@@ -33,10 +33,9 @@ from cadc.inner.control import (
     InnerController,
     IntegralHinfController,
     error_state_nb,
-    feedback_nb,
     law_update_nb,
 )
-from cadc.inner.step import law_arrays
+from cadc.inner.step import law_arrays, law_feedback_nb
 from cadc.models.actuators import actuate_nb, wrench_from_rotors_nb, wrench_to_pseudo_nb
 from cadc.models.motors import motor_step_nb, thrust_scales_at_nb
 from cadc.models.nominal import nominal_dynamics_nb
@@ -69,8 +68,9 @@ from cadc.sim.result import SimStatus, StepLog
 from cadc.sim.setup import (
     DIVERGED_TILT_RAD,
     DIVERGED_TRACKING_M,
+    PlanHistory,
     World,
-    authority_verdict,
+    divergence_verdict,
     empty_world,
     hover_rotor_speeds,
 )
@@ -167,7 +167,8 @@ def run_steps(  # pragma: no cover
         # -- inner law
         if finite:
             error_state_nb(x, xr, xe)
-            feedback_nb(data.law, xe, state.xi, state.integral, data.K, data.L, m, g, ufb, dh, work)
+            law_feedback_nb(data.law, x, xr, ur, xe, state.xi, state.integral, data.K, data.L, cp,
+                            ufb, dh, work)  # fmt: skip
             for i in range(4):
                 ucmd[i] = ur[i] + ufb[i]
         else:
@@ -307,7 +308,7 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
     k1v = np.empty(12)
     dtrue = np.empty(6)
     tmp = np.empty(3)
-    work = np.empty(12)
+    work = np.empty(64)
     w_cmd = np.empty(4)
     w_app = np.empty(4)
     dn = np.empty(12)
@@ -398,6 +399,7 @@ def run_numba(
     x_meas = np.empty(12)
     dt, n_steps, per_replan = scenario.dt, scenario.n_steps, scenario.steps_per_replan
     thrust = params.hover_thrust
+    plans = PlanHistory()
     k = 0
     while k < n_steps:
         t = k * dt
@@ -405,6 +407,7 @@ def run_numba(
         measurement_nb(k, x_true, log, world, x_meas)
         res = mpc.step(t, x_meas, thrust)
         plan = res.plan
+        plans.add(k, plan)
         if k == 0:
             x_ref = np.empty(12)
             reference_at_nb(plan.breaks, plan.coeffs, t, params.mass, params.gravity,
@@ -421,16 +424,10 @@ def run_numba(
         if status == STATUS_NON_FINITE:
             return SimStatus.NON_FINITE, f"state became non-finite at t = {k * dt:.3f} s", k
         if status == STATUS_DIVERGED:
-            verdict = authority_verdict(log, k, dt)
-            if verdict is not None:
-                return SimStatus.BEYOND_AUTHORITY, verdict, k
-            xs = log.x[k - 1]
-            return (
-                SimStatus.DIVERGED,
-                f"diverged at t = {k * dt:.3f} s (roll {np.degrees(xs[PHI]):.0f} deg, "
-                f"pitch {np.degrees(xs[THETA]):.0f} deg)",
-                k,
+            verdict, message = divergence_verdict(
+                log, k, dt, plans, params, scenario.plant_params(), world
             )
+            return verdict, message, k
         if progress is not None:
             progress(k)
     if isinstance(inner, CompositeController):

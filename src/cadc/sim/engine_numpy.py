@@ -35,9 +35,10 @@ from cadc.sim.result import SimStatus, StepLog
 from cadc.sim.setup import (
     DIVERGED_TILT_RAD,
     DIVERGED_TRACKING_M,
+    PlanHistory,
     World,
-    authority_verdict,
     build_plant,
+    divergence_verdict,
     hover_rotor_speeds,
 )
 
@@ -69,6 +70,7 @@ def run_numpy(
     omega = hover_rotor_speeds(params)
     z_turb = world.turbulence[0].copy()
     wmax2 = plant_params.max_rotor_speed**2
+    plans = PlanHistory()
     for k in range(n_steps):
         t = k * dt
         log.x[k] = x
@@ -79,6 +81,9 @@ def run_numpy(
             else x
         )  # fmt: skip
         out = controller.update(t, y)
+        if out.replanned:
+            assert controller.plan is not None
+            plans.add(k, controller.plan)
         if progress is not None and k % per_replan == 0:
             progress(k)
         x_ref = out.x_ref
@@ -128,15 +133,10 @@ def run_numpy(
             return SimStatus.NON_FINITE, f"state became non-finite at t = {t + dt:.3f} s", k + 1
         err = float(np.linalg.norm(x[POS] - x_ref[POS]))
         if err > DIVERGED_TRACKING_M or max(abs(x[PHI]), abs(x[THETA])) > DIVERGED_TILT_RAD:
-            verdict = authority_verdict(log, k + 1, dt)
-            if verdict is not None:
-                return SimStatus.BEYOND_AUTHORITY, verdict, k + 1
-            return (
-                SimStatus.DIVERGED,
-                f"diverged at t = {t + dt:.3f} s: tracking error {err:.1f} m, "
-                f"roll {np.degrees(x[PHI]):.0f} deg, pitch {np.degrees(x[THETA]):.0f} deg",
-                k + 1,
+            verdict, message = divergence_verdict(
+                log, k + 1, dt, plans, params, plant_params, world
             )
+            return verdict, message, k + 1
     if progress is not None:
         progress(n_steps)
     return SimStatus.COMPLETED, "completed", n_steps

@@ -2,23 +2,28 @@
 
 from __future__ import annotations
 
+import bisect
 from typing import NamedTuple
 
 import numpy as np
 
 from cadc._typing import BoolArray, FloatArray, IntArray
 from cadc.flags import FLAG_SATURATED
-from cadc.indices import POS
+from cadc.flat.plan import Plan, reference_at
+from cadc.indices import ATT, PHI, POS, THETA, VEL
 
 # the inner controller's construction lives with the inner loop (cadc.Controller shares it)
 from cadc.inner.build import build_inner_controller as build_inner_controller
 from cadc.inner.build import resolve_gains as resolve_gains
-from cadc.models.actuators import rotor_speeds_squared
+from cadc.models.actuators import pseudo_to_wrench, rotor_speeds_squared, wrench_from_rotors
 from cadc.models.drag import DragModel, rotor_positions
+from cadc.models.motors import thrust_scales_at
+from cadc.models.nominal import nominal_dynamics
 from cadc.models.plants import NominalPlant, Plant, RigidBodyPlant
+from cadc.models.rotation import rotation_matrix
 from cadc.params import QuadrotorParams
 from cadc.scenario import Scenario
-from cadc.sim.result import StepLog
+from cadc.sim.result import SimStatus, StepLog
 from cadc.world import draw_world
 
 #: [m] the run is declared diverged when the vehicle is this far from the plan
@@ -159,34 +164,188 @@ def hover_rotor_speeds(params: QuadrotorParams) -> FloatArray:
     return np.sqrt(np.maximum(rotor_speeds_squared(wrench, params), 0.0))
 
 
-#: [s] the window before a divergence in which sustained rotor saturation is looked for
-AUTHORITY_WINDOW_S = 0.2
-#: fraction of the window's steps with a saturated rotor that counts as sustained
-AUTHORITY_SATURATED_FRACTION = 0.5
+#: [s] the window before a divergence in which the verdict looks at what the rotors were asked
+AUTHORITY_WINDOW_S = 1.0
+#: [s] the least time in that window with a required wrench outside the rotors' range that
+#: makes a divergence ``beyond_authority``
+AUTHORITY_MIN_INFEASIBLE_S = 0.1
+#: relative slack on the rotor bounds (rounding of the mixing inverse)
+_BOUND_SLACK = 1e-9
 
 
-def authority_verdict(log: StepLog, k_end: int, dt: float) -> str | None:
-    """Why a run diverged, when the rotors could not have prevented it; else None.
+class PlanHistory:
+    """The plans a flight flew, each from the step it started at (what the verdict needs to
+    evaluate the plan exactly at the steps before a divergence). Keeps the latest ``keep``."""
 
-    Beyond authority: in the :data:`AUTHORITY_WINDOW_S` before the divergence at step
-    ``k_end``, a rotor was saturated in at least :data:`AUTHORITY_SATURATED_FRACTION` of the
-    steps while the tracking error grew. The message names the axis the error grew along.
+    def __init__(self, keep: int = 64) -> None:
+        self._starts: list[int] = []
+        self._plans: list[Plan] = []
+        self._keep = keep
+
+    def add(self, k: int, plan: Plan) -> None:
+        """``plan`` is flown from step ``k`` on."""
+        self._starts.append(int(k))
+        self._plans.append(plan)
+        if len(self._starts) > self._keep:
+            del self._starts[0], self._plans[0]
+
+    def at(self, k: int) -> Plan | None:
+        """The plan flown at step ``k`` (None when it is no longer, or not yet, held)."""
+        i = bisect.bisect_right(self._starts, k) - 1
+        return self._plans[i] if i >= 0 else None
+
+
+class RequiredRotors(NamedTuple):
+    """What following the plan against the disturbance that acted asked of the rotors, per step.
+
+    ``required`` (n, 4): the thrust each rotor had to give, as the squared rotor speed of a
+    full-strength rotor [rad^2/s^2] (``mixing^-1 [u_req, M_req]`` of the plant); ``low``,
+    ``high`` (n, 4): what each rotor can give, ``scale_i [omega_min^2, omega_max^2]``;
+    ``infeasible`` (n,) bool: a rotor's requirement outside its range (NaN rows: False).
     """
-    k0 = max(k_end - max(round(AUTHORITY_WINDOW_S / dt), 2), 0)
-    flags = log.flags[k0:k_end]
-    if flags.size < 2:
-        return None
-    saturated = float(np.count_nonzero(flags & FLAG_SATURATED)) / flags.size
-    err = log.x[k0:k_end, POS] - log.x_ref[k0:k_end, POS]
-    size = np.linalg.norm(err, axis=1)
-    if not (np.isfinite(size).all() and saturated >= AUTHORITY_SATURATED_FRACTION):
-        return None
-    if size[-1] <= size[0]:
-        return None  # the error did not grow: saturation alone is not a verdict
-    axis = "xyz"[int(np.argmax(np.abs(err[-1])))]
-    return (
-        f"beyond authority at t = {k_end * dt:.3f} s: the rotors were saturated in "
-        f"{100.0 * saturated:.0f}% of the last {(k_end - k0) * dt:.1f} s while the tracking "
-        f"error grew from {size[0]:.2f} m to {size[-1]:.1f} m, along {axis}: saturated axis "
-        f"{axis}: the manoeuvre or the disturbance exceeds what the rotors can balance"
+
+    required: FloatArray
+    low: FloatArray
+    high: FloatArray
+    infeasible: BoolArray
+
+
+def required_rotor_thrusts(
+    log: StepLog,
+    steps: IntArray,
+    dt: float,
+    plans: PlanHistory,
+    model: QuadrotorParams,
+    plant: QuadrotorParams,
+    world: World,
+) -> RequiredRotors:
+    """The rotor thrusts that following the plan exactly against the disturbance that acted
+    would have needed, at the log's ``steps`` (the verdict's criterion; docs/verdicts.md).
+
+    The external force and torque that acted at step k come from the log, exactly: the true
+    lumped disturbance ``d`` is the plant's acceleration minus eq. (6) of the controller's
+    model with the input its actuator chain applied, so (NED, body FRD)
+
+    - ``F_ext = m_p (xdd - g e3) + T_p R e3`` [N], with ``xdd`` = eq. (6)'s translational
+      acceleration at (x, u_applied) plus ``d[0:3]`` and ``T_p`` the thrust the plant's rotors
+      gave (``mixing_p (s omega^2)``, thrust scales ``s``);
+    - ``M_ext = J_p (Psi (u_bar_applied + d[3:6]) + Psi_dot eta_dot) + Omega x J_p Omega - M_p``
+      [N m], the plant's angular acceleration (Remark 1) less the rotors' torque ``M_p``.
+
+    What the rotors had to give to fly the plan (its flat maps at t = k dt: acceleration
+    ``a_plan``, reference state ``x_ref`` and angular acceleration ``u_bar_ref``):
+
+    - thrust ``u_req = |m_p (a_plan - g e3) - F_ext|`` [N] (the thrust vector's length; the
+      attitude is free to point it);
+    - torques ``M_req = J_p (Psi_ref u_bar_ref + Psi_dot_ref eta_dot_ref) + Omega_ref x J_p
+      Omega_ref - M_ext`` [N m] (Remark 1 at the plan's attitude and rates);
+    - per rotor ``r = mixing_p^-1 [u_req, M_req]`` [rad^2/s^2], against the range
+      ``s_i [omega_min^2, omega_max^2]`` of the plant's rotors (``[plant.motors]`` limits,
+      thrust scales and rotor faults at t; ``omega_min = 0`` without motors).
+
+    Where the rotors delivered what the chain applied (no lag, no faults, the plant as the
+    model), ``F_ext = m d[0:3]`` and ``u_req = |m (a_plan - g e3 - d[0:3])|``.
+    """
+    steps = np.asarray(steps, dtype=np.int64)
+    n = steps.size
+    required = np.full((n, 4), np.nan)
+    low = np.zeros((n, 4))
+    high = np.zeros((n, 4))
+    e3 = np.array([0.0, 0.0, 1.0])
+    m_p, g = plant.mass, plant.gravity
+    w_max2 = world.max_speed**2 if world.motors else plant.max_rotor_speed**2
+    w_min2 = world.min_speed**2 if world.motors else 0.0
+    for i, k in enumerate(steps):
+        t = float(k) * dt
+        scales = (
+            thrust_scales_at(t, world.base_scale, world.fault_rotor, world.fault_at,
+                             world.fault_scale)
+            if world.motors
+            else np.ones(4)
+        )  # fmt: skip
+        low[i], high[i] = scales * w_min2, scales * w_max2
+        plan = plans.at(int(k))
+        x, u_app, d = log.x[k], log.u_applied[k], log.d_true[k]
+        omega_rot = log.rotor_speed[k]
+        if plan is None or not (
+            np.isfinite(x).all() and np.isfinite(u_app).all() and np.isfinite(d).all()
+            and np.isfinite(omega_rot).all()
+        ):  # fmt: skip
+            continue
+        x_ref, u_ref, a_plan, _ = reference_at(plan, t, model)
+        w_plant = wrench_from_rotors(scales * omega_rot**2, plant)
+        R = rotation_matrix(x[ATT])
+        xdd = nominal_dynamics(x, u_app, d, model)[VEL]
+        f_ext = m_p * (xdd - g * e3) + w_plant[0] * (R @ e3)
+        eta_dd = u_app[1:4] + d[3:6]
+        m_ext = pseudo_to_wrench(x, np.concatenate([[0.0], eta_dd]), plant)[1:4] - w_plant[1:4]
+        thrust = float(np.linalg.norm(m_p * (a_plan - g * e3) - f_ext))
+        m_plan = pseudo_to_wrench(x_ref, u_ref, plant)[1:4]
+        required[i] = rotor_speeds_squared(np.concatenate([[thrust], m_plan - m_ext]), plant)
+    slack = _BOUND_SLACK * w_max2
+    with np.errstate(invalid="ignore"):
+        outside = (required < low - slack) | (required > high + slack)
+    infeasible = np.any(outside, axis=1) & np.isfinite(required).all(axis=1)
+    return RequiredRotors(required, low, high, infeasible)
+
+
+def divergence_verdict(
+    log: StepLog,
+    k_end: int,
+    dt: float,
+    plans: PlanHistory,
+    model: QuadrotorParams,
+    plant: QuadrotorParams,
+    world: World,
+) -> tuple[SimStatus, str]:
+    """The status and message of a run that diverged at step ``k_end`` (its last row k_end-1).
+
+    ``beyond_authority`` only where the simulator shows that the rotors could not have
+    followed the plan: in the :data:`AUTHORITY_WINDOW_S` before the divergence, the rotor
+    thrusts that following it against the disturbance that acted needed
+    (:func:`required_rotor_thrusts`) lay outside what the plant's rotors can give for at least
+    :data:`AUTHORITY_MIN_INFEASIBLE_S` in all. Otherwise ``diverged``: the rotors could have
+    followed, and the message says what the controller did (the tilt it reached, how often its
+    rotors saturated, the axis along which the error grew).
+    """
+    last = max(k_end - 1, 0)
+    k0 = max(k_end - max(round(AUTHORITY_WINDOW_S / dt), 1), 0)
+    steps = np.arange(k0, k_end)
+    req = required_rotor_thrusts(log, steps, dt, plans, model, plant, world)
+    infeasible_s = float(np.count_nonzero(req.infeasible)) * dt
+    window_s = (k_end - k0) * dt
+    saturated = float(np.count_nonzero(log.flags[k0:k_end] & FLAG_SATURATED)) / max(steps.size, 1)
+    x = log.x[last]
+    err = x[POS] - log.x_ref[last, POS]
+    size = float(np.linalg.norm(err))
+    axis = "xyz"[int(np.argmax(np.abs(err)))] if np.isfinite(err).all() else "?"
+    t_end = k_end * dt
+    did = (
+        f"tracking error {size:.1f} m, mostly along {axis}; roll "
+        f"{np.degrees(x[PHI]):.0f} deg, pitch {np.degrees(x[THETA]):.0f} deg; rotors saturated "
+        f"in {100.0 * saturated:.0f}% of the last {window_s:.1f} s"
+    )
+    if infeasible_s >= AUTHORITY_MIN_INFEASIBLE_S - 0.5 * dt:
+        i = int(np.flatnonzero(req.infeasible)[-1])
+        r, lo, hi = req.required[i], req.low[i], req.high[i]
+        rotor = int(np.argmax(np.maximum(lo - r, r - hi)))
+        full = world.max_speed**2 if world.motors else plant.max_rotor_speed**2
+        ratio = r / full  # of a full-strength rotor's maximum (a fault lowers what it can)
+        return SimStatus.BEYOND_AUTHORITY, (
+            f"beyond authority at t = {t_end:.3f} s: following the plan against the "
+            f"disturbance that acted needed rotor thrusts outside what the rotors can give for "
+            f"{infeasible_s:.2f} s of the last {window_s:.1f} s (at t = {steps[i] * dt:.3f} s "
+            f"rotor {rotor + 1} had to give {100.0 * ratio[rotor]:.0f}% of a full rotor's "
+            f"maximum, it could give {100.0 * lo[rotor] / full:.0f}-{100.0 * hi[rotor] / full:.0f}"
+            f"%); "
+            f"{did}"
+        )
+    where = (
+        "the required rotor thrusts stayed within the rotors' range"
+        if infeasible_s == 0.0
+        else f"the required rotor thrusts left the rotors' range for only {infeasible_s:.3f} s"
+    )
+    return SimStatus.DIVERGED, (
+        f"diverged at t = {t_end:.3f} s although the rotors could have followed the plan "
+        f"({where} in the last {window_s:.1f} s): {did}"
     )

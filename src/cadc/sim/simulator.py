@@ -22,7 +22,7 @@ import numpy as np
 
 from cadc.disturbances import sample_disturbances
 from cadc.errors import ConfigError
-from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
+from cadc.inner.build import Gains
 from cadc.outer.mpc import FlatnessMPC
 from cadc.scenario import Scenario
 from cadc.sim.engine_numpy import run_numpy
@@ -42,7 +42,7 @@ def simulate(
     engine: Engine = "compiled",
     progress: Callable[[float], None] | None = None,
     solver: str | None = None,
-    gains: ChadcGains | IntegralHinfGains | None = None,
+    gains: Gains | None = None,
     log_stream: ParquetStream | None = None,
 ) -> SimulationResult:
     """Run a scenario in closed loop and compute its metrics (SPEC §7, §8).
@@ -50,7 +50,7 @@ def simulate(
     Parameters
     ----------
     scenario : Scenario
-    controller : str, optional — override ``inner.controller`` ("chadc" | "hinf-integral")
+    controller : str, optional — override ``inner.controller`` ("chadc" | "hinf-integral" | "se3")
     engine : "compiled" (default, numba) or "numpy" (the Python blocks; "python" is an alias)
     progress : callable, optional — called with the fraction done after each re-plan
     solver : str, optional — QP backend, overriding ``mpc.solver``

@@ -23,6 +23,7 @@ def synthesize_named(controller: str, mass: float, **kw: Any) -> Gains:
     from cadc.inner.synthesis.baseline import synthesize_integral_hinf
     from cadc.inner.synthesis.lmi import synthesize_chadc
 
+    _synthesised(controller)
     params = QuadrotorParams(mass=mass)
     region = {k: kw[k] for k in ("decay", "radius") if kw.get(k) is not None}
     if controller == "chadc":
@@ -37,6 +38,15 @@ def synthesize_named(controller: str, mass: float, **kw: Any) -> Gains:
     return synthesize_integral_hinf(
         params, integral_weight=kw["integral_weight"], gamma_slack=kw["gamma_slack"], **region
     )
+
+
+def _synthesised(controller: str) -> None:
+    """ConfigError unless ``controller`` is a family with synthesised gains."""
+    if controller not in ("chadc", "hinf-integral"):
+        raise ConfigError(
+            f"--controller: {controller} has no synthesised gains (the SE(3) controller's are "
+            "the [inner.se3] table); synth and tune take chadc or hinf-integral"
+        )
 
 
 def _pair(v: Any) -> tuple[float, float] | None:
@@ -66,6 +76,7 @@ def run_tune(
     Returns the record (every trial, the budgets, the best, the validation) and the best gains
     (None when no design within the budgets completed a training flight).
     """
+    _synthesised(controller)
     if seed == validate_seed:
         raise ConfigError("--validate-seed: must differ from --seed (the training seed)")
     if validate_flights < 0:

@@ -174,16 +174,19 @@ def bench_backends(
     return out, notes
 
 
-def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
+def bench_inner_step(
+    blocks: int = 300, steps: int = 100, controller: str = "chadc"
+) -> dict[str, Any]:
     """One inner-loop step (plan evaluation, flatness maps, observer, control law, actuator chain,
-    RK4 of the rigid body, logging) in the compiled kernel, and in the Python blocks."""
+    RK4 of the rigid body, logging) in the compiled kernel, and in the Python blocks; with
+    ``controller`` ("chadc", "hinf-integral", "se3") as the inner loop."""
     from cadc.flat.plan import reference_at
     from cadc.models.plants import plant_work
     from cadc.sim.engine_numba import loop_data, run_segment, warm_up
     from cadc.sim.result import StepLog
     from cadc.sim.setup import build_inner_controller, build_plant, empty_world
 
-    sc = load_scenario("paper-square")
+    sc = load_scenario("paper-square").with_controller(controller)
     params = sc.vehicle
     mpc = FlatnessMPC(sc.mpc, params, sc.reference)
     x0 = sc.initial_state()
@@ -200,7 +203,8 @@ def bench_inner_step(blocks: int = 300, steps: int = 100) -> dict[str, Any]:
     data, state = loop_data(sc, inner, force, torque, world)
     pw = plant_work()
     data = data._replace(diverged_m=1e9, diverged_tilt=10.0)
-    s0, xi0 = state.s.copy(), inner.observer.xi.copy()  # type: ignore[attr-defined]
+    observer = getattr(inner, "observer", None)  # CHADC's starts from its reset; others: none
+    s0, xi0 = state.s.copy(), (state.xi if observer is None else observer.xi).copy()
     per_step: list[float] = []
     for b in range(blocks + 1):
         k0 = (b % blocks) * steps

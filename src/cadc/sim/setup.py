@@ -335,9 +335,9 @@ def divergence_verdict(
             f"beyond authority at t = {t_end:.3f} s: following the plan against the "
             f"disturbance that acted needed rotor thrusts outside what the rotors can give for "
             f"{infeasible_s:.2f} s of the last {window_s:.1f} s (at t = {steps[i] * dt:.3f} s "
-            f"rotor {rotor + 1} had to give {100.0 * ratio[rotor]:.0f}% of a full rotor's "
-            f"maximum, it could give {100.0 * lo[rotor] / full:.0f}-{100.0 * hi[rotor] / full:.0f}"
-            f"%); "
+            f"rotor {rotor + 1} had to give {100.0 * ratio[rotor]:.1f}% of a full rotor's "
+            f"maximum thrust, it could give {100.0 * lo[rotor] / full:.1f}-"
+            f"{100.0 * hi[rotor] / full:.1f}%); "
             f"{did}"
         )
     where = (

@@ -37,6 +37,10 @@ def _file(campaign: str, flights: int, gains: dict | None) -> str:
            f"[scenario.inner.se3]\n{table}\n{rest}"  # fmt: skip
 
 
+def _m(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--flights", type=int, default=40)
@@ -73,7 +77,7 @@ def main() -> None:
                 st, q = c["status"], c["metrics"]["tracking_rmse_m"]
                 print(f"| {campaign} | {label} | {st.get('completed', 0)} | "
                       f"{st.get('diverged', 0)} | {st.get('beyond_authority', 0)} | "
-                      f"{q['p50']:.3f} / {q['p90']:.3f} |", flush=True)  # fmt: skip
+                      f"{_m(q['p50'])} / {_m(q['p90'])} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

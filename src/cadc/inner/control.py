@@ -39,8 +39,9 @@ from cadc.models.actuators import actuate
 from cadc.models.linearisation import hover_linearisation
 from cadc.params import QuadrotorParams
 
-#: Law kinds of the compiled twins (:func:`feedback_nb`)
-LAW_CHADC, LAW_CHADC_NO_OBSERVER, LAW_INTEGRAL = 0, 1, 2
+#: Law kinds of the compiled twins (:func:`feedback_nb`; SE(3), :mod:`cadc.inner.se3`, is
+#: dispatched beside it by :func:`cadc.inner.step.law_feedback_nb`)
+LAW_CHADC, LAW_CHADC_NO_OBSERVER, LAW_INTEGRAL, LAW_SE3 = 0, 1, 2, 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,6 +138,8 @@ class _ActuatedController:
         #: the envelope scheme's gains (:func:`cadc.inner.envelope.envelope_gains`), or None
         #: for the paper's linear law with plain rotor clipping
         self.envelope = envelope
+        #: attitude-first rotor allocation (the envelope scheme) instead of plain clipping
+        self.prioritised = envelope is not None
         self._hold = False
 
     def _actuate(
@@ -146,10 +149,14 @@ class _ActuatedController:
             u_cmd = self._hover.copy()
             flags |= StepFlag.COMMAND_REJECTED
         x_act = x if np.all(np.isfinite(x)) else np.zeros(12)
-        out = actuate(x_act, u_cmd, self.params, prioritised=self.envelope is not None)
+        out = actuate(x_act, u_cmd, self.params, prioritised=self.prioritised)
         if out.saturated:
             flags |= StepFlag.SATURATED
         return out.u_commanded, out.u_applied, out.rotor_sq_commanded, out.rotor_sq_applied, flags
+
+
+#: the shared step for laws in other modules (the SE(3) controller, :mod:`cadc.inner.se3`)
+ActuatedController = _ActuatedController
 
 
 class CompositeController(_ActuatedController):
@@ -371,7 +378,7 @@ def law_update_nb(law, x_e, u_fb_applied, xi, integral, Phi, Gamma, dt, work):  
 
 
 @twin
-def law_feedback_nb(
+def scheme_feedback_nb(
     envelope,
     law,
     x,
@@ -392,7 +399,8 @@ def law_feedback_nb(
     work,
     ework,
 ):  # pragma: no cover - compiled
-    """The inner law's feedback (4,) and estimate (6,) in either scheme; returns its flags.
+    """CHADC's or the baseline's feedback (4,) and estimate (6,) in either scheme; returns the
+    law's flags (:func:`cadc.inner.step.law_feedback_nb` dispatches every kind).
 
     ``envelope`` False: :func:`feedback_nb` (the paper's law (44) or the baseline); True: the
     envelope law (:func:`~cadc.inner.envelope.envelope_feedback_nb`) on the same gains, with

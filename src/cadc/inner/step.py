@@ -22,21 +22,24 @@ from cadc.inner.control import (
     LAW_CHADC,
     LAW_CHADC_NO_OBSERVER,
     LAW_INTEGRAL,
+    LAW_SE3,
     CompositeController,
     InnerController,
     IntegralHinfController,
     error_state_nb,
     law_advance_nb,
-    law_feedback_nb,
+    scheme_feedback_nb,
 )
+from cadc.inner.se3 import Se3Controller, se3_feedback_nb
 from cadc.models.actuators import actuate_nb
 from cadc.params import P_GRAVITY, P_MASS
 
 
 class LawArrays(NamedTuple):
-    """A law for the compiled twins: its kind (``LAW_*``), gains ``K`` (4, 12) or (4, 16),
-    ``L`` (6, 12), the discretised observer ``Phi`` (6, 6), ``Gamma`` (6, 16); the envelope
-    scheme's ``envelope`` (False: the paper's linear law), ``S`` (2, 2), ``pv`` (16,), ``E``
+    """A law for the compiled twins: its kind (``LAW_*``), gains ``K`` (4, 12) or (4, 16)
+    (SE(3): (4, 3), rows kp, kv, kR, kOmega), ``L`` (6, 12), the discretised observer ``Phi``
+    (6, 6), ``Gamma`` (6, 16); the envelope scheme's ``envelope`` (False: the paper's linear
+    law and plain rotor clipping; SE(3): its allocation only), ``S`` (2, 2), ``pv`` (16,), ``E``
     (4,) (:class:`~cadc.inner.envelope.EnvelopeGains`) and the observer's ``Gamma_d`` (6, 3)."""
 
     law: int
@@ -70,12 +73,51 @@ def law_arrays(inner: InnerController) -> LawArrays:
             law, constant(inner.K), constant(obs.L), constant(obs.Phi), constant(obs.Gamma),
             *env, constant(obs.Gamma_d),
         )  # fmt: skip
+    L, Phi, Gamma, Gamma_d = (
+        constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16), (6, 3))
+    )
     if isinstance(inner, IntegralHinfController):
-        L, Phi, Gamma, Gamma_d = (
-            constant(np.zeros(shape)) for shape in ((6, 12), (6, 6), (6, 16), (6, 3))
-        )
         return LawArrays(LAW_INTEGRAL, constant(inner.K), L, Phi, Gamma, *env, Gamma_d)
+    if isinstance(inner, Se3Controller):
+        return LawArrays(
+            LAW_SE3, constant(inner.gains.matrix), L, Phi, Gamma, inner.prioritised, *env[1:],
+            Gamma_d,
+        )  # fmt: skip
     raise TypeError(f"no compiled law for {type(inner).__name__}; use compiled=False")
+
+
+@twin
+def law_feedback_nb(  # pragma: no cover - compiled
+    envelope,
+    law,
+    x,
+    x_ref,
+    u_ref,
+    x_e,
+    xi,
+    integral,
+    K,
+    L,
+    S,
+    pv,
+    E,
+    cp,
+    u_fb,
+    d_hat,
+    work,
+    ework,
+):
+    """The feedback ``u_fb`` (4,) and the estimate ``d_hat`` (6,) of any law kind; returns the
+    law's flags. SE(3) from the measurement and the reference pair
+    (:func:`~cadc.inner.se3.se3_feedback_nb`; no estimate, NaN), the others in their scheme
+    (:func:`~cadc.inner.control.scheme_feedback_nb`). ``work``, ``ework`` (64,)."""
+    if law == LAW_SE3:
+        se3_feedback_nb(x, x_ref, u_ref, K, cp, u_fb, work)
+        for i in range(6):
+            d_hat[i] = np.nan
+        return 0
+    return scheme_feedback_nb(envelope, law, x, x_ref, u_ref, x_e, xi, integral, K, L, S, pv, E,
+                              cp[P_MASS], cp[P_GRAVITY], u_fb, d_hat, work, ework)  # fmt: skip
 
 
 @twin
@@ -130,8 +172,8 @@ def control_step_nb(
             finite = False
     if finite:
         error_state_nb(x, xr, xe)
-        flags |= law_feedback_nb(envelope, law, x, xr, ur, xe, xi, integral, K, L, S, pv, E, m,
-                                 g, ufb, d_hat, work, ework)  # fmt: skip
+        flags |= law_feedback_nb(envelope, law, x, xr, ur, xe, xi, integral, K, L, S, pv, E, cp,
+                                 ufb, d_hat, work, ework)  # fmt: skip
         for i in range(4):
             ucmd[i] = ur[i] + ufb[i]
     else:

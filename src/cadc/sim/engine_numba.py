@@ -34,9 +34,8 @@ from cadc.inner.control import (
     IntegralHinfController,
     error_state_nb,
     law_advance_nb,
-    law_feedback_nb,
 )
-from cadc.inner.step import law_arrays
+from cadc.inner.step import law_arrays, law_feedback_nb
 from cadc.models.actuators import actuate_nb, wrench_from_rotors_nb, wrench_to_pseudo_nb
 from cadc.models.motors import motor_step_nb, thrust_scales_at_nb
 from cadc.models.nominal import nominal_dynamics_nb
@@ -69,8 +68,9 @@ from cadc.sim.result import SimStatus, StepLog
 from cadc.sim.setup import (
     DIVERGED_TILT_RAD,
     DIVERGED_TRACKING_M,
+    PlanHistory,
     World,
-    authority_verdict,
+    divergence_verdict,
     empty_world,
     hover_rotor_speeds,
 )
@@ -175,8 +175,8 @@ def run_steps(  # pragma: no cover
         if finite:
             error_state_nb(x, xr, xe)
             flags |= law_feedback_nb(data.envelope, data.law, x, xr, ur, xe, state.xi,
-                                     state.integral, data.K, data.L, data.S, data.pv, data.E, m,
-                                     g, ufb, dh, work, ework)  # fmt: skip
+                                     state.integral, data.K, data.L, data.S, data.pv, data.E, cp,
+                                     ufb, dh, work, ework)  # fmt: skip
             for i in range(4):
                 ucmd[i] = ur[i] + ufb[i]
         else:
@@ -318,7 +318,7 @@ def run_segment(k0, k1, breaks, coeffs, mpc_flag, data, world, state, log, pw): 
     k1v = np.empty(12)
     dtrue = np.empty(6)
     tmp = np.empty(3)
-    work = np.empty(12)
+    work = np.empty(64)
     w_cmd = np.empty(4)
     w_app = np.empty(4)
     dn = np.empty(12)
@@ -415,6 +415,7 @@ def run_numba(
     x_meas = np.empty(12)
     dt, n_steps, per_replan = scenario.dt, scenario.n_steps, scenario.steps_per_replan
     thrust = params.hover_thrust
+    plans = PlanHistory()
     k = 0
     while k < n_steps:
         t = k * dt
@@ -423,6 +424,7 @@ def run_numba(
         mpc.set_disturbance(state.d_hat if k > 0 else None)
         res = mpc.step(t, x_meas, thrust)
         plan = res.plan
+        plans.add(k, plan)
         if k == 0:
             x_ref = np.empty(12)
             reference_at_nb(plan.breaks, plan.coeffs, t, params.mass, params.gravity,
@@ -439,16 +441,10 @@ def run_numba(
         if status == STATUS_NON_FINITE:
             return SimStatus.NON_FINITE, f"state became non-finite at t = {k * dt:.3f} s", k
         if status == STATUS_DIVERGED:
-            verdict = authority_verdict(log, k, dt)
-            if verdict is not None:
-                return SimStatus.BEYOND_AUTHORITY, verdict, k
-            xs = log.x[k - 1]
-            return (
-                SimStatus.DIVERGED,
-                f"diverged at t = {k * dt:.3f} s (roll {np.degrees(xs[PHI]):.0f} deg, "
-                f"pitch {np.degrees(xs[THETA]):.0f} deg)",
-                k,
+            verdict, message = divergence_verdict(
+                log, k, dt, plans, params, scenario.plant_params(), world
             )
+            return verdict, message, k
         if progress is not None:
             progress(k)
     if isinstance(inner, CompositeController):

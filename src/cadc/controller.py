@@ -59,7 +59,7 @@ class Command:
     x_ref : (12,) ndarray — the reference state the inner loop followed (§2 layout)
     u_ref : (4,) ndarray — the reference input (feed-forward)
     ref_accel : (3,) ndarray — [m/s^2] the plan's acceleration
-    d_hat : (6,) ndarray — the disturbance estimate (NaN for the baseline, which has none)
+    d_hat : (6,) ndarray — the disturbance estimate (NaN for the baseline and SE(3): none)
     flags : StepFlag — fallbacks, saturation, rejected measurement
     replanned : bool — True when the MPC re-planned in this update
     """

@@ -25,6 +25,7 @@ from cadc.inner.se3 import (
 from cadc.inner.step import law_arrays, law_feedback_nb
 from cadc.models.actuators import pseudo_to_wrench
 from cadc.models.rotation import euler_rate_matrix, rotation_matrix
+from cadc.scenario import load_scenario
 from cadc.settings import InnerSettings, Se3Settings
 
 P = QuadrotorParams()
@@ -247,3 +248,17 @@ def test_campaign_files_take_se3():
     assert spec.controllers == ["chadc", "se3"]
     with pytest.raises(ConfigError, match="controllers"):
         Campaign(name="c", scenario="paper-step20", flights=2, controllers=["lqr"])
+
+
+@pytest.mark.parametrize(
+    ("name", "bound"), [("windy-square", 0.45), ("paper-square", 0.35), ("gusty-hover", 0.4)]
+)
+def test_flies_the_built_in_scenarios(name, bound):
+    """The default gains complete the three scenarios of docs/se3.md (there: 0.326, 0.226 and
+    0.293 m tracking RMSE), and the law is what flew."""
+    from cadc.sim import simulate
+
+    r = simulate(load_scenario(name), controller="se3")
+    assert r.status.value == "completed", r.message
+    assert r.controller == "se3" and np.isnan(r.d_hat).all()
+    assert r.metrics.tracking_rmse_m < bound

@@ -82,9 +82,9 @@ class LoopData(NamedTuple):
     """What the kernel reads and never changes during a run.
 
     ``cp``/``pp``: packed parameters of the controller's model and of the plant
-    (:attr:`~cadc.params.QuadrotorParams.packed`); ``K`` (4, 12) or (4, 16), ``L`` (6, 12),
-    ``Phi`` (6, 6), ``Gamma`` (6, 16): the law's gains and the discretised observer; ``force``,
-    ``torque`` (n, 3): the body-frame disturbance per step [N, N m].
+    (:attr:`~cadc.params.QuadrotorParams.packed`); ``K`` (4, 12), (4, 16) or SE(3)'s (4, 3),
+    ``L`` (6, 12), ``Phi`` (6, 6), ``Gamma`` (6, 16): the law's gains and the discretised
+    observer; ``force``, ``torque`` (n, 3): the body-frame disturbance per step [N, N m].
     """
 
     dt: float

@@ -257,7 +257,7 @@ def test_campaign_files_take_se3():
     ("name", "bound"), [("windy-square", 0.45), ("paper-square", 0.35), ("gusty-hover", 0.4)]
 )
 def test_flies_the_built_in_scenarios(name, bound):
-    """The default gains complete the three scenarios of docs/se3.md (there: 0.326, 0.226 and
+    """The default gains complete the three scenarios of docs/guide/extra/se3.md (there: 0.326, 0.226 and
     0.293 m tracking RMSE), and the law is what flew."""
     from cadc.sim import simulate
 

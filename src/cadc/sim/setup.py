@@ -221,7 +221,7 @@ def required_rotor_thrusts(
     world: World,
 ) -> RequiredRotors:
     """The rotor thrusts that following the plan exactly against the disturbance that acted
-    would have needed, at the log's ``steps`` (the verdict's criterion; docs/verdicts.md).
+    would have needed, at the log's ``steps`` (the verdict's criterion; docs/guide/extra/verdicts.md).
 
     The external force and torque that acted at step k come from the log, exactly: the true
     lumped disturbance ``d`` is the plant's acceleration minus eq. (6) of the controller's

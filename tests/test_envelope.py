@@ -487,3 +487,21 @@ def test_with_a_moving_estimate_every_plan_keeps_its_shifted_set_and_the_start_m
         excess = (acc - mpc.shift) @ C[:, :3].T - b
         assert excess.max() <= 1e-6, (k, excess.max())
     assert mpc.stats.failures == 0
+
+
+def test_the_300_m_step_flies_with_cadc_s_defaults():
+    """The 300 m step (climbing to 5 m up) with every default: the plan dives at its thrust
+    floor and swings its pitch from -40 to +40 deg; the envelope law flies it as planned."""
+    from cadc import simulate
+    from cadc.scenario import Scenario
+
+    sc = Scenario.model_validate(
+        {"name": "step300", "duration": 40.0,
+         "reference": {"kind": "step", "position": [300.0, 0.0, -5.0]}}
+    )  # fmt: skip
+    r = simulate(sc)
+    m = r.metrics
+    assert r.status.value == "completed", r.message
+    assert m.tracking_rmse_m < 0.05
+    assert m.tilt_within_bound_fraction == 1.0
+    assert m.mpc.failures == 0

@@ -236,9 +236,10 @@ class InnerSettings(FrozenModel):
         "first (flag RECOVERY)",
     )
     thrust_floor: PositiveFloat = Field(
-        2.0,
+        0.25,
         description="[m/s^2] envelope scheme: the smallest upward specific force the law asks "
-        "for (no free fall, no inverted flight)",
+        "for (no free fall, no inverted flight); below the MPC's vertical_accel_margin, so "
+        "that every plan is flown as planned",
     )
     se3: Se3Settings = Field(
         default_factory=Se3Settings, description="se3 only: the gains of the SE(3) controller"

@@ -280,3 +280,101 @@ def test_an_infinite_measurement_before_the_first_plan_holds_a_finite_plan():
     assert first.status is MpcStatus.INVALID_INPUT and first.hold
     assert np.all(np.isfinite(first.plan.coeffs)) and first.plan.evaluate(0.0)[3, 0] == 0.0
     assert mpc.step(1.0, sc.initial_state(), sc.vehicle.hover_thrust).status in SOLVED_STATUSES
+
+
+def _failing_eased_solves(mpc, monkeypatch, t_fail):
+    """The plain QP fails from ``t_fail`` on (every call at a re-plan time >= t_fail: the plain
+    solve and the eased re-solves), and the relaxed plan is said to leave set (20)."""
+    real = type(mpc).solve
+
+    def solve(self, t, sigma0):
+        res = real(self, t, sigma0)
+        if t >= t_fail - 1e-9:
+            return res._replace(status=MpcStatus.INFEASIBLE, detail="forced by the test")
+        return res
+
+    monkeypatch.setattr(type(mpc), "solve", solve)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_failed_eased_re_solve_is_a_named_failure_and_flies_the_previous_plan(
+    compiled, monkeypatch
+):
+    # FLIGHT4's second re-plan is relaxed, its plan leaves the tilt bound, and the eased start
+    # is tried; here the eased plain QP fails as well. The MPC must not fly the relaxed plan
+    # (it leaves the bounds): a failure named ease_failed, and the fallback chain.
+    sc = _scenario(**FLIGHT4)
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, compiled=compiled, grid_dt=sc.dt)
+    assert mpc.step(0.0, np.array(FLIGHT4_X0), FLIGHT4_THRUST[0]).status is MpcStatus.OPTIMAL
+    previous = mpc.plan
+    calls = []
+    real = FlatnessMPC.solve
+
+    def solve(self, t, sigma0):
+        calls.append(t)
+        res = real(self, t, sigma0)
+        if len(calls) > 1:  # the first is the plain QP (infeasible_start); then the eased ones
+            return res._replace(status=MpcStatus.SOLVER_ERROR, detail="forced by the test")
+        return res
+
+    monkeypatch.setattr(FlatnessMPC, "solve", solve)
+    res = mpc.step(1.0, np.array(FLIGHT4_X1), FLIGHT4_THRUST[1])
+    assert calls == [1.0, 1.0, 1.0]  # plain, eased at the share, eased at rest
+    assert res.status is MpcStatus.EASE_FAILED and res.fallback and not res.hold
+    assert res.plan is previous and mpc.plan is previous  # not the relaxed plan
+    assert "(slack 0.151 m/s^2" in res.detail and "leaves the bounds by 9.35 m/s^2" in res.detail
+    assert "the eased re-solve failed too (solver_error: forced by the test)" in res.detail
+    assert res.step_flags == StepFlag.MPC_FALLBACK | StepFlag.EASE_FAILED
+    st = mpc.stats
+    assert (st.failures, st.ease_failed, st.relaxed, st.eased) == (1, 1, 0, 0)
+    assert (st.fallbacks_previous, st.fallbacks_hold) == (1, 0)
+    assert st.events == [(1.0, "ease_failed", res.detail)]
+
+
+def test_a_failed_eased_re_solve_without_a_previous_plan_flies_a_hold_plan(monkeypatch):
+    sc = _scenario(**FLIGHT4)
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference, grid_dt=sc.dt)
+    _failing_eased_solves(mpc, monkeypatch, 0.0)
+    import cadc.outer.mpc as mpc_module
+
+    monkeypatch.setattr(mpc_module, "plan_violation", lambda *a: 0.5)
+    res = mpc.step(0.0, np.array(FLIGHT4_X0), FLIGHT4_THRUST[0])
+    assert res.status is MpcStatus.EASE_FAILED and res.fallback and res.hold
+    assert "leaves the bounds by 0.5 m/s^2" in res.detail
+    assert res.step_flags == StepFlag.MPC_FALLBACK | StepFlag.HOLD_PLAN | StepFlag.EASE_FAILED
+    assert np.all(res.plan.evaluate(0.5)[:3, 1:] == 0.0)  # a hold plan: at rest
+    assert (mpc.stats.fallbacks_previous, mpc.stats.fallbacks_hold) == (0, 1)
+    assert mpc.stats.ease_failed == 1 == mpc.stats.failures
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_failed_eased_re_solves_reach_the_log_and_the_metrics(engine, monkeypatch, tmp_path):
+    # a 2 s horizon re-planned every 1 s: from t = 1 every re-plan fails its eased re-solve;
+    # t = 1 flies the previous plan (it covers [1, 2]), t = 2 and 3 a hold plan
+    sc = _scenario(
+        duration=3.5,
+        reference={"kind": "step", "position": [2.0, 0.0, -5.0]},
+        mpc={"horizon": 2.0},
+    )
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    _failing_eased_solves(mpc, monkeypatch, 1.0)
+    import cadc.outer.mpc as mpc_module
+
+    monkeypatch.setattr(mpc_module, "plan_violation", lambda *a: 0.25)
+    res = simulate(sc, engine=engine)
+    m = res.metrics.to_dict()["mpc"]
+    assert (m["solves"], m["failures"], m["ease_failed"], m["eased"]) == (4, 3, 3, 0)
+    assert m["fallbacks"] == {"previous": 1, "hold": 2}
+    assert [e["status"] for e in m["events"]] == ["ease_failed"] * 3
+    assert all("eased re-solve failed too" in e["detail"] for e in m["events"])
+    flags = res.flags
+    t = res.t
+    eased = (flags & StepFlag.EASE_FAILED) != 0
+    assert not eased[t < 1.0 - 1e-9].any() and eased[t >= 1.0 - 1e-9].all()
+    hold = (flags & StepFlag.HOLD_PLAN) != 0
+    assert not hold[t < 2.0 - 1e-9].any() and hold[t >= 2.0 - 1e-9].all()
+    # and in the written log's flags column
+    from cadc.sim.result import log_columns
+
+    col = log_columns().index("flags")
+    assert np.array_equal(res.log_array()[:, col].astype(int), flags)

@@ -275,6 +275,7 @@ def test_compute_metrics_every_key_by_hand():
             "start_violation_max": 0.0,
             "slack_max": 0.0,
             "eased": 0,
+            "ease_failed": 0,
         },
         "disturbance_events": [
             {
@@ -372,6 +373,7 @@ def test_compute_metrics_reads_the_mpc_stats():
         start_violation_max=0.25,
         slack_max=1.5,
         eased=2,
+        ease_failed=5,
     )
     m = compute_metrics(**kw, mpc_stats=stats)
     assert _as_dict(m)["mpc"] | {"events": None, "solve_time_us": None} == {
@@ -384,9 +386,11 @@ def test_compute_metrics_reads_the_mpc_stats():
         "start_violation_max": 0.25,
         "slack_max": 1.5,
         "eased": 2,
+        "ease_failed": 5,
     }
     assert (
         type(m.mpc.eased) is int
+        and type(m.mpc.ease_failed) is int
         and type(m.mpc.fallbacks.previous) is int
         and type(m.mpc.fallbacks.hold) is int
     )

@@ -405,11 +405,14 @@ def tune(
             command=" ".join(["cadc", *sys.argv[1:]]),
             echo=out.print,
         )
-        if best is None:
-            raise _fail("no design within the budgets completed its training flights", code=1)
-        if record is not None:
+        if record is not None:  # also when nothing completed: the record says why
             record.parent.mkdir(parents=True, exist_ok=True)
             record.write_text(json.dumps(doc, indent=1, allow_nan=True))
+        if best is None:
+            where = f" (every trial in {record})" if record is not None else ""
+            raise _fail(
+                f"no design within the budgets completed its training flights{where}", code=1
+            )
         if out_file is not None:
             save_gains(out_file, best, command=doc["command"])
             out.print(f"wrote {out_file}")

@@ -19,6 +19,7 @@ class StepFlag(enum.IntFlag):
     COMMAND_REJECTED = 8  # non-finite command: hover thrust applied
     REFERENCE_SINGULAR = 16  # the plan's flat map was singular: hold-hover reference used
     HOLD_PLAN = 32  # re-plans failed beyond the previous plan's horizon: hover-and-hold plan
+    EASE_FAILED = 64  # the eased re-solve failed: flying the fallback chain's plan instead
 
 
 FLAG_MPC_FALLBACK = int(StepFlag.MPC_FALLBACK)
@@ -27,3 +28,4 @@ FLAG_SATURATED = int(StepFlag.SATURATED)
 FLAG_COMMAND_REJECTED = int(StepFlag.COMMAND_REJECTED)
 FLAG_REFERENCE_SINGULAR = int(StepFlag.REFERENCE_SINGULAR)
 FLAG_HOLD_PLAN = int(StepFlag.HOLD_PLAN)
+FLAG_EASE_FAILED = int(StepFlag.EASE_FAILED)

@@ -26,7 +26,7 @@ import numpy as np
 
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
-from cadc.flags import FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
+from cadc.flags import FLAG_EASE_FAILED, FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
 from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
 from cadc.outer.build import build_qp
@@ -68,6 +68,9 @@ class MpcStatus(enum.Enum):
     # a new plan, with the rows on the fixed control points relaxed by the least slack (the
     # plain QP was infeasible); not a failure (docs/recursive-feasibility.md)
     RELAXED = "relaxed"
+    # the relaxed re-plan left set (20) (or found no plan) and the eased re-solve failed too:
+    # a failure; the fallback chain flies the previous plan, then a hold plan
+    EASE_FAILED = "ease_failed"
 
 
 #: [m/s^2] a start outside set (20) is projected this far inside it
@@ -94,7 +97,8 @@ class MpcResult(NamedTuple):
     @property
     def step_flags(self) -> int:
         """The :class:`cadc.flags.StepFlag` bits of the steps flown on this result's plan."""
-        return (FLAG_MPC_FALLBACK if self.fallback else 0) | (FLAG_HOLD_PLAN if self.hold else 0)
+        flags = (FLAG_MPC_FALLBACK if self.fallback else 0) | (FLAG_HOLD_PLAN if self.hold else 0)
+        return flags | (FLAG_EASE_FAILED if self.status is MpcStatus.EASE_FAILED else 0)
 
 
 @dataclass
@@ -107,6 +111,7 @@ class MpcStats:
     start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
     slack_max: float = 0.0  # [m/s^2] largest relaxation of a RELAXED re-plan
     eased: int = 0  # RELAXED re-plans flown from an eased start (jerk and snap scaled down)
+    ease_failed: int = 0  # failed re-plans whose eased re-solve failed (EASE_FAILED)
     relaxations: list[tuple[float, str]] = field(default_factory=list)  # (t, detail)
     solve_times_s: list[float] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, status, detail)
@@ -473,7 +478,19 @@ class FlatnessMPC:
         if res.status is not MpcStatus.OPTIMAL and share > 0.0:  # at rest the QP is feasible
             share, res = 0.0, self.solve(t, rest)
         if res.status is not MpcStatus.OPTIMAL:
-            return relaxed
+            # no plan known to keep the bounds: a failure, and the fallback chain goes on (the
+            # previous plan, then a hold plan), never the relaxed plan that leaves the set
+            why = (
+                f"that plan leaves the bounds by {leaves:.3g} m/s^2 on the dt grid"
+                if math.isfinite(leaves)
+                else "no relaxed plan"
+            )
+            detail = (
+                f"{relaxed.detail}; {why}, and the eased re-solve failed too "
+                f"({res.status.value}: {res.detail or 'no detail'})"
+            )
+            fell = self._fail(t, sigma0, MpcStatus.EASE_FAILED, start, 0, detail)
+            return fell._replace(solve_time_s=relaxed.solve_time_s + fell.solve_time_s)
         detail = (
             f"{relaxed.detail}; that plan leaves the bounds by {leaves:.3g} m/s^2 on the dt grid:"
             f" the start's jerk and snap eased to {share:.3g} of theirs (the plain QP)"
@@ -539,6 +556,7 @@ class FlatnessMPC:
             st.relaxations.append((t, result.detail))
         elif result.status is not MpcStatus.OPTIMAL:
             st.failures += 1
+            st.ease_failed += result.status is MpcStatus.EASE_FAILED
             st.events.append((t, result.status.value, result.detail))
         if result.fallback:
             if result.hold:

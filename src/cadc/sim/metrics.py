@@ -83,6 +83,7 @@ class MpcMetrics:
     start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
     slack_max: float = 0.0  # [m/s^2] largest relaxation of a relaxed re-plan
     eased: int = 0  # relaxed re-plans flown from an eased start (its jerk and snap scaled down)
+    ease_failed: int = 0  # failed re-plans whose eased re-solve failed (a fallback was flown)
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,4 +283,5 @@ def _mpc_extra(stats: Any) -> dict[str, Any]:
         "start_violation_max": float(stats.start_violation_max),
         "slack_max": float(stats.slack_max),
         "eased": int(stats.eased),
+        "ease_failed": int(stats.ease_failed),
     }

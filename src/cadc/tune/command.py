@@ -64,7 +64,8 @@ def run_tune(
     """``cadc tune``: the search on the training seed, the best on the validation seed.
 
     Returns the record (every trial, the budgets, the best, the validation) and the best gains
-    (None when no design within the budgets completed a training flight).
+    (None when no design within the budgets completed a training flight: the record is complete
+    then too, every trial with the reason it scored inf).
     """
     if seed == validate_seed:
         raise ConfigError("--validate-seed: must differ from --seed (the training seed)")
@@ -78,6 +79,8 @@ def run_tune(
             f"max|K| {r['gain_budget']:7.1f}  noise {r['noise_budget_rad_s']:6.2f} rad/s  "
             f"median RMSE {r['median_tracking_rmse_m']:.4f} m  {r['note']}"
         )
+        for line in r["not_completed"]:
+            echo(f"  {line}")
 
     trials = tune(
         controller,
@@ -104,12 +107,14 @@ def run_tune(
     echo(f"best: {best.record()}")
     if validate_flights > 0:
         val = with_seed(load_campaign(source, flights=validate_flights), validate_seed)
-        rm = fly_designs(val, range(validate_flights), controller, best.gains)
+        why: list[str] = []
+        rm = fly_designs(val, range(validate_flights), controller, best.gains, why)
         doc["validation"] = {
             "seed": validate_seed,
             "flights": validate_flights,
             "median_tracking_rmse_m": float(np.median(rm)),
             "completed": int(sum(math.isfinite(r) for r in rm)),
+            "not_completed": why,
         }
         echo(f"validation: {doc['validation']}")
     return doc, best.gains

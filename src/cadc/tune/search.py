@@ -4,7 +4,9 @@ A small random search (seeded, so the same call searches the same designs): ever
 synthesised, its gain budget (:func:`~cadc.tune.budgets.gain_budget`) and noise budget
 (:func:`~cadc.tune.budgets.noise_budget`) measured, and, if it respects both bounds, flown on
 the first ``flights`` flights of a training campaign (its own seed). The score is the median
-tracking RMSE over those flights, a flight that did not complete counting as infinitely bad.
+tracking RMSE over those flights, a flight that did not complete counting as infinitely bad;
+each such flight is named in the trial's ``not_completed`` (its number, status and message), so a
+score of inf always says why.
 """
 
 from __future__ import annotations
@@ -112,18 +114,34 @@ def synthesize_design(
 
 
 def fly_designs(
-    plan: CampaignPlan, flights: Sequence[int], family: str, gains: Gains
+    plan: CampaignPlan,
+    flights: Sequence[int],
+    family: str,
+    gains: Gains,
+    why: list[str] | None = None,
 ) -> list[float]:
-    """Tracking RMSE [m] of ``flights`` of ``plan`` flown by ``gains`` (inf: not completed)."""
+    """Tracking RMSE [m] of ``flights`` of ``plan`` flown by ``gains`` (inf: not completed).
+
+    A flight that did not complete (diverged, non-finite, an error that raised) scores inf;
+    ``why``, when given, gets one line per such flight: its number, its status and message.
+    """
     out = []
     for k in flights:
         try:
             sc = plan.scenario(plan.draw(k)).with_controller(family)
             res = simulate(sc, gains=gains)
             rmse = float(res.metrics["tracking_rmse_m"])
-            out.append(rmse if res.ok and math.isfinite(rmse) else math.inf)
-        except CadcError:
-            out.append(math.inf)
+            if not res.ok:
+                note = f"flight {k}: {res.status.value}: {res.message}"
+            elif not math.isfinite(rmse):
+                note = f"flight {k}: completed with a non-finite tracking RMSE ({rmse})"
+            else:
+                note = ""
+        except CadcError as exc:
+            rmse, note = math.inf, f"flight {k}: error: {type(exc).__name__}: {exc}"
+        out.append(math.inf if note else rmse)
+        if note and why is not None:
+            why.append(note)
     return out
 
 
@@ -144,6 +162,8 @@ class Trial:
     median_rmse: float = math.inf
     rmses: list[float] = field(default_factory=list)
     note: str = ""
+    #: one line per training flight that scored inf: its number, status and message
+    not_completed: list[str] = field(default_factory=list)
     gains: Gains | None = field(default=None, repr=False)
 
     def record(self) -> dict[str, Any]:
@@ -156,6 +176,7 @@ class Trial:
             "completed": int(sum(math.isfinite(r) for r in self.rmses)),
             "flown": len(self.rmses),
             "note": self.note,
+            "not_completed": list(self.not_completed),
         }
 
 
@@ -209,6 +230,8 @@ def tune(
             g = synthesize_design(family, design, params, max_gain)
         except CadcError as exc:
             trial.note = f"synthesis failed: {str(exc)[:120]}"
+            if progress is not None:
+                progress(trial)
             trials.append(trial)
             continue
         trial.gains = g
@@ -219,8 +242,10 @@ def tune(
         elif max_noise is not None and trial.noise_budget > max_noise:
             trial.note = "over the noise budget"
         else:
-            trial.rmses = fly_designs(plan, range(flights), family, g)
+            trial.rmses = fly_designs(plan, range(flights), family, g, trial.not_completed)
             trial.median_rmse = float(np.median(trial.rmses))
+            if trial.not_completed:
+                trial.note = f"{len(trial.not_completed)} of {flights} flights not completed"
         if progress is not None:
             progress(trial)
         trials.append(trial)

@@ -91,7 +91,8 @@ def test_flight_draws_do_not_depend_on_the_number_of_flights(short_file):
     a, b = load_campaign(short_file), load_campaign(short_file, flights=50)
     assert a.draw(3).seed == b.draw(3).seed
     child = np.random.SeedSequence(7).spawn(4)[3]
-    assert np.random.SeedSequence(7, spawn_key=(3,)).entropy == child.entropy
+    # the seed is the second grandchild's (tests/test_campaign_rules.py checks the whole rule)
+    assert a.draw(3).seed == int(child.spawn(2)[1].generate_state(1, np.uint64)[0]) >> 1
     assert a.draw(3).draws[0] == b.draw(3).draws[0]
 
 

@@ -1,0 +1,216 @@
+"""A campaign's rules against independent computations, without flying: the seed rule and the
+paired verdict (win rate with ties, median ratio, bootstrap intervals) on small tables."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from scipy import stats
+
+from cadc.campaign import load_campaign, summarize
+from cadc.campaign.summary import BOOTSTRAP_RESAMPLES, verdict
+from cadc.scenario import Scenario
+from cadc.sim.setup import build_world
+from cadc.world import STREAMS
+
+RULES = """
+name = "rules"
+flights = 4
+seed = 7
+controllers = ["chadc", "hinf-integral"]
+
+[scenario]
+extends = "paper-step20"
+duration = 0.5
+
+[scenario.sensors]
+position_noise = 0.02
+velocity_noise = 0.05
+attitude_noise_deg = 0.3
+rate_noise_deg = 0.6
+
+[[vary]]
+key = "plant.mass"
+mode = "scale"
+distribution = "uniform"
+low = 0.8
+high = 1.2
+
+[[vary]]
+key = "plant.inertia"
+mode = "scale"
+distribution = "normal"
+mean = 1.0
+std = 0.1
+low = 0.7
+high = 1.3
+
+[[vary]]
+key = "mpc.horizon"
+distribution = "loguniform"
+low = 4.0
+high = 8.0
+"""
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("rules") / "rules.toml"
+    path.write_text(RULES, encoding="utf-8")
+    return load_campaign(path)
+
+
+def _by_hand(seed: int, flights: int, k: int):
+    """Flight k's draws and seed, by the documented rule: ``SeedSequence(seed).spawn(flights)
+    [k]``, whose first child samples the [[vary]] entries in file order and whose second gives
+    the flight's seed (63 bits of its first 64-bit word)."""
+    child = np.random.SeedSequence(seed).spawn(flights)[k]
+    sampling, seeding = child.spawn(2)
+    rng = np.random.default_rng(sampling)
+    mass = rng.uniform(0.8, 1.2)
+    lo, hi = stats.norm.cdf([(0.7 - 1.0) / 0.1, (1.3 - 1.0) / 0.1])
+    inertia = 1.0 + 0.1 * stats.norm.ppf(rng.uniform(lo, hi, 3))
+    horizon = float(np.exp(rng.uniform(np.log(4.0), np.log(8.0))))
+    seed_k = int(seeding.generate_state(1, np.uint64)[0]) >> 1
+    return (mass, inertia, horizon), seed_k
+
+
+@pytest.mark.parametrize("k", [0, 1, 3])
+def test_flight_k_draws_from_the_kth_child_first_samples_second_seeds(plan, k):
+    (mass, inertia, horizon), seed_k = _by_hand(7, 4, k)
+    draw = plan.draw(k)
+    assert draw.flight == k and draw.seed == seed_k
+    assert draw.draws[0] == pytest.approx(mass, rel=1e-15)
+    np.testing.assert_allclose(draw.draws[1], inertia, rtol=1e-12)
+    assert draw.draws[2] == pytest.approx(horizon, rel=1e-15)
+    # flight k's scenario carries them: scaled, set, and its own seed and name
+    sc = plan.scenario(draw)
+    base = Scenario(**plan.base_raw)
+    assert sc.seed == seed_k and sc.name == f"{base.name}#{k}"
+    assert sc.plant_params().mass == pytest.approx(mass * base.vehicle.mass, rel=1e-15)
+    np.testing.assert_allclose(sc.plant_params().inertia, inertia * np.array(base.vehicle.inertia))
+    assert sc.mpc.horizon == pytest.approx(horizon, rel=1e-15)
+
+
+def test_flight_k_is_the_same_whatever_the_number_of_flights(tmp_path):
+    path = tmp_path / "rules.toml"
+    path.write_text(RULES, encoding="utf-8")
+    many = load_campaign(path, flights=50)
+    (mass, _, _), seed_k = _by_hand(7, 50, 3)
+    assert many.draw(3).seed == seed_k == _by_hand(7, 4, 3)[1]
+    assert many.draw(3).draws[0] == pytest.approx(mass, rel=1e-15)
+    # and the flights differ from each other
+    assert len({many.draw(k).seed for k in range(50)}) == 50
+
+
+def test_flight_k_world_is_drawn_from_its_own_seed(plan):
+    # the world's streams: SeedSequence(flight seed).spawn(len(STREAMS)), one per name in
+    # order; the sensor noise is standard normal (n, 12) times the sigma of each group
+    k = 2
+    _, seed_k = _by_hand(7, 4, k)
+    sc = plan.scenario(plan.draw(k))
+    world = build_world(sc)
+    child = np.random.SeedSequence(seed_k).spawn(len(STREAMS))[STREAMS.index("sensor_noise")]
+    z = np.random.default_rng(child).standard_normal((sc.n_steps, 12))
+    sig = np.repeat([0.02, 0.05, np.radians(0.3), np.radians(0.6)], 3)
+    np.testing.assert_allclose(world.noise, z * sig, rtol=1e-15)
+
+
+# -- the paired verdict on small tables worked by hand -------------------------------------------
+
+
+def _table(rows: list[tuple[int, str, str, float | None]]) -> pa.Table:
+    flight, ctrl, status, rmse = zip(*rows, strict=True)
+    return pa.table(
+        {
+            "flight": list(flight),
+            "controller": list(ctrl),
+            "status": list(status),
+            "tracking_rmse_m": list(rmse),
+        }
+    )
+
+
+def _rows(a: list, b: list) -> list:
+    out = []
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        for name, v in (("chadc", x), ("hinf-integral", y)):
+            if v is None:
+                out.append((k, name, "diverged", None))
+            else:
+                out.append((k, name, "completed", v))
+    return out
+
+
+A = [1.0, 2.0, 3.0, 4.0, None, 0.5, None, 2.0]
+B = [2.0, 2.0, 1.0, 5.0, 3.0, None, None, 2.5]
+# by hand: per flight, a's score (a win 1, a tie 1/2, a loss 0; not completed = infinitely bad):
+# 1, 1/2, 0, 1, 0 (a diverged, b not), 1 (b diverged), left out (neither), 1
+SCORES = [1.0, 0.5, 0.0, 1.0, 0.0, 1.0, 1.0]
+# ratios a/b over the flights both completed: 0.5, 1, 3, 0.8, 0.8 -> median 0.8
+RATIOS = [0.5, 1.0, 3.0, 0.8, 0.8]
+
+
+def test_win_rate_with_ties_and_median_ratio_worked_by_hand():
+    doc = summarize(_table(_rows(A, B)), ["chadc", "hinf-integral"], seed=11)
+    p = doc["pairs"]["chadc vs hinf-integral"]
+    assert p["paired_flights"] == 7 and p["both_completed"] == 5
+    assert p["win_rate"] == pytest.approx(4.5 / 7, rel=1e-15)
+    assert p["median_ratio_tracking_rmse"] == pytest.approx(0.8, rel=1e-15)
+    assert doc["controllers"]["chadc"]["status"] == {"completed": 6, "diverged": 2}
+    assert doc["controllers"]["hinf-integral"]["status"] == {"completed": 6, "diverged": 2}
+    # a tie alone is half a win, whichever side
+    tie = summarize(_table(_rows([1.0], [1.0])), ["chadc", "hinf-integral"], seed=0)
+    assert tie["pairs"]["chadc vs hinf-integral"]["win_rate"] == 0.5
+
+
+def test_the_intervals_are_scipy_percentile_bootstraps_of_the_same_resamples():
+    seed = 11
+    doc = summarize(_table(_rows(A, B)), ["chadc", "hinf-integral"], seed=seed)
+    p = doc["pairs"]["chadc vs hinf-integral"]
+    # the documented generator: SeedSequence(seed, spawn_key=(2**31,)), first the win rate's
+    # resamples, then the ratio's; scipy draws its resamples the same way from that generator
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+    kw = {"n_resamples": BOOTSTRAP_RESAMPLES, "method": "percentile", "confidence_level": 0.95}
+    win = stats.bootstrap((np.array(SCORES),), np.mean, rng=rng, **kw).confidence_interval
+    rat = stats.bootstrap((np.array(RATIOS),), np.median, rng=rng, **kw).confidence_interval
+    np.testing.assert_allclose(p["win_rate_ci95"], [win.low, win.high], rtol=1e-12)
+    np.testing.assert_allclose(p["median_ratio_ci95"], [rat.low, rat.high], rtol=1e-12)
+    assert p["win_rate_ci95"][0] < 4.5 / 7 < p["win_rate_ci95"][1]
+
+
+def test_the_win_rate_interval_agrees_with_the_binomial_one():
+    # without ties the win rate is a binomial proportion; 200 flights, 120 wins: the
+    # percentile bootstrap's 95 % interval lies within 0.01 of the exact (Clopper-Pearson) one
+    wins = np.zeros(200, dtype=bool)
+    wins[np.random.default_rng(5).permutation(200)[:120]] = True
+    a = [1.0 if w else 2.0 for w in wins]
+    doc = summarize(_table(_rows(a, [1.5] * 200)), ["chadc", "hinf-integral"], seed=3)
+    p = doc["pairs"]["chadc vs hinf-integral"]
+    exact = stats.binomtest(120, 200)
+    assert p["win_rate"] == exact.statistic == 0.6
+    ci = exact.proportion_ci(0.95, method="exact")
+    np.testing.assert_allclose(p["win_rate_ci95"], [ci.low, ci.high], atol=0.01)
+    # an 80 % interval would be 0.025 narrower at each end: this check tells them apart
+    narrow = exact.proportion_ci(0.80, method="exact")
+    assert (
+        p["win_rate_ci95"][0] < narrow.low - 0.015 and p["win_rate_ci95"][1] > narrow.high + 0.015
+    )
+
+
+def test_the_verdict_sentence_carries_the_pair_numbers():
+    doc = summarize(_table(_rows(A, B)), ["chadc", "hinf-integral"], seed=11)
+    p = doc["pairs"]["chadc vs hinf-integral"]
+    lo, hi = p["median_ratio_ci95"]
+    assert doc["verdict"] == (
+        f"CHADC tracked better than the integral H∞ baseline in {100 * 4.5 / 7:.0f} % of 7 "
+        f"paired flights, median tracking-RMSE ratio chadc/hinf-integral 0.80 [{lo:.2f}, "
+        f"{hi:.2f}]; not completed: chadc 2, hinf-integral 2."
+    )
+    # the other way round: the baseline named first when it wins most
+    flipped = summarize(_table(_rows(B, A)), ["chadc", "hinf-integral"], seed=11)
+    assert flipped["verdict"].startswith(
+        f"The integral H∞ baseline tracked better than CHADC in {100 * 4.5 / 7:.0f} % of 7"
+    )
+    assert verdict(doc, ["chadc", "hinf-integral"]) == doc["verdict"]

@@ -102,6 +102,41 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
             "cadc.outer.qp.xǁQpsolversBackendǁsolve__mutmut_*",
         ],
     ),
+    # the wiring: what connects the maths (campaigns, the design search, the flight's world,
+    # the embeddable controller, the log files, the run's outputs)
+    "campaign": (
+        ["cadc/campaign/spec.py", "cadc/campaign/summary.py"],
+        ["tests/test_campaign_rules.py", "tests/test_campaign_files.py"],
+        [],
+    ),
+    "campaign-run": (
+        ["cadc/campaign/run.py"],
+        ["tests/test_campaign.py", "-m", "not slow"],
+        [],
+    ),
+    "tune": (
+        ["cadc/tune/search.py", "cadc/tune/budgets.py", "cadc/tune/command.py"],
+        ["tests/test_tune_search.py", "tests/test_tune.py", "-m", "not slow"],
+        [],
+    ),
+    "setup": (
+        ["cadc/sim/setup.py"],
+        ["tests/test_world_wiring.py", "tests/test_campaign_rules.py", "tests/test_world.py"],
+        [
+            "cadc.sim.setup.x_build_plant__mutmut_*",
+            "cadc.sim.setup.x_disturbance_event_times__mutmut_*",
+            "cadc.sim.setup.x_build_world__mutmut_*",
+            "cadc.sim.setup.x_empty_world__mutmut_*",
+            "cadc.sim.setup.x_hover_rotor_speeds__mutmut_*",
+        ],
+    ),
+    "controller": (["cadc/controller.py"], ["tests/test_controller.py", "-m", "not slow"], []),
+    "logfile": (
+        ["cadc/sim/logfile.py"],
+        ["tests/test_log_stream.py", "tests/test_outputs.py", "-m", "not slow"],
+        [],
+    ),
+    "outputs": (["cadc/report/outputs.py"], ["tests/test_outputs.py", "-m", "not slow"], []),
 }
 
 #: a segfault is the tests crashing on the mutant (a compiled kernel reading a buffer the mutant

@@ -10,6 +10,7 @@ from scipy import stats
 
 from cadc.campaign import load_campaign, summarize
 from cadc.campaign.summary import BOOTSTRAP_RESAMPLES, verdict
+from cadc.errors import ConfigError
 from cadc.scenario import Scenario
 from cadc.sim.setup import build_world
 from cadc.world import STREAMS
@@ -214,3 +215,164 @@ def test_the_verdict_sentence_carries_the_pair_numbers():
         f"The integral H∞ baseline tracked better than CHADC in {100 * 4.5 / 7:.0f} % of 7"
     )
     assert verdict(doc, ["chadc", "hinf-integral"]) == doc["verdict"]
+
+
+# -- the table's cells, the fingerprint, the built-in list, the error messages -------------------
+
+CELLS = """
+name = "cells"
+flights = 2
+seed = 1
+controllers = ["chadc"]
+scenario = "paper-step20"
+
+[[vary]]
+key = "plant.mass"
+mode = "scale"
+distribution = "uniform"
+low = 0.9
+high = 1.1
+
+[[vary]]
+key = "plant.inertia"
+distribution = "uniform"
+low = [1e-3, 2e-3, 3e-3]
+high = [2e-3, 3e-3, 4e-3]
+
+[[vary]]
+key = "reference.position"
+distribution = "choice"
+values = [[1.0, 0.0, -5.0], [0.0, 2.0, -5.0]]
+"""
+
+
+@pytest.fixture(scope="module")
+def cells(tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("cells") / "cells.toml"
+    path.write_text(CELLS, encoding="utf-8")
+    return load_campaign(path)
+
+
+def test_the_table_cells_of_a_draw(cells):
+    assert cells.vary_columns() == [
+        "vary.plant.mass",
+        "vary.plant.inertia.0",
+        "vary.plant.inertia.1",
+        "vary.plant.inertia.2",
+        "vary.reference.position",
+    ]
+    mass, inertia, force = cells.vary
+    assert mass.record(1.05) == {"vary.plant.mass": 1.05}
+    rec = inertia.record(np.array([1.5e-3, 2.5e-3, 3.5e-3]))
+    assert rec == {
+        "vary.plant.inertia.0": 1.5e-3,
+        "vary.plant.inertia.1": 2.5e-3,
+        "vary.plant.inertia.2": 3.5e-3,
+    }
+    assert all(type(v) is float for v in rec.values())
+    assert force.record([0.0, 2.0, -5.0]) == {"vary.reference.position": "[0.0, 2.0, -5.0]"}
+    assert force.record(np.array([0.0, 2.0, -5.0])) == {
+        "vary.reference.position": "[0.0, 2.0, -5.0]"
+    }
+    # scale multiplies the base value; set takes the draw as it is
+    base_mass = Scenario(**cells.base_raw).vehicle.mass
+    assert mass.apply(1.1) == pytest.approx(1.1 * base_mass, rel=1e-15)
+    assert type(mass.apply(np.float64(1.1))) is float
+    assert inertia.apply(np.array([1.0, 2.0, 3.0])) == [1.0, 2.0, 3.0]
+    sc = cells.scenario(cells.draw(1))
+    d = cells.draw(1)
+    assert list(sc.reference.position) == d.draws[2]
+    np.testing.assert_array_equal(sc.plant_params().inertia, d.draws[1])
+
+
+def test_the_fingerprint_names_the_campaign_its_flights_and_its_base(cells, tmp_path):
+    fp = cells.fingerprint()
+    assert fp == {
+        "campaign": cells.campaign.model_dump(mode="json"),
+        "flights": 2,
+        "base": cells.base_raw,
+    }
+    path = tmp_path / "cells.toml"
+    path.write_text(CELLS, encoding="utf-8")
+    assert load_campaign(path, flights=3).fingerprint()["flights"] == 3
+    other = load_campaign(path)
+    assert other.fingerprint() == fp
+
+
+def test_the_builtin_campaigns_and_their_descriptions_read_by_hand():
+    import tomllib
+    from importlib import resources
+
+    from cadc.campaign.spec import builtin_campaigns
+
+    folder = resources.files("cadc.campaigns")
+    want = {
+        e.name.removesuffix(".toml"): tomllib.loads(e.read_text(encoding="utf-8"))["description"]
+        for e in folder.iterdir()
+        if e.name.endswith(".toml")
+    }
+    got = builtin_campaigns()
+    assert got == want and list(got) == sorted(want)
+
+
+BAD_FIELDS = [
+    (
+        '[[vary]]\nkey = "plant.mass"\ndistribution = "uniform"\nlow = 0.4\nhigh = 0.6\n'
+        '[[vary]]\nkey = "plant.inertia"\ndistribution = "uniform"\nlow = "x"\nhigh = 1.0\n',
+        "vary[1].low: Input should be a valid number, unable to parse string as a number "
+        "(got 'x'); vary[1].low: Input should be a valid list (got 'x')",
+    ),
+    ("bogus = 1\n", "bogus: unknown key (check the spelling against the documented keys)"),
+    ("seed = -1\n", "seed: Input should be greater than or equal to 0 (got -1)"),
+    (
+        'controllers = ["chadc", "pid"]\n',
+        "controllers[1]: Input should be 'chadc' or 'hinf-integral' (got 'pid')",
+    ),
+    (
+        '[[vary]]\nkey = "plant.mass"\ndistribution = "uniform"\nlow = {a = 1}\nhigh = 0.6\n',
+        "vary[0].low: Input should be a valid number; vary[0].low: Input should be a valid list",
+    ),
+]
+
+
+@pytest.mark.parametrize(("body", "message"), BAD_FIELDS)
+def test_field_errors_name_the_key_as_the_file_writes_it(tmp_path, body, message):
+    path = tmp_path / "c.toml"
+    path.write_text(f'name = "c"\nscenario = "paper-step20"\nflights = 3\n{body}', "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def test_a_scenario_of_the_wrong_type_names_no_union_member(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('name = "c"\nscenario = 5\nflights = 3\n', "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(path)
+    assert str(info.value) == (
+        f"{path}: scenario: Input should be a valid string (got 5); "
+        "scenario: Input should be a valid dictionary (got 5)"
+    )
+
+
+def test_per_controller_quantiles_by_hand():
+    rows = [(k, "chadc", "completed", v) for k, v in enumerate([0.1, 0.4, 0.2, 0.3, 1.0])]
+    rows += [(5, "chadc", "diverged", 9.0), (6, "chadc", "completed", None)]
+    t = _table(rows)
+    doc = summarize(t, ["chadc"], seed=0)
+    q = doc["controllers"]["chadc"]["metrics"]["tracking_rmse_m"]
+    v = np.array([0.1, 0.4, 0.2, 0.3, 1.0])  # the completed flights with a value only
+    assert q == {
+        "p50": 0.3,
+        "p90": pytest.approx(0.4 + 0.6 * 0.6, rel=1e-12),  # linear between 0.4 and 1.0
+        "p99": pytest.approx(0.4 + 0.96 * 0.6, rel=1e-12),
+        "max": 1.0,
+    }
+    assert q["p90"] == pytest.approx(float(np.percentile(v, 90)), rel=1e-15)
+    assert doc["controllers"]["chadc"] == {
+        "flights": 7,
+        "status": {"completed": 6, "diverged": 1},
+        "metrics": {"tracking_rmse_m": q},
+    }
+    assert list(doc["controllers"]["chadc"]["status"]) == ["completed", "diverged"]
+    assert doc["flights"] == 7

@@ -266,3 +266,186 @@ def test_the_noise_budget_of_the_paper_gains_is_pinned():
 
 
 PAPER_NOISE = 20.098729077269788  # rad/s
+
+
+# -- the designs' synthesis, the budgets' arguments, the command ---------------------------------
+
+
+def _spy_synthesis(monkeypatch):
+    from cadc.inner.synthesis import baseline, lmi
+
+    calls = []
+    monkeypatch.setattr(lmi, "synthesize_chadc", lambda *a, **k: calls.append(("c", a, k)) or "C")
+    monkeypatch.setattr(
+        baseline, "synthesize_integral_hinf", lambda *a, **k: calls.append(("b", a, k)) or "B"
+    )
+    return calls
+
+
+def test_a_design_reaches_the_synthesis_as_its_parameters(monkeypatch):
+    calls = _spy_synthesis(monkeypatch)
+    p = QuadrotorParams(mass=0.6)
+    d = {"gamma": 0.4, "lam": 1.5, "observer_translational": 2.0, "observer_rotational": 5.0}
+    d |= {"decay": 1.2, "radius": 9.0}
+    assert search.synthesize_design("chadc", d, p, 100.0) == "C"
+    assert calls.pop() == (
+        "c",
+        (p,),
+        {
+            "gamma": 0.4,
+            "lam": 1.5,
+            "decay": 1.2,
+            "radius": 9.0,
+            "observer_translational": (2.0, 8.0),  # radius = 4 x decay
+            "observer_rotational": (5.0, 20.0),
+        },
+    )
+    b = {"gamma_slack": 0.2, "integral_weight": 0.7, "decay": 0.4, "radius": 6.0}
+    assert search.synthesize_design("hinf-integral", b, p, 100.0) == "B"
+    kw = {"integral_weight": 0.7, "gamma_slack": 0.2, "decay": 0.4}
+    assert calls.pop() == ("b", (p,), kw | {"radius": 6.0, "max_gain": None})
+    # the budget-radius design: its radius searched up to the gain budget (if finite)
+    assert search.synthesize_design("hinf-integral", dict(BUDGET_RADIUS), p, 100.0) == "B"
+    kw = {"integral_weight": 0.3, "gamma_slack": 0.1, "decay": 0.5}
+    assert calls.pop() == ("b", (p,), kw | {"radius": 12.0, "max_gain": 100.0})
+    search.synthesize_design("hinf-integral", dict(BUDGET_RADIUS), p, math.inf)
+    assert calls.pop()[2]["max_gain"] is None
+
+
+def test_the_search_screens_with_the_budgets_and_the_campaign_vehicle(plan, monkeypatch):
+    got = []
+    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: got.append((p, g)) or 0)
+    gains = [154.0 * (1 + 1e-10), 154.0 * (1 + 1e-8), 10.0, 10.0]
+    monkeypatch.setattr(search, "gain_budget", lambda g: gains.pop(0) if gains else 10.0)
+    noise = []
+    monkeypatch.setattr(
+        search, "noise_budget", lambda g, p, sensors=None: noise.append((p, sensors)) or 2.0
+    )
+    monkeypatch.setattr(search, "fly_designs", lambda *a: [0.5])
+    sens = {"position_noise": 0.1}
+    trials = search.tune(
+        "chadc", plan, flights=1, candidates=4, max_gain=154.0, max_noise=2.0, sensors=sens
+    )
+    notes = sorted(t.note for t in trials)
+    # 1e-9 of slack over the gain budget (a radius searched up to it), no more; a noise
+    # budget equal to the bound passes
+    assert notes == ["", "", "", "over the gain budget"]
+    vehicle = QuadrotorParams(**plan.base_raw["vehicle"])
+    assert all(p == vehicle and g == 154.0 for p, g in got) and len(got) == 4
+    assert noise == [(vehicle, sens)] * 4
+    over = search.tune("chadc", plan, flights=1, candidates=1, max_gain=154.0, max_noise=1.99)
+    assert over[0].note == "over the noise budget"
+
+
+def test_the_command_checks_its_seeds_and_flights():
+    with pytest.raises(CadcError, match=r"--validate-seed: must differ from --seed"):
+        command.run_tune("chadc", "robustness-square-ideal", flights=1, seed=3, candidates=1,
+                         search_seed=0, max_gain=1.0, max_noise=None, validate_flights=0,
+                         validate_seed=3, command="")  # fmt: skip
+    with pytest.raises(CadcError, match=r"--validate-flights: expected >= 0, got -1"):
+        command.run_tune("chadc", "robustness-square-ideal", flights=1, seed=3, candidates=1,
+                         search_seed=0, max_gain=1.0, max_noise=None, validate_flights=-1,
+                         validate_seed=4, command="")  # fmt: skip
+
+
+def test_the_command_record_and_its_progress_lines(monkeypatch):
+    note = "1 of 2 flights not completed"
+    t = Trial("chadc", {"gamma": 0.5}, 120.5, 3.25, 0.125, [0.125, math.inf], note,
+              ["flight 1: diverged: boom"], gains=paper_gains())  # fmt: skip
+    passed = {}
+
+    def fake_tune(family, train, **kw):
+        passed.update(kw)
+        kw["progress"](t)
+        return [t]
+
+    monkeypatch.setattr(command, "tune", fake_tune)
+    monkeypatch.setattr(command, "fly_designs", lambda *a: pytest.fail("no validation asked"))
+    lines = []
+    doc, gains = command.run_tune(
+        "chadc", "robustness-square-ideal", flights=3, seed=5, candidates=4, search_seed=7,
+        max_gain=154.0, max_noise=2.5, validate_flights=0, validate_seed=9, command="cadc tune x",
+        echo=lines.append,
+    )  # fmt: skip
+    assert {k: passed[k] for k in ("flights", "candidates", "max_gain", "max_noise")} == {
+        "flights": 3, "candidates": 4, "max_gain": 154.0, "max_noise": 2.5,
+    }  # fmt: skip
+    assert passed["search_seed"] == 7 and gains is t.gains
+    assert lines[0] == (
+        "max|K|   120.5  noise   3.25 rad/s  median RMSE 0.1250 m  1 of 2 flights not completed"
+    )
+    assert lines[1] == "  flight 1: diverged: boom" and lines[2] == f"best: {t.record()}"
+    assert doc == {
+        "command": "cadc tune x",
+        "controller": "chadc",
+        "campaign": "robustness-square-ideal",
+        "training": {"seed": 5, "flights": 3},
+        "budgets": {"max_gain": 154.0, "max_noise_rad_s": 2.5},
+        "best": t.record(),
+        "trials": [t.record()],
+    }
+    # training flights beyond the campaign's are not asked for
+    command.run_tune("chadc", "robustness-square-ideal", flights=10**6, seed=5, candidates=1,
+                     search_seed=0, max_gain=1.0, max_noise=None, validate_flights=0,
+                     validate_seed=9, command="", echo=lines.append)  # fmt: skip
+    assert passed["flights"] == load_campaign("robustness-square-ideal").flights
+
+
+def test_no_completed_design_gives_no_gains_and_no_validation(monkeypatch):
+    inf = Trial("chadc", {}, 10.0, 1.0, math.inf, [math.inf], gains=paper_gains())
+    none = Trial("chadc", {}, note="synthesis failed: x")
+    for best in (inf, none):
+        monkeypatch.setattr(command, "tune", lambda *a, best=best, **k: [best])
+        monkeypatch.setattr(command, "fly_designs", lambda *a: pytest.fail("validated"))
+        doc, gains = command.run_tune(
+            "chadc", "robustness-square-ideal", flights=1, seed=5, candidates=1, search_seed=0,
+            max_gain=1.0, max_noise=None, validate_flights=3, validate_seed=9, command="",
+            echo=lambda s: None,
+        )  # fmt: skip
+        assert gains is None and "validation" not in doc and doc["best"] == best.record()
+
+
+def test_synth_command_passes_its_options(monkeypatch):
+    calls = _spy_synthesis(monkeypatch)
+    assert command.synthesize_named("chadc", 0.7, gamma=0.5, lam=1.0, decay=None, radius=9.0,
+                                    observer_translational=(1.0, 4.0),
+                                    observer_rotational=())  == "C"  # fmt: skip
+    _, args, kw = calls.pop()
+    assert args == (QuadrotorParams(mass=0.7),)
+    assert kw == {
+        "gamma": 0.5, "lam": 1.0, "observer_translational": (1.0, 4.0),
+        "observer_rotational": None, "radius": 9.0,
+    }  # fmt: skip
+    command.synthesize_named("chadc", 0.5, gamma=0.5, lam=1.0, observer_translational=(None, None))
+    assert calls.pop()[2]["observer_translational"] is None
+    assert command.synthesize_named("hinf-integral", 0.5, integral_weight=0.2, gamma_slack=0.3,
+                                    decay=0.4) == "B"  # fmt: skip
+    _, args, kw = calls.pop()
+    assert args == (QuadrotorParams(),)
+    assert kw == {"integral_weight": 0.2, "gamma_slack": 0.3, "decay": 0.4}
+
+
+def test_budgets_by_hand(monkeypatch):
+    from cadc.inner.synthesis.files import shipped_gains
+
+    g = paper_gains()
+    assert budgets.gain_budget(g) == float(np.max(np.abs(g.K))) == 154.0
+    with pytest.raises(CadcError, match=r"duration: expected > 1.0 s, got 1.0"):
+        budgets.noise_budget(g, duration=1.0)
+    flown = []
+    real = budgets.simulate
+    monkeypatch.setattr(
+        budgets, "simulate", lambda sc, gains: flown.append(sc) or real(sc, gains=gains)
+    )
+    b = shipped_gains("hinf-integral")
+    budgets.noise_budget(b, QuadrotorParams(mass=0.55), duration=1.1, seed=8, sensors={})
+    sc = flown[-1]
+    assert sc.inner.controller == "hinf-integral" and sc.seed == 8 and sc.duration == 1.1
+    assert sc.vehicle == QuadrotorParams(mass=0.55) and sc.sensors.position_noise == 0.0
+    assert sc.wind is None and sc.disturbances == () and sc.plant.motors is None
+    budgets.noise_budget(g, duration=1.1)
+    sc = flown[-1]
+    assert sc.inner.controller == "chadc" and sc.seed == 0 and sc.vehicle == QuadrotorParams()
+    assert sc.sensors.position_noise == budgets.DEFAULT_NOISE["position_noise"]
+    assert sc.sensors.rate_noise_deg == budgets.DEFAULT_NOISE["rate_noise_deg"]
+    np.testing.assert_array_equal(sc.initial_state()[:3], [0.0, 0.0, -5.0])

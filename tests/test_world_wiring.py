@@ -132,3 +132,154 @@ def test_a_faulty_rotor_gives_its_scale_of_the_thrust(tmp_path, engine):
     level = np.max(np.abs(res.x[k, 6:8]))
     assert level < 1e-3
     assert res.d_true[k, 2] == pytest.approx(lost / p.mass, rel=2e-3)
+
+
+# -- every table's setting reaches the World both engines fly ------------------------------------
+
+FULL = """
+[wind]
+mean = [3.0, -1.0, 0.5]
+turbulence = "light"
+shear = "log"
+min_airspeed = 2.5
+
+[plant.drag]
+parasitic = [1e-3, 2e-3, 3e-3]
+rotor = [1e-4, 1e-4, 2e-4]
+
+[plant.motors]
+time_constant = 0.02
+min_speed = 50.0
+max_speed = 1100.0
+thrust_scale = [1.0, 0.9, 1.05, 0.95]
+
+[sensors]
+position_noise = 0.01
+velocity_noise = 0.02
+attitude_noise_deg = 0.1
+rate_noise_deg = 0.2
+position_bias = [0.1, 0.0, 0.0]
+attitude_bias_deg = [0.0, 1.0, 0.0]
+delay_steps = 3
+dropout_probability = 0.2
+
+[faults]
+nan_probability = 0.1
+qp_failure_probability = 0.5
+rotor = [{ rotor = 3, at = 0.05, thrust_scale = 0.5 }, { rotor = 1, at = 0.1, thrust_scale = 0.8 }]
+"""
+
+
+def _scenario(tmp_path, body: str, duration: float = 0.25):
+    path = tmp_path / "full.toml"
+    path.write_text(HOVER.format(duration=duration, z=-5.0) + body, encoding="utf-8")
+    return load_scenario(path)
+
+
+def test_every_table_reaches_the_world(tmp_path):
+    from cadc.models.drag import rotor_positions
+    from cadc.sim.setup import build_world
+    from cadc.world import draw_world
+
+    sc = _scenario(tmp_path, FULL)
+    w = build_world(sc)
+    n = sc.n_steps
+    n_replans = -(-n // sc.steps_per_replan)
+    d = draw_world(sc.seed, n, n_replans, sc.wind, sc.sensors, sc.faults)
+    assert w.sensing and w.motors and w.windy and w.shear and w.turbulent and w.drag_on
+    np.testing.assert_array_equal(w.noise, d.sensor_noise)
+    np.testing.assert_array_equal(w.dropped, d.dropped)
+    np.testing.assert_array_equal(w.faults, d.channel_faults)
+    np.testing.assert_array_equal(w.turbulence, d.turbulence)
+    np.testing.assert_array_equal(w.qp_failures, d.qp_failures)
+    assert w.qp_failures.shape == (n_replans,) and w.turbulence.shape == (n + 1, 5)
+    bias = np.zeros(12)
+    bias[0], bias[7] = 0.1, math.radians(1.0)
+    np.testing.assert_allclose(w.bias, bias, rtol=1e-15)
+    assert w.delay == 3
+    assert (w.tau, w.min_speed, w.max_speed) == (0.02, 50.0, 1100.0)
+    np.testing.assert_array_equal(w.base_scale, [1.0, 0.9, 1.05, 0.95])
+    np.testing.assert_array_equal(w.fault_rotor, [2, 0])
+    np.testing.assert_array_equal(w.fault_at, [0.05, 0.1])
+    np.testing.assert_array_equal(w.fault_scale, [0.5, 0.8])
+    np.testing.assert_array_equal(w.mean20, [3.0, -1.0, 0.5])
+    assert w.w20 == sc.wind.w20_mps > 0 and w.min_airspeed == 2.5
+    np.testing.assert_array_equal(w.drag.parasitic, [1e-3, 2e-3, 3e-3])
+    np.testing.assert_array_equal(w.drag.rotor, [1e-4, 1e-4, 2e-4])
+    np.testing.assert_array_equal(w.drag.positions, rotor_positions(sc.plant_params().arm_length))
+    for name in ("noise", "bias", "faults", "base_scale", "fault_at", "fault_scale", "mean20"):
+        assert getattr(w, name).dtype == np.float64, name
+    assert w.fault_rotor.dtype == np.int64 and w.dropped.dtype == bool
+
+
+def test_a_world_without_tables_is_the_empty_world(tmp_path):
+    from cadc.sim.setup import build_world, empty_world
+
+    sc = _scenario(tmp_path, "")
+    w, e = build_world(sc), empty_world(sc.n_steps)
+    assert w._fields == e._fields
+    for name, a, b in zip(w._fields, w, e, strict=True):
+        if name == "drag":  # zero drag, at the vehicle's hubs (the empty world's at zero)
+            np.testing.assert_array_equal(a.parasitic, b.parasitic)
+            np.testing.assert_array_equal(a.rotor, b.rotor)
+            assert a.positions.shape == b.positions.shape == (4, 3)
+            continue
+        if name in ("noise", "faults", "dropped"):  # one row, not n: nothing reads them
+            assert a.shape[1:] == b.shape[1:] and not np.any(a) and not np.any(b), name
+            continue
+        if name == "qp_failures":  # one per re-plan (the empty world's: one per step, enough)
+            assert a.shape == (1,) and b.shape == (sc.n_steps,) and not a.any() and not b.any()
+            continue
+        if name == "max_speed":
+            assert a == sc.plant_params().max_rotor_speed and b == 1.0
+            continue
+        if isinstance(a, np.ndarray):
+            assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), name
+        else:
+            assert type(a) is type(b) and a == b, name
+    # the drag of no table is zero, at the vehicle's hubs
+    np.testing.assert_array_equal(w.drag.parasitic, np.zeros(3))
+    np.testing.assert_array_equal(w.drag.rotor, np.zeros(3))
+    assert w.noise.shape == (1, 12) and w.dropped.shape == (1,) and w.faults.shape == (1, 12)
+    assert w.turbulence.shape == (1, 5)
+
+
+def test_bad_values_alone_make_a_sensing_world_and_rotor_faults_alone_a_motor_world(tmp_path):
+    from cadc.sim.setup import build_world
+
+    sc = _scenario(tmp_path, "\n[faults]\nnan_probability = 0.3\n")
+    w = build_world(sc)
+    assert w.sensing and not w.motors and w.delay == 0 and not np.any(w.bias)
+    assert w.noise.shape == (sc.n_steps, 12) and not np.any(w.noise)
+    assert w.faults.shape == (sc.n_steps, 12) and np.isnan(w.faults).any()
+    assert w.dropped.shape == (sc.n_steps,) and not w.dropped.any()
+    quiet = build_world(_scenario(tmp_path, "\n[faults]\nqp_failure_probability = 0.3\n"))
+    assert not quiet.sensing and quiet.faults.shape == (1, 12) and not np.any(quiet.faults)
+    rotor = build_world(
+        _scenario(tmp_path, "\n[[faults.rotor]]\nrotor = 4\nat = 0.0\nthrust_scale = 0.7\n")
+    )
+    assert rotor.motors and rotor.tau == 0.0 and rotor.min_speed == 0.0
+    assert rotor.max_speed == sc.plant_params().max_rotor_speed
+    np.testing.assert_array_equal(rotor.base_scale, np.ones(4))
+    calm = build_world(_scenario(tmp_path, '\n[wind]\nmean = [1.0, 0.0, 0.0]\nshear = "none"\n'))
+    assert calm.windy and not calm.shear and not calm.turbulent and calm.w20 == 0.0
+    assert calm.min_airspeed == 1.0 and calm.turbulence.shape == (1, 5)
+    motors = build_world(_scenario(tmp_path, "\n[plant.motors]\ntime_constant = 0.01\n"))
+    assert motors.max_speed == sc.plant_params().max_rotor_speed
+
+
+def test_the_hover_rotor_speeds_and_the_disturbance_times(tmp_path):
+    from cadc.params import QuadrotorParams
+    from cadc.sim.setup import disturbance_event_times
+
+    p = QuadrotorParams(mass=0.6)
+    w = hover_rotor_speeds(p)
+    # four equal rotors carry the weight: rho sum(omega^2) = m g
+    np.testing.assert_allclose(w, math.sqrt(p.mass * p.gravity / (4 * p.thrust_coefficient)))
+    body = (
+        '\n[[disturbances]]\nkind = "step"\nstart = 0.1\nforce = [1.0, 0.0, 0.0]\n'
+        '\n[[disturbances]]\nkind = "step"\nstart = 0.1\nstop = 0.2\nforce = [0.0, 1.0, 0.0]\n'
+        '\n[[disturbances]]\nkind = "step"\nstart = 0.05\nstop = 0.9\nforce = [0.0, 1.0, 0.0]\n'
+    )
+    sc = _scenario(tmp_path, body, duration=0.5)
+    assert disturbance_event_times(sc) == [0.05, 0.1, 0.2]  # sorted, once each, within the run

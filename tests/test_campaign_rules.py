@@ -376,3 +376,107 @@ def test_per_controller_quantiles_by_hand():
     }
     assert list(doc["controllers"]["chadc"]["status"]) == ["completed", "diverged"]
     assert doc["flights"] == 7
+
+
+_V = '[[vary]]\nkey = "{key}"\ndistribution = "{dist}"\n'
+SUPPORT_ERRORS = [
+    (
+        _V.format(key="plant.mas", dist="uniform") + "low = 0.4\nhigh = 0.6\n",
+        "vary key 'plant.mas': the scenario has no key 'plant.mas' (keys there: arm_length, drag,"
+        " gravity, inertia, mass, max_rotor_speed, model, motors, thrust_coefficient,"
+        " torque_coefficient)",
+    ),
+    (
+        _V.format(key="plant.mass", dist="normal") + "mean = 0.5\nstd = 0.05\n",
+        "vary[0] plant.mass: the normal distribution reaches -49.5 at the unbounded lower tail"
+        " (no low), which the scenario rejects: plant.mass: Input should be greater than 0"
+        " (got -49.5); truncate it with low / high",
+    ),
+    (
+        _V.format(key="plant.mass", dist="normal") + "mean = 0.5\nstd = 0.05\nlow = 0.0\n",
+        "vary[0] plant.mass: the normal distribution reaches 0.0 at low, which the scenario"
+        " rejects: plant.mass: Input should be greater than 0 (got 0.0)",
+    ),
+    (
+        _V.format(key="plant.mass", dist="uniform") + "low = -0.1\nhigh = 0.6\n",
+        "vary[0] plant.mass: the uniform distribution reaches -0.1 at low, which the scenario"
+        " rejects: plant.mass: Input should be greater than 0 (got -0.1)",
+    ),
+    (
+        _V.format(key="plant.mass", dist="choice") + "values = [0.5, -1.0]\n",
+        "vary[0] plant.mass: the choice distribution reaches -1.0 at value -1.0, which the"
+        " scenario rejects: plant.mass: Input should be greater than 0 (got -1.0)",
+    ),
+    (
+        _V.format(key="mpc.horizon", dist="uniform") + "low = 0.5\nhigh = 3\n",
+        "vary[0] mpc.horizon: the uniform distribution reaches 0.5 at low, which the scenario"
+        " rejects: mpc: replan_interval (1.0 s) must not exceed the horizon (0.5 s): the plan"
+        " would run out before the next re-plan",
+    ),
+    (
+        _V.format(key="reference.position.7", dist="uniform") + "low = 0.5\nhigh = 2\n",
+        "vary key 'reference.position.7': no item 'reference.position.7': reference.position"
+        " has 3 item(s), indexed from 0",
+    ),
+    (
+        _V.format(key="plant.inertia", dist="uniform") + "low = [1e-3, 1e-3]\nhigh = 1e-2\n",
+        "vary key 'plant.inertia': parameter lists of length 2 for a vector of 3",
+    ),
+    (
+        _V.format(key="plant.mass", dist="uniform") + "low = [0.4, 0.4]\nhigh = [0.6, 0.6]\n",
+        "vary key 'plant.mass': parameter lists of length 2 for a scalar",
+    ),
+    (
+        _V.format(key="mpc.horizon", dist="loguniform") + "low = 0\nhigh = 2\n",
+        "vary[0]: loguniform needs low > 0 (vary key 'mpc.horizon')",
+    ),
+]
+
+
+@pytest.mark.parametrize(("body", "message"), SUPPORT_ERRORS)
+def test_each_vary_error_is_one_exact_line(tmp_path, body, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'name = "bad"\nscenario = "paper-step20"\nflights = 3\n{body}', "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def test_the_support_ends_of_each_distribution():
+    from cadc.campaign.spec import UNBOUNDED_STDS, Vary
+
+    u = Vary(key="k", distribution="uniform", low=1.0, high=2.0)
+    assert u.support_ends() == [("low", 1.0), ("high", 2.0)]
+    n = Vary(key="k", distribution="normal", mean=1.0, std=0.5)
+    assert n.support_ends() == [
+        ("the unbounded lower tail (no low)", 1.0 - UNBOUNDED_STDS * 0.5),
+        ("the unbounded upper tail (no high)", 1.0 + UNBOUNDED_STDS * 0.5),
+    ]
+    t = Vary(key="k", distribution="normal", mean=1.0, std=0.5, high=1.5)
+    assert t.support_ends() == [("the unbounded lower tail (no low)", 1.0 - 500.0), ("high", 1.5)]
+    c = Vary(key="k", distribution="choice", values=["a", 2])
+    assert c.support_ends() == [("value 'a'", "a"), ("value 2", 2)]
+    assert Vary(key="k", distribution="uniform", low=[1.0, 1.0], high=2.0).param_length() == 2
+    assert u.param_length() is None
+
+
+def test_an_untruncated_normal_and_a_choice_draw_by_hand():
+    from cadc.campaign.spec import Vary
+
+    n = Vary(key="k", distribution="normal", mean=[1.0, 2.0], std=[0.1, 0.2])
+    got = n.sample(np.random.default_rng(3), 2)
+    np.testing.assert_array_equal(got, np.random.default_rng(3).normal([1.0, 2.0], [0.1, 0.2]))
+    assert got.dtype == np.float64
+    one = Vary(key="k", distribution="normal", mean=1.0, std=0.1).sample(
+        np.random.default_rng(3), None
+    )
+    assert type(one) is float and one == float(np.random.default_rng(3).normal(1.0, 0.1))
+    c = Vary(key="k", distribution="choice", values=["a", "b", "c"])
+    picks = [c.sample(np.random.default_rng(s), None) for s in range(20)]
+    assert picks == [["a", "b", "c"][int(np.random.default_rng(s).integers(3))] for s in range(20)]
+    # a normal truncated on one side only: the other side unbounded
+    h = Vary(key="k", distribution="normal", mean=0.0, std=1.0, high=0.5)
+    x = h.sample(np.random.default_rng(9), 2000)
+    assert x.max() <= 0.5 and x.min() < -2.0
+    u = np.random.default_rng(9).uniform(0.0, stats.norm.cdf(0.5), 2000)
+    np.testing.assert_allclose(x, stats.norm.ppf(u), rtol=1e-9, atol=1e-12)

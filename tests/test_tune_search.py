@@ -59,9 +59,17 @@ def test_trials_come_best_first_ties_by_the_smaller_gain(plan, monkeypatch):
     ("family", "space"), [("chadc", CHADC_SPACE), ("hinf-integral", BASELINE_SPACE)]
 )
 def test_designs_are_drawn_log_uniformly_from_the_space_with_the_seed(family, space):
-    n, seed = 7, 42
+    n, seed = 200, 42
     got = search.draw_designs(family, n, seed)
     assert len(got) == n
+    first = {
+        "chadc": {"gamma": 0.8, "lam": 2.0, "observer_translational": 0.5,
+                  "observer_rotational": 0.5, "decay": 1.0, "radius": 12.0},
+        "hinf-integral": {"gamma_slack": 0.1, "integral_weight": 0.3, "decay": 0.5, "radius": 5.0},
+    }[family]  # fmt: skip
+    assert got[0] == first  # the default design first
+    assert search.draw_designs(family, 1, seed) == [first]
+    raised = 0
     rng = np.random.default_rng(seed)  # by hand: exp(U(ln lo, ln hi)), the space's order
     for d in got[1:]:
         want = {
@@ -69,10 +77,12 @@ def test_designs_are_drawn_log_uniformly_from_the_space_with_the_seed(family, sp
         }
         if want["radius"] <= 2.0 * want["decay"]:
             want["radius"] = 2.0 * want["decay"] + 1.0
+            raised += 1
         assert d == want
     assert search.draw_designs(family, n, seed) == got
     assert search.draw_designs(family, n, seed + 1)[1:] != got[1:]
-    assert search.draw_designs(family, n, seed + 1)[0] == got[0]  # the default design first
+    # a baseline radius drawn below twice its decay is raised (CHADC's space never needs it)
+    assert (raised > 0) == (family == "hinf-integral")
 
 
 def test_draws_stay_in_their_bounds_and_are_uniform_in_the_log():

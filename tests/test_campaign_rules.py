@@ -480,3 +480,40 @@ def test_an_untruncated_normal_and_a_choice_draw_by_hand():
     assert x.max() <= 0.5 and x.min() < -2.0
     u = np.random.default_rng(9).uniform(0.0, stats.norm.cdf(0.5), 2000)
     np.testing.assert_allclose(x, stats.norm.ppf(u), rtol=1e-9, atol=1e-12)
+
+
+def test_a_zero_rmse_is_no_ratio_and_an_even_score_names_the_first_controller():
+    # b's zero RMSE gives no ratio (a / 0); the flight still scores (a lost)
+    doc = summarize(_table(_rows([1.0, 2.0, 0.5], [0.0, 1.0, 1.0])), C2, seed=2)
+    p = doc["pairs"]["chadc vs hinf-integral"]
+    assert p["win_rate"] == pytest.approx(1 / 3) and p["both_completed"] == 2
+    assert p["median_ratio_tracking_rmse"] == pytest.approx(1.25)
+    assert all(np.isfinite(p["median_ratio_ci95"]))
+    tie = summarize(_table(_rows([1.0, 2.0], [2.0, 1.0])), C2, seed=0)
+    assert tie["pairs"]["chadc vs hinf-integral"]["win_rate"] == 0.5
+    assert tie["verdict"].startswith("CHADC tracked better than the integral H∞ baseline in 50 %")
+    assert "not completed" not in tie["verdict"]
+
+
+def test_a_table_without_tracking_rmse_counts_every_flight_as_not_scored():
+    t = pa.table({"flight": [0, 0], "controller": C2, "status": ["completed", "completed"]})
+    doc = summarize(t, C2, seed=0)
+    p = doc["pairs"]["chadc vs hinf-integral"]
+    assert p["paired_flights"] == 0 and p["win_rate"] is None
+    assert doc["controllers"]["chadc"]["metrics"] == {}
+    assert doc["verdict"] == "No flight of 1 completed with either chadc or hinf-integral."
+
+
+def test_three_controllers_give_three_pairs_in_order():
+    rows = _rows([1.0, 2.0], [2.0, 1.0])
+    rows += [(0, "x", "completed", 3.0), (1, "x", "completed", 0.5)]
+    doc = summarize(_table(rows), [*C2, "x"], seed=0)
+    assert list(doc["pairs"]) == ["chadc vs hinf-integral", "chadc vs x", "hinf-integral vs x"]
+    assert doc["pairs"]["chadc vs x"]["win_rate"] == 0.5
+    assert doc["pairs"]["hinf-integral vs x"]["win_rate"] == 0.5
+    assert doc["pairs"]["chadc vs x"]["median_ratio_tracking_rmse"] == pytest.approx(
+        np.median([1 / 3, 4.0])
+    )
+
+
+C2 = ["chadc", "hinf-integral"]

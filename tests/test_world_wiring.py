@@ -283,3 +283,24 @@ def test_the_hover_rotor_speeds_and_the_disturbance_times(tmp_path):
     )
     sc = _scenario(tmp_path, body, duration=0.5)
     assert disturbance_event_times(sc) == [0.05, 0.1, 0.2]  # sorted, once each, within the run
+
+
+@pytest.mark.parametrize("model", ["rigid-body", "nominal"])
+def test_the_plant_is_the_scenario_plant_model_with_its_drag(tmp_path, model):
+    from cadc.models.plants import NominalPlant, RigidBodyPlant
+    from cadc.sim.setup import build_plant, build_world
+
+    body = (
+        f'\n[plant]\nmodel = "{model}"\nmass = 0.55\n'
+        "\n[plant.drag]\nparasitic = [1e-3, 1e-3, 1e-3]\nrotor = [1e-4, 1e-4, 1e-4]\n"
+    )
+    path = tmp_path / "p.toml"
+    path.write_text(HOVER.format(duration=0.2, z=-7.0) + body, encoding="utf-8")
+    sc = load_scenario(path)
+    drag = build_world(sc).drag
+    plant = build_plant(sc, drag)
+    assert type(plant) is (RigidBodyPlant if model == "rigid-body" else NominalPlant)
+    assert plant.params == sc.plant_params() and plant.params.mass == 0.55
+    assert plant.drag is drag and build_plant(sc).drag is None
+    np.testing.assert_allclose(plant.x, sc.initial_state(), atol=1e-15)
+    assert plant.x[2] == -7.0

@@ -224,9 +224,6 @@ def test_a_world_without_tables_is_the_empty_world(tmp_path):
             np.testing.assert_array_equal(a.rotor, b.rotor)
             assert a.positions.shape == b.positions.shape == (4, 3)
             continue
-        if name in ("noise", "faults", "dropped"):  # one row, not n: nothing reads them
-            assert a.shape[1:] == b.shape[1:] and not np.any(a) and not np.any(b), name
-            continue
         if name == "qp_failures":  # one per re-plan (the empty world's: one per step, enough)
             assert a.shape == (1,) and b.shape == (sc.n_steps,) and not a.any() and not b.any()
             continue

@@ -226,6 +226,7 @@ def test_a_world_without_tables_is_the_empty_world(tmp_path):
             continue
         if name == "qp_failures":  # one per re-plan (the empty world's: one per step, enough)
             assert a.shape == (1,) and b.shape == (sc.n_steps,) and not a.any() and not b.any()
+            assert a.dtype == b.dtype == bool
             continue
         if name == "max_speed":
             assert a == sc.plant_params().max_rotor_speed and b == 1.0
@@ -278,8 +279,10 @@ def test_the_hover_rotor_speeds_and_the_disturbance_times(tmp_path):
         '\n[[disturbances]]\nkind = "step"\nstart = 0.1\nstop = 0.2\nforce = [0.0, 1.0, 0.0]\n'
         '\n[[disturbances]]\nkind = "step"\nstart = 0.05\nstop = 0.9\nforce = [0.0, 1.0, 0.0]\n'
     )
+    body += '\n[[disturbances]]\nkind = "gust"\nstart = 0.3\nduration = 0.15\nforce = [1.0, 0.0, 0.0]\n'
     sc = _scenario(tmp_path, body, duration=0.5)
-    assert disturbance_event_times(sc) == [0.05, 0.1, 0.2]  # sorted, once each, within the run
+    # sorted, once each, within the run; a gust stops after its duration
+    assert disturbance_event_times(sc) == [0.05, 0.1, 0.2, 0.3, 0.45]
 
 
 @pytest.mark.parametrize("model", ["rigid-body", "nominal"])

@@ -279,7 +279,9 @@ def test_the_hover_rotor_speeds_and_the_disturbance_times(tmp_path):
         '\n[[disturbances]]\nkind = "step"\nstart = 0.1\nstop = 0.2\nforce = [0.0, 1.0, 0.0]\n'
         '\n[[disturbances]]\nkind = "step"\nstart = 0.05\nstop = 0.9\nforce = [0.0, 1.0, 0.0]\n'
     )
-    body += '\n[[disturbances]]\nkind = "gust"\nstart = 0.25\nduration = 0.125\nforce = [1.0, 0, 0]\n'
+    body += (
+        '\n[[disturbances]]\nkind = "gust"\nstart = 0.25\nduration = 0.125\nforce = [1.0, 0, 0]\n'
+    )
     sc = _scenario(tmp_path, body, duration=0.5)
     # sorted, once each, within the run; a gust stops after its duration
     assert disturbance_event_times(sc) == [0.05, 0.1, 0.2, 0.25, 0.375]

@@ -274,6 +274,8 @@ def test_the_hover_rotor_speeds_and_the_disturbance_times(tmp_path):
     w = hover_rotor_speeds(p)
     # four equal rotors carry the weight: rho sum(omega^2) = m g
     np.testing.assert_allclose(w, math.sqrt(p.mass * p.gravity / (4 * p.thrust_coefficient)))
+    strong = QuadrotorParams(thrust_coefficient=10.0)  # rotors so strong that omega < 1 rad/s
+    np.testing.assert_allclose(hover_rotor_speeds(strong), math.sqrt(0.5 * 9.81 / 40.0))
     body = (
         '\n[[disturbances]]\nkind = "step"\nstart = 0.1\nforce = [1.0, 0.0, 0.0]\n'
         '\n[[disturbances]]\nkind = "step"\nstart = 0.1\nstop = 0.2\nforce = [0.0, 1.0, 0.0]\n'

@@ -459,3 +459,27 @@ def test_budgets_by_hand(monkeypatch):
     assert sc.sensors.position_noise == budgets.DEFAULT_NOISE["position_noise"]
     assert sc.sensors.rate_noise_deg == budgets.DEFAULT_NOISE["rate_noise_deg"]
     np.testing.assert_array_equal(sc.initial_state()[:3], [0.0, 0.0, -5.0])
+
+
+def test_a_trial_record_by_hand():
+    t = Trial("hinf-integral", {"decay": 0.5}, 80.0, 4.5, 0.25, [0.25, math.inf, 0.5], "n", ["x"])
+    assert t.record() == {
+        "family": "hinf-integral",
+        "design": {"decay": 0.5},
+        "gain_budget": 80.0,
+        "noise_budget_rad_s": 4.5,
+        "median_tracking_rmse_m": 0.25,
+        "completed": 2,
+        "flown": 3,
+        "note": "n",
+        "not_completed": ["x"],
+    }
+    fresh = Trial("chadc", {})
+    assert (fresh.median_rmse, fresh.note, fresh.rmses, fresh.not_completed) == (
+        math.inf,
+        "",
+        [],
+        [],
+    )
+    assert math.isnan(fresh.gain_budget) and math.isnan(fresh.noise_budget) and fresh.gains is None
+    assert search.FAMILIES == ("chadc", "hinf-integral")

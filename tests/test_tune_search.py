@@ -483,3 +483,16 @@ def test_a_trial_record_by_hand():
     )
     assert math.isnan(fresh.gain_budget) and math.isnan(fresh.noise_budget) and fresh.gains is None
     assert search.FAMILIES == ("chadc", "hinf-integral")
+
+
+def test_a_failed_synthesis_is_reported_as_it_happens(plan, monkeypatch):
+    def fails(*a):
+        raise CadcError("LMIs infeasible " + "x" * 200)
+
+    monkeypatch.setattr(search, "synthesize_design", fails)
+    seen = []
+    trials = search.tune("chadc", plan, flights=1, candidates=1, max_gain=1.0, progress=seen.append)
+    assert (
+        seen == trials
+        and trials[0].note == "synthesis failed: " + ("LMIs infeasible " + "x" * 200)[:120]
+    )

@@ -121,7 +121,14 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     ),
     "setup": (
         ["cadc/sim/setup.py"],
-        ["tests/test_world_wiring.py", "tests/test_campaign_rules.py", "tests/test_world.py"],
+        # (not the test that runs the CLI in a fresh process: it imports the installed cadc)
+        [
+            "tests/test_world_wiring.py",
+            "tests/test_campaign_rules.py",
+            "tests/test_world.py",
+            "-k",
+            "not fresh_process",
+        ],
         [
             "cadc.sim.setup.x_build_plant__mutmut_*",
             "cadc.sim.setup.x_disturbance_event_times__mutmut_*",

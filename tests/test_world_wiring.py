@@ -165,7 +165,7 @@ dropout_probability = 0.2
 
 [faults]
 nan_probability = 0.1
-qp_failure_probability = 0.5
+qp_failure_probability = 1.0
 rotor = [{ rotor = 3, at = 0.05, thrust_scale = 0.5 }, { rotor = 1, at = 0.1, thrust_scale = 0.8 }]
 """
 
@@ -192,7 +192,8 @@ def test_every_table_reaches_the_world(tmp_path):
     np.testing.assert_array_equal(w.faults, d.channel_faults)
     np.testing.assert_array_equal(w.turbulence, d.turbulence)
     np.testing.assert_array_equal(w.qp_failures, d.qp_failures)
-    assert w.qp_failures.shape == (n_replans,) and w.turbulence.shape == (n + 1, 5)
+    assert w.qp_failures.shape == (n_replans,) and w.qp_failures.all()
+    assert w.turbulence.shape == (n + 1, 5)
     bias = np.zeros(12)
     bias[0], bias[7] = 0.1, math.radians(1.0)
     np.testing.assert_allclose(w.bias, bias, rtol=1e-15)
@@ -284,9 +285,10 @@ def test_the_hover_rotor_speeds_and_the_disturbance_times(tmp_path):
     body += (
         '\n[[disturbances]]\nkind = "gust"\nstart = 0.25\nduration = 0.125\nforce = [1.0, 0, 0]\n'
     )
+    body += '\n[[disturbances]]\nkind = "step"\nstart = 0.0\nstop = 0.5\nforce = [0, 0, 1.0]\n'
     sc = _scenario(tmp_path, body, duration=0.5)
-    # sorted, once each, within the run; a gust stops after its duration
-    assert disturbance_event_times(sc) == [0.05, 0.1, 0.2, 0.25, 0.375]
+    # sorted, once each, within the run [0, duration); a gust stops after its duration
+    assert disturbance_event_times(sc) == [0.0, 0.05, 0.1, 0.2, 0.25, 0.375]
 
 
 @pytest.mark.parametrize("model", ["rigid-body", "nominal"])

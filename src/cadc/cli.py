@@ -409,10 +409,8 @@ def tune(
             record.parent.mkdir(parents=True, exist_ok=True)
             record.write_text(json.dumps(doc, indent=1, allow_nan=True))
         if best is None:
-            where = f" (every trial in {record})" if record is not None else ""
-            raise _fail(
-                f"no design within the budgets completed its training flights{where}", code=1
-            )
+            why = f" (every trial in {record})" if record is not None else ""
+            raise _fail(f"no design within the budgets completed its training flights{why}", 1)
         if out_file is not None:
             save_gains(out_file, best, command=doc["command"])
             out.print(f"wrote {out_file}")

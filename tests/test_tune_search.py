@@ -227,6 +227,13 @@ def test_the_best_design_is_validated_on_the_validation_seed(monkeypatch):
         "not_completed": ["flight 2: diverged: at t = 3.000 s"],
     }
     assert doc["training"] == {"seed": 5, "flights": 2} and doc["best"] == best.record()
+    flown.clear()
+    doc, _ = command.run_tune(
+        "chadc", "robustness-square-ideal", flights=2, seed=5, candidates=1, search_seed=0,
+        max_gain=154.0, max_noise=None, validate_flights=1, validate_seed=9, command="",
+        echo=lambda s: None,
+    )  # fmt: skip
+    assert [f[:3] for f in flown] == [(9, 1, [0])] and doc["validation"]["flights"] == 1
 
 
 # -- the noise budget ----------------------------------------------------------------------------
@@ -320,6 +327,10 @@ def test_a_design_reaches_the_synthesis_as_its_parameters(monkeypatch):
     assert calls.pop() == ("b", (p,), kw | {"radius": 12.0, "max_gain": 100.0})
     search.synthesize_design("hinf-integral", dict(BUDGET_RADIUS), p, math.inf)
     assert calls.pop()[2]["max_gain"] is None
+    search.synthesize_design("hinf-integral", {**kw, "radius_search": 9.0}, p, 100.0)
+    assert calls.pop()[2] == kw | {"radius": 9.0, "max_gain": 100.0}
+    search.synthesize_design("hinf-integral", dict(kw), p, 100.0)  # neither: radius 12
+    assert calls.pop()[2] == kw | {"radius": 12.0, "max_gain": None}
 
 
 def test_the_search_screens_with_the_budgets_and_the_campaign_vehicle(plan, monkeypatch):
@@ -348,11 +359,13 @@ def test_the_search_screens_with_the_budgets_and_the_campaign_vehicle(plan, monk
 
 
 def test_the_command_checks_its_seeds_and_flights():
-    with pytest.raises(CadcError, match=r"--validate-seed: must differ from --seed"):
+    with pytest.raises(
+        CadcError, match=r"^--validate-seed: must differ from --seed \(the training seed\)$"
+    ):
         command.run_tune("chadc", "robustness-square-ideal", flights=1, seed=3, candidates=1,
                          search_seed=0, max_gain=1.0, max_noise=None, validate_flights=0,
                          validate_seed=3, command="")  # fmt: skip
-    with pytest.raises(CadcError, match=r"--validate-flights: expected >= 0, got -1"):
+    with pytest.raises(CadcError, match=r"^--validate-flights: expected >= 0, got -1$"):
         command.run_tune("chadc", "robustness-square-ideal", flights=1, seed=3, candidates=1,
                          search_seed=0, max_gain=1.0, max_noise=None, validate_flights=-1,
                          validate_seed=4, command="")  # fmt: skip
@@ -419,15 +432,17 @@ def test_synth_command_passes_its_options(monkeypatch):
     calls = _spy_synthesis(monkeypatch)
     assert command.synthesize_named("chadc", 0.7, gamma=0.5, lam=1.0, decay=None, radius=9.0,
                                     observer_translational=(1.0, 4.0),
-                                    observer_rotational=())  == "C"  # fmt: skip
+                                    observer_rotational=(2, 8))  == "C"  # fmt: skip
     _, args, kw = calls.pop()
     assert args == (QuadrotorParams(mass=0.7),)
     assert kw == {
         "gamma": 0.5, "lam": 1.0, "observer_translational": (1.0, 4.0),
-        "observer_rotational": None, "radius": 9.0,
+        "observer_rotational": (2.0, 8.0), "radius": 9.0,
     }  # fmt: skip
     command.synthesize_named("chadc", 0.5, gamma=0.5, lam=1.0, observer_translational=(None, None))
     assert calls.pop()[2]["observer_translational"] is None
+    command.synthesize_named("chadc", 0.5, gamma=0.5, lam=1.0, observer_rotational=())
+    assert calls.pop()[2]["observer_rotational"] is None
     assert command.synthesize_named("hinf-integral", 0.5, integral_weight=0.2, gamma_slack=0.3,
                                     decay=0.4) == "B"  # fmt: skip
     _, args, kw = calls.pop()

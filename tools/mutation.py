@@ -104,8 +104,13 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     ),
     # the wiring: what connects the maths (campaigns, the design search, the flight's world,
     # the embeddable controller, the log files, the run's outputs)
-    "campaign": (
-        ["cadc/campaign/spec.py", "cadc/campaign/summary.py"],
+    "campaign-summary": (
+        ["cadc/campaign/summary.py"],
+        ["tests/test_campaign_rules.py", "tests/test_campaign_files.py"],
+        [],
+    ),
+    "campaign-spec": (
+        ["cadc/campaign/spec.py"],
         ["tests/test_campaign_rules.py", "tests/test_campaign_files.py"],
         [],
     ),

@@ -234,6 +234,13 @@ def test_the_best_design_is_validated_on_the_validation_seed(monkeypatch):
         echo=lambda s: None,
     )  # fmt: skip
     assert [f[:3] for f in flown] == [(9, 1, [0])] and doc["validation"]["flights"] == 1
+    lines = []
+    doc, _ = command.run_tune(
+        "chadc", "robustness-square-ideal", flights=2, seed=5, candidates=1, search_seed=0,
+        max_gain=154.0, max_noise=None, validate_flights=1, validate_seed=9, command="",
+        echo=lines.append,
+    )  # fmt: skip
+    assert lines[-1] == f"validation: {doc['validation']}"
 
 
 # -- the noise budget ----------------------------------------------------------------------------
@@ -336,7 +343,7 @@ def test_a_design_reaches_the_synthesis_as_its_parameters(monkeypatch):
 def test_the_search_screens_with_the_budgets_and_the_campaign_vehicle(plan, monkeypatch):
     got = []
     monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: got.append((p, g)) or 0)
-    gains = [154.0 * (1 + 1e-10), 154.0 * (1 + 1e-8), 10.0, 10.0]
+    gains = [154.0 * (1 + 1e-9), 154.0 * (1 + 1e-8), 10.0, 10.0]
     monkeypatch.setattr(search, "gain_budget", lambda g: gains.pop(0) if gains else 10.0)
     noise = []
     monkeypatch.setattr(
@@ -356,6 +363,24 @@ def test_the_search_screens_with_the_budgets_and_the_campaign_vehicle(plan, monk
     assert noise == [(vehicle, sens)] * 4
     over = search.tune("chadc", plan, flights=1, candidates=1, max_gain=154.0, max_noise=1.99)
     assert over[0].note == "over the noise budget"
+
+
+def test_the_search_defaults_and_what_a_trial_keeps(plan, monkeypatch):
+    got = []
+    made = object()
+    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: got.append((d, p)) or made)
+    monkeypatch.setattr(search, "gain_budget", lambda g: 1.0)
+    monkeypatch.setattr(search, "noise_budget", lambda *a, **k: 0.0)
+    monkeypatch.setattr(search, "fly_designs", lambda *a: [0.5])
+    trials = search.tune("chadc", plan, flights=1, candidates=3, max_gain=154.0)
+    assert [d for d, _ in got] == search.draw_designs("chadc", 3, 0)  # search seed 0
+    assert all(t.family == "chadc" and t.gains is made for t in trials)
+    mine = QuadrotorParams(mass=0.7)
+    got.clear()
+    search.tune("chadc", plan, flights=1, candidates=1, max_gain=154.0, params=mine)
+    assert got[0][1] is mine
+    with pytest.raises(CadcError, match=r"^flights and candidates: expected positive numbers$"):
+        search.tune("chadc", plan, flights=1, candidates=0, max_gain=154.0)
 
 
 def test_the_command_checks_its_seeds_and_flights():

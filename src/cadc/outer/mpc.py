@@ -44,13 +44,11 @@ from cadc.outer.replan import (
     replan_fused,
     replan_vectors,
 )
-
-# the results live in cadc.outer.result; importable from here as before
-from cadc.outer.result import SOLVED_STATUSES as SOLVED_STATUSES
-from cadc.outer.result import MpcResult as MpcResult
-from cadc.outer.result import MpcStats as MpcStats
-from cadc.outer.result import MpcStatus as MpcStatus
 from cadc.outer.rows import ShiftedRows, constraint_rows
+from cadc.outer.status import SOLVED_STATUSES as SOLVED_STATUSES
+from cadc.outer.status import MpcResult as MpcResult
+from cadc.outer.status import MpcStats as MpcStats
+from cadc.outer.status import MpcStatus as MpcStatus
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings, hover_feasibility_problem
 
@@ -432,7 +430,19 @@ class FlatnessMPC:
         if res.status is not MpcStatus.OPTIMAL and share > 0.0:  # at rest the QP is feasible
             share, res = 0.0, self.solve(t, rest)
         if res.status is not MpcStatus.OPTIMAL:
-            return relaxed
+            # no plan known to keep the bounds: a failure, and the fallback chain goes on (the
+            # previous plan, then a hold plan), never the relaxed plan that leaves the set
+            why = (
+                f"that plan leaves the bounds by {leaves:.3g} m/s^2 on the dt grid"
+                if math.isfinite(leaves)
+                else "no relaxed plan"
+            )
+            detail = (
+                f"{relaxed.detail}; {why}, and the eased re-solve failed too "
+                f"({res.status.value}: {res.detail or 'no detail'})"
+            )
+            fell = self._fail(t, sigma0, MpcStatus.EASE_FAILED, start, 0, detail)
+            return fell._replace(solve_time_s=relaxed.solve_time_s + fell.solve_time_s)
         detail = (
             f"{relaxed.detail}; that plan leaves the bounds by {leaves:.3g} m/s^2 on the dt grid:"
             f" the start's jerk and snap eased to {share:.3g} of theirs (the plain QP)"
@@ -513,6 +523,7 @@ class FlatnessMPC:
             st.relaxations.append((t, result.detail))
         elif result.status is not MpcStatus.OPTIMAL:
             st.failures += 1
+            st.ease_failed += result.status is MpcStatus.EASE_FAILED
             st.events.append((t, result.status.value, result.detail))
         if result.fallback:
             if result.hold:

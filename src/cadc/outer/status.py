@@ -1,4 +1,5 @@
-"""What one re-plan of the MPC returns and what the receding horizon counts."""
+"""What one re-plan of :class:`cadc.outer.mpc.FlatnessMPC` returns and what the MPC counts:
+its status, its result (the plan to fly and the fallback that gave it), the running counts."""
 
 from __future__ import annotations
 
@@ -6,8 +7,10 @@ import enum
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from cadc.flags import FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
+from cadc.flags import FLAG_EASE_FAILED, FLAG_HOLD_PLAN, FLAG_MPC_FALLBACK
 from cadc.flat.plan import Plan
+
+__all__ = ["SOLVED_STATUSES", "MpcResult", "MpcStats", "MpcStatus"]
 
 
 class MpcStatus(enum.Enum):
@@ -20,6 +23,9 @@ class MpcStatus(enum.Enum):
     # a new plan, with the rows on the fixed control points relaxed by the least slack (the
     # plain QP was infeasible); not a failure (docs/recursive-feasibility.md)
     RELAXED = "relaxed"
+    # the relaxed re-plan left set (20) (or found no plan) and the eased re-solve failed too:
+    # a failure; the fallback chain flies the previous plan, then a hold plan
+    EASE_FAILED = "ease_failed"
 
 
 #: statuses that give a new plan
@@ -43,7 +49,8 @@ class MpcResult(NamedTuple):
     @property
     def step_flags(self) -> int:
         """The :class:`cadc.flags.StepFlag` bits of the steps flown on this result's plan."""
-        return (FLAG_MPC_FALLBACK if self.fallback else 0) | (FLAG_HOLD_PLAN if self.hold else 0)
+        flags = (FLAG_MPC_FALLBACK if self.fallback else 0) | (FLAG_HOLD_PLAN if self.hold else 0)
+        return flags | (FLAG_EASE_FAILED if self.status is MpcStatus.EASE_FAILED else 0)
 
 
 @dataclass
@@ -56,6 +63,7 @@ class MpcStats:
     start_violation_max: float = 0.0  # [m/s^2] largest start outside set (20), projected
     slack_max: float = 0.0  # [m/s^2] largest relaxation of a RELAXED re-plan
     eased: int = 0  # RELAXED re-plans flown from an eased start (jerk and snap scaled down)
+    ease_failed: int = 0  # failed re-plans whose eased re-solve failed (EASE_FAILED)
     relaxations: list[tuple[float, str]] = field(default_factory=list)  # (t, detail)
     solve_times_s: list[float] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)  # (t, status, detail)

@@ -170,7 +170,8 @@ class Se3Settings(FrozenModel):
     vehicle: the position loop at 1.5 times RotorPy's bandwidth (kp x 2.25, kv x 1.5, the same
     damping), roll and pitch as RotorPy's, yaw at half its bandwidth (kR x 0.25, kOmega x 0.5),
     chosen by ``docs/scripts/se3_gains.py`` and two 40-flight campaigns
-    (docs/guide/extra/se3.md). Their gain budget read from the linearisation at hover is 462 (:func:`cadc.inner.se3.se3_hover_gain`).
+    (docs/guide/extra/se3.md). Their gain budget read from the linearisation at hover is 462
+    (:func:`cadc.inner.se3.se3_hover_gain`).
     """
 
     kp: Vector3 = Field(

@@ -184,7 +184,7 @@ def test_bad_campaign_files_exit_2_naming_the_key(tmp_path, body, named):
 
 def test_builtin_campaign_loads():
     plan = load_campaign("robustness-square")
-    assert plan.flights == 1000 and plan.controllers == ["chadc", "hinf-integral"]
+    assert plan.flights == 1000 and plan.controllers == ["chadc", "hinf-integral", "se3"]
     sc = plan.scenario(plan.draw(0))
     assert sc.disturbances[0].kind == "gust" and sc.wind is not None and sc.sensors is not None
 

@@ -505,3 +505,28 @@ def test_the_300_m_step_flies_with_cadc_s_defaults():
     assert m.tracking_rmse_m < 0.05
     assert m.tilt_within_bound_fraction == 1.0
     assert m.mpc.failures == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(-6, 6), min_size=3, max_size=3),
+    st.lists(st.floats(-30, 30), min_size=3, max_size=3),
+    st.floats(0.1, 5.0),
+)
+def test_the_compiled_shift_is_next_shift_and_shifted_bounds(shift, target, step):
+    from cadc.outer.rows import constraint_rows, next_shift, shift_rows_nb, shifted_bounds
+    from cadc.settings import MpcSettings
+
+    C, b = constraint_rows(MpcSettings(), P)
+    C_rows = np.ascontiguousarray(C[[0, 3, 4, 5, 1, 2, 0]][:, :3])
+    b_rows = b[[0, 3, 4, 5, 1, 2, 0]] - 1e-6
+    s0 = np.array(shift)
+    want = next_shift(s0, np.array(target + [0.0] * 3), C, b, step, 1.0)
+    # the live bounds start at the shift s0
+    s, b6, br = s0.copy(), shifted_bounds(C, b, s0), b_rows + C_rows @ s0
+    moved = shift_rows_nb(s, np.array(target), np.ascontiguousarray(C), b, b6, C_rows, b_rows,
+                          br, step, 1.0)  # fmt: skip
+    np.testing.assert_allclose(s, want, rtol=1e-12, atol=1e-12)
+    assert moved == (not np.allclose(want, s0, rtol=0, atol=0))
+    np.testing.assert_allclose(b6, shifted_bounds(C, b, want), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(br, b_rows + C_rows @ want, rtol=1e-12, atol=1e-12)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
@@ -95,22 +96,61 @@ def next_shift(
 class ShiftedRows:
     """The bounds of set (20) (``C6 acc <= b6``) and of the QP's rows (``C_rows acc <= b_rows``,
     one row type each) moved, in place, by a force estimate: :func:`next_shift`,
-    :func:`shifted_bounds`. ``b6`` and ``b_rows`` are the live arrays the MPC solves with."""
+    :func:`shifted_bounds`, both at once in the compiled :func:`shift_rows_nb` (a re-plan's
+    cost). ``b6`` and ``b_rows`` are the live arrays the MPC solves with."""
 
     def __init__(
         self, C6: FloatArray, b6: FloatArray, C_rows: FloatArray, b_rows: FloatArray
     ) -> None:
-        self.C6, self.b6, self.b_rows = C6, b6, b_rows
-        self.C_rows3 = np.ascontiguousarray(C_rows[:, :3])
+        self.C6 = np.ascontiguousarray(C6, dtype=np.float64)
+        self.b6, self.b_rows = b6, b_rows
+        self.C_rows3 = np.ascontiguousarray(C_rows[:, :3], dtype=np.float64)
         self.b6_base, self.b_rows_base = b6.copy(), b_rows.copy()
         self.shift: FloatArray = np.zeros(3)
+        self._target = np.zeros(3)
 
     def update(self, d_hat: FloatArray | None, step: float, hover_slack: float) -> bool:
-        """Move the shift toward ``d_hat``; whether it moved."""
-        new = next_shift(self.shift, d_hat, self.C6, self.b6_base, step, hover_slack)
-        if np.array_equal(new, self.shift):
+        """Move the shift toward ``d_hat`` (6,); whether it moved."""
+        if d_hat is None:
             return False
-        self.shift = new
-        self.b6[:] = shifted_bounds(self.C6, self.b6_base, new)
-        self.b_rows[:] = self.b_rows_base + self.C_rows3 @ new
-        return True
+        d = np.asarray(d_hat, dtype=np.float64)
+        if d.ndim != 1 or d.size < 3:
+            return False
+        self._target[:] = d[:3]
+        return bool(
+            shift_rows_nb(
+                self.shift, self._target, self.C6, self.b6_base, self.b6, self.C_rows3,
+                self.b_rows_base, self.b_rows, step, hover_slack,
+            )
+        )  # fmt: skip
+
+
+@twin
+def shift_rows_nb(
+    shift, target, C6, b6_base, b6, C_rows3, b_rows_base, b_rows, step, hover_slack
+):  # pragma: no cover - compiled
+    """:func:`next_shift` of ``shift`` (3,) toward ``target`` (3,) and :func:`shifted_bounds` of
+    ``b6`` (6,) and ``b_rows`` (n,), all in place; returns whether the shift moved."""
+    for i in range(3):
+        if not math.isfinite(target[i]):
+            return False
+    m0, m1, m2 = target[0] - shift[0], target[1] - shift[1], target[2] - shift[2]
+    size = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+    f = step / size if size > step else 1.0
+    n0, n1, n2 = shift[0] + m0 * f, shift[1] + m1 * f, shift[2] + m2 * f
+    scale = math.inf
+    for r in range(C6.shape[0]):
+        lhs = C6[r, 0] * n0 + C6[r, 1] * n1 + C6[r, 2] * n2
+        if lhs < 0.0:
+            scale = min(scale, (b6_base[r] - hover_slack) / -lhs)
+    if scale < math.inf:
+        scale = min(max(scale, 0.0), 1.0)
+        n0, n1, n2 = n0 * scale, n1 * scale, n2 * scale
+    if n0 == shift[0] and n1 == shift[1] and n2 == shift[2]:
+        return False
+    shift[0], shift[1], shift[2] = n0, n1, n2
+    for r in range(C6.shape[0]):
+        b6[r] = b6_base[r] + (C6[r, 0] * n0 + C6[r, 1] * n1 + C6[r, 2] * n2)
+    for q in range(C_rows3.shape[0]):
+        b_rows[q] = b_rows_base[q] + (C_rows3[q, 0] * n0 + C_rows3[q, 1] * n1 + C_rows3[q, 2] * n2)
+    return True

@@ -491,6 +491,7 @@ def test_budgets_by_hand(monkeypatch):
     budgets.noise_budget(b, QuadrotorParams(mass=0.55), duration=1.1, seed=8, sensors={})
     sc = flown[-1]
     assert sc.inner.controller == "hinf-integral" and sc.seed == 8 and sc.duration == 1.1
+    assert sc.name == "noise-budget-hover"
     assert sc.vehicle == QuadrotorParams(mass=0.55) and sc.sensors.position_noise == 0.0
     assert sc.wind is None and sc.disturbances == () and sc.plant.motors is None
     budgets.noise_budget(g, duration=1.1)

@@ -491,7 +491,7 @@ def test_budgets_by_hand(monkeypatch):
     budgets.noise_budget(b, QuadrotorParams(mass=0.55), duration=1.1, seed=8, sensors={})
     sc = flown[-1]
     assert sc.inner.controller == "hinf-integral" and sc.seed == 8 and sc.duration == 1.1
-    assert sc.name == "noise-budget-hover"
+    assert sc.name == "noise-budget-hover" and sc.inner.gains == "paper"
     assert sc.vehicle == QuadrotorParams(mass=0.55) and sc.sensors.position_noise == 0.0
     assert sc.wind is None and sc.disturbances == () and sc.plant.motors is None
     budgets.noise_budget(g, duration=1.1)
@@ -537,3 +537,46 @@ def test_a_failed_synthesis_is_reported_as_it_happens(plan, monkeypatch):
         seen == trials
         and trials[0].note == "synthesis failed: " + ("LMIs infeasible " + "x" * 200)[:120]
     )
+
+
+def _budget_by_hand(g, params, sensors, seed, duration):
+    sc = Scenario.model_validate(
+        {
+            "name": "hand",
+            "duration": duration,
+            "seed": seed,
+            "vehicle": params.model_dump(),
+            "initial": {"position": [0.0, 0.0, -5.0]},
+            "reference": {"kind": "step", "position": [0.0, 0.0, -5.0]},
+            "inner": {"controller": "chadc", "gains": "paper"},
+            "sensors": sensors,
+        }
+    )
+    res = simulate(sc, gains=g)
+    keep = res.t >= 1.0
+    # a missing measurement (NaN): the true state in its place
+    xs = np.where(np.isfinite(res.x_meas), res.x_meas, res.x)[keep]
+    sq = [rotor_speeds_squared(pseudo_to_wrench(x, u, params), params) for x, u in
+          zip(xs, res.u_cmd[keep], strict=True)]  # fmt: skip
+    omega = np.sqrt(np.maximum(np.array(sq), 0.0))
+    return math.sqrt(float(np.mean((omega - omega.mean(axis=0)) ** 2))), res
+
+
+def test_the_noise_budget_with_dropouts_and_with_rotors_below_one_rad_s():
+    g = paper_gains()
+    sensors = {"position_noise": 0.02, "attitude_noise_deg": 0.3, "dropout_probability": 0.3}
+    want, res = _budget_by_hand(g, QuadrotorParams(), sensors, 2, 1.3)
+    assert not np.isfinite(res.x_meas).all()  # some measurements were dropped
+    assert budgets.noise_budget(g, sensors=sensors, seed=2, duration=1.3) == pytest.approx(
+        want, rel=1e-12
+    )
+    # the same vehicle with rotors 5e5 times stronger and slower: it hovers at 0.904 rad/s
+    d, f = QuadrotorParams(), 5e5
+    strong = QuadrotorParams(
+        thrust_coefficient=d.thrust_coefficient * f,
+        torque_coefficient=d.torque_coefficient * f,
+        max_rotor_speed=d.max_rotor_speed / math.sqrt(f),
+    )
+    want, res = _budget_by_hand(g, strong, dict(budgets.DEFAULT_NOISE), 0, 1.3)
+    assert res.ok and 0.0 < want < 0.1
+    assert budgets.noise_budget(g, strong, duration=1.3) == pytest.approx(want, rel=1e-12)

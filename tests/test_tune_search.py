@@ -485,17 +485,19 @@ def test_budgets_by_hand(monkeypatch):
     flown = []
     real = budgets.simulate
     monkeypatch.setattr(
-        budgets, "simulate", lambda sc, gains: flown.append(sc) or real(sc, gains=gains)
+        budgets, "simulate", lambda sc, gains: flown.append((sc, gains)) or real(sc, gains=gains)
     )
     b = shipped_gains("hinf-integral")
     budgets.noise_budget(b, QuadrotorParams(mass=0.55), duration=1.1, seed=8, sensors={})
-    sc = flown[-1]
+    sc, passed = flown[-1]
+    assert passed is b  # the gains under test fly, not the scenario's
     assert sc.inner.controller == "hinf-integral" and sc.seed == 8 and sc.duration == 1.1
     assert sc.name == "noise-budget-hover" and sc.inner.gains == "paper"
     assert sc.vehicle == QuadrotorParams(mass=0.55) and sc.sensors.position_noise == 0.0
     assert sc.wind is None and sc.disturbances == () and sc.plant.motors is None
     budgets.noise_budget(g, duration=1.1)
-    sc = flown[-1]
+    sc, passed = flown[-1]
+    assert passed is g
     assert sc.inner.controller == "chadc" and sc.seed == 0 and sc.vehicle == QuadrotorParams()
     assert sc.sensors.position_noise == budgets.DEFAULT_NOISE["position_noise"]
     assert sc.sensors.rate_noise_deg == budgets.DEFAULT_NOISE["rate_noise_deg"]

@@ -326,7 +326,7 @@ BAD_FIELDS = [
     ("seed = -1\n", "seed: Input should be greater than or equal to 0 (got -1)"),
     (
         'controllers = ["chadc", "pid"]\n',
-        "controllers[1]: Input should be 'chadc' or 'hinf-integral' (got 'pid')",
+        "controllers[1]: Input should be 'chadc', 'hinf-integral' or 'se3' (got 'pid')",
     ),
     (
         '[[vary]]\nkey = "plant.mass"\ndistribution = "uniform"\nlow = {a = 1}\nhigh = 0.6\n',

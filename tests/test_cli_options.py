@@ -84,7 +84,8 @@ def test_tune_exits_1_when_no_design_completes(tmp_path, monkeypatch):
     assert "no design within the budgets completed its training flights" in res.output
     assert seen["max_gain"] == 50.0 and seen["flights"] == 3 and seen["controller"] == "chadc"
     assert seen["source"] == "robustness-square-ideal"
-    assert not record.exists() and not gains.exists()  # nothing written on failure
+    # the evidence is kept (the record), no gains are written
+    assert record.exists() and not gains.exists()
 
 
 def test_tune_writes_the_record_and_the_best_gains(tmp_path, monkeypatch):

@@ -233,9 +233,10 @@ def test_fused_replan_recovers_after_a_failed_solve():
     n_qp, saved = mpc._n_qp_rows, mpc._b_rows.copy()
     mpc._b_rows[:n_qp] = -1e3
     failed = mpc.step(1.0, x0, thrust)
-    assert failed.status is MpcStatus.INFEASIBLE and failed.fallback
+    # the relaxed re-plan and its eased re-solve fail too: a named failure, the fallback flown
+    assert failed.status is MpcStatus.EASE_FAILED and failed.fallback
     assert failed.plan is first.plan and "exitflag" in failed.detail
-    assert mpc.stats.failures == 1 and mpc.stats.events[0][1] == "infeasible"
+    assert mpc.stats.failures == 1 and mpc.stats.events[0][1] == "ease_failed"
     mpc._b_rows[:] = saved
     again = mpc.solve(1.0, sigma0)
     assert again.status is MpcStatus.OPTIMAL

@@ -225,12 +225,14 @@ def test_a_disturbance_beyond_the_rotors_authority_is_said_plainly(engine):
     sc = _scenario(
         duration=3.0,
         reference={"kind": "step", "position": [0.0, 0.0, 0.0]},
-        disturbances=[{"kind": "step", "force": [20.0, 0.0, 0.0], "start": 1.0}],
+        # 20 N along the body's z axis (down): hovering against it needs 24.9 N of thrust, the
+        # rotors give 17.3 N at most, whatever the attitude near level
+        disturbances=[{"kind": "step", "force": [0.0, 0.0, 20.0], "start": 1.0}],
     )
     r = simulate(sc, engine=engine)
     assert r.status is SimStatus.BEYOND_AUTHORITY, r.message
     assert r.metrics.status == "beyond_authority"
-    assert "mostly along x" in r.message and "beyond authority" in r.message
+    assert "mostly along z" in r.message and "beyond authority" in r.message
 
 
 @pytest.mark.slow

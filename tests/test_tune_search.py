@@ -289,7 +289,8 @@ def test_the_noise_budget_of_the_paper_gains_is_pinned():
     assert budgets.noise_budget(paper_gains()) == pytest.approx(PAPER_NOISE, rel=1e-6)
 
 
-PAPER_NOISE = 20.098729077269788  # rad/s
+# rad/s; on the envelope scheme (the default; 20.098729077269788 on the paper's linear law)
+PAPER_NOISE = 20.128017199519796
 
 
 # -- the designs' synthesis, the budgets' arguments, the command ---------------------------------

@@ -239,11 +239,16 @@ def test_a_disturbance_beyond_the_rotors_authority_is_said_plainly(engine):
 def test_the_300_m_step_flies_with_no_mpc_failure():
     # The MPC's test: the inner loop pinned to the paper's gains. With the tuned default
     # (inner.gains = "cadc") this flight diverges at about 10 s (issue 13: recorded).
-    r = simulate(_scenario(**STEP300, inner={"gains": "paper"}))
+    # On the paper's rows the plans keep set (20) (reference_constraint_violation); the
+    # disturbance-aware rows (the default) bound the plan minus the estimate instead, so there
+    # the plan itself may leave set (20) where the estimated force helps: no re-plan fails.
+    r = simulate(_scenario(**STEP300, inner={"gains": "paper"}, mpc={"disturbance_rows": False}))
     m = r.metrics
     assert r.status is SimStatus.COMPLETED
     assert m.mpc.failures == 0 and m.mpc.relaxed >= 1
     assert m.reference_constraint_violation == 0.0
+    r = simulate(_scenario(**STEP300, inner={"gains": "paper"}))
+    assert r.status is SimStatus.COMPLETED and r.metrics.mpc.failures == 0
 
 
 def _flights_script():

@@ -69,7 +69,9 @@ def draw_flight(
         "name": f"flight-{i}",
         "duration": round(duration, 3),
         "reference": reference,
-        "mpc": {"initial_condition": mode},
+        # set (20) on the plan itself, which `reference_constraint_violation` checks: the
+        # disturbance-aware rows bound the plan minus the estimate instead (tests/test_envelope.py)
+        "mpc": {"initial_condition": mode, "disturbance_rows": False},
         "seed": seed * 100_000 + i,
     }
     if gains is not None:

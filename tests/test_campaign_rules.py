@@ -517,3 +517,43 @@ def test_three_controllers_give_three_pairs_in_order():
 
 
 C2 = ["chadc", "hinf-integral"]
+
+
+def test_the_bootstrap_generator_is_the_documented_one_on_a_continuous_table():
+    # medians of continuous ratios: the 2.5 / 97.5 % points depend on the resamples drawn,
+    # so matching scipy's with the documented generator pins it (and the seed reaches it)
+    r = np.random.default_rng(4)
+    a, b = list(r.uniform(0.5, 1.5, 40)), list(r.uniform(0.5, 1.5, 40))
+    ratios = np.array(a) / np.array(b)
+    scores = np.where(np.array(a) < np.array(b), 1.0, 0.0)
+    kw = {"n_resamples": BOOTSTRAP_RESAMPLES, "method": "percentile", "confidence_level": 0.95}
+    for seed in (11, 12):
+        p = summarize(_table(_rows(a, b)), C2, seed=seed)["pairs"]["chadc vs hinf-integral"]
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+        win = stats.bootstrap((scores,), np.mean, rng=rng, **kw).confidence_interval
+        rat = stats.bootstrap((ratios,), np.median, rng=rng, **kw).confidence_interval
+        np.testing.assert_allclose(p["win_rate_ci95"], [win.low, win.high], rtol=1e-12)
+        np.testing.assert_allclose(p["median_ratio_ci95"], [rat.low, rat.high], rtol=1e-12)
+    s11 = summarize(_table(_rows(a, b)), C2, seed=11)["pairs"]["chadc vs hinf-integral"]
+    s12 = summarize(_table(_rows(a, b)), C2, seed=12)["pairs"]["chadc vs hinf-integral"]
+    assert s11["median_ratio_ci95"] != s12["median_ratio_ci95"]
+
+
+def test_a_flight_one_controller_lacks_is_not_paired():
+    rows = [r for r in _rows([1.0, 2.0, 3.0], [2.0, 1.0, 4.0]) if r[:2] != (1, "hinf-integral")]
+    p = summarize(_table(rows), C2, seed=0)["pairs"]["chadc vs hinf-integral"]
+    assert p["paired_flights"] == 2 and p["win_rate"] == 1.0
+    assert p["median_ratio_tracking_rmse"] == pytest.approx(np.median([0.5, 0.75]))
+
+
+def test_verdicts_of_controllers_without_a_long_name_and_without_rmse():
+    rows = [(0, "x", "completed", 1.0), (0, "y", "completed", 2.0)]
+    doc = summarize(_table(rows), ["x", "y"], seed=0)
+    assert doc["verdict"].startswith("X tracked better than y in 100 % of 1 paired flights")
+    flipped = summarize(_table(rows), ["y", "x"], seed=0)
+    assert flipped["verdict"].startswith("X tracked better than y in 100 % of 1 paired flights")
+    assert "ratio y/x 2.00" in flipped["verdict"]
+    one = summarize(_table(rows[:1]), ["x"], seed=0)
+    assert one["verdict"] == "x completed 1 of 1 flights, median tracking RMSE 1.000 m."
+    t = pa.table({"flight": [0], "controller": ["chadc"], "status": ["completed"]})
+    assert summarize(t, ["chadc"], seed=0)["verdict"] == "CHADC completed 1 of 1 flights."

@@ -3,6 +3,8 @@ paired verdict (win rate with ties, median ratio, bootstrap intervals) on small 
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -557,3 +559,102 @@ def test_verdicts_of_controllers_without_a_long_name_and_without_rmse():
     assert one["verdict"] == "x completed 1 of 1 flights, median tracking RMSE 1.000 m."
     t = pa.table({"flight": [0], "controller": ["chadc"], "status": ["completed"]})
     assert summarize(t, ["chadc"], seed=0)["verdict"] == "CHADC completed 1 of 1 flights."
+
+
+def _load_text(tmp_path, text: str, **kw):
+    path = tmp_path / "c.toml"
+    path.write_text(text, encoding="utf-8")
+    return path, load_campaign(path, **kw)
+
+
+def test_keys_through_lists_and_tables_and_their_errors(tmp_path):
+    head = 'name = "c"\nflights = 2\nseed = 3\n'
+    scen = (
+        '[scenario]\nextends = "paper-step20"\n[scenario.mpc]\nhorizon = 5.0\n'
+        '[[scenario.disturbances]]\nkind = "step"\nstart = 1.0\nforce = [0.5, 0.0, 0.0]\n'
+    )
+    vary = (
+        _V.format(key="disturbances.0.force.1", dist="uniform") + "low = 0.1\nhigh = 0.2\n"
+        + _V.format(key="reference.position.1", dist="uniform") + "low = 1.0\nhigh = 2.0\n"
+        + _V.format(key="plant.inertia", dist="uniform")
+        + "mode = \"scale\"\nlow = 0.9\nhigh = 1.1\n"
+        + _V.format(key="inner.baseline_max_gain", dist="uniform") + "low = 50\nhigh = 60\n"
+    )  # fmt: skip
+    path, plan = _load_text(tmp_path, head + vary + scen)
+    base = plan.base_raw
+    step20 = Scenario(**plan.base_raw)
+    # [scenario.mpc] merged key by key over paper-step20's [mpc]
+    from cadc.scenario import load_scenario
+
+    paper = load_scenario("paper-step20")
+    assert step20.mpc.horizon == 5.0 and step20.mpc.degree == paper.mpc.degree
+    assert step20.mpc.interior_knots == paper.mpc.interior_knots
+    before = copy.deepcopy(base)
+    d = plan.draw(1)
+    sc = plan.scenario(d)
+    assert plan.base_raw == before  # a flight's scenario leaves the base as it was
+    assert sc.disturbances[0].force == (0.5, d.draws[0], 0.0)
+    assert sc.reference.position == (paper.reference.position[0], d.draws[1],
+                                     paper.reference.position[2])  # fmt: skip
+    assert np.asarray(d.draws[2]).shape == (3,) and len(set(d.draws[2])) == 3
+    np.testing.assert_allclose(
+        sc.plant_params().inertia, np.array(paper.vehicle.inertia) * d.draws[2]
+    )
+    assert sc.inner.baseline_max_gain == d.draws[3] and plan.label == str(path)
+    errors = [
+        ("mpc.bogus.x",
+         "vary key 'mpc.bogus.x': the scenario has no key 'mpc.bogus' (keys there: "),
+        ("reference.position.3", "vary key 'reference.position.3': no item 'reference.position.3'"
+         ": reference.position has 3 item(s), indexed from 0"),
+        ("reference.position.x", "vary key 'reference.position.x': no item 'reference.position.x'"
+         ": reference.position has 3 item(s), indexed from 0"),
+        ("name", "vary key 'name': the campaign sets it per flight"),
+    ]  # fmt: skip
+    for key, message in errors:
+        body = head + 'scenario = "paper-step20"\n' + _V.format(key=key, dist="uniform")
+        p = tmp_path / "e.toml"
+        p.write_text(body + "low = 0.1\nhigh = 0.2\n", "utf-8")
+        with pytest.raises(ConfigError) as info:
+            load_campaign(p)
+        assert str(info.value).startswith(f"{p}: {message}"), str(info.value)
+    p = tmp_path / "t.toml"
+    p.write_text(head + 'scenario = "paper-step20"\n' + _V.format(key="wind", dist="uniform")
+                 + "low = 0.1\nhigh = 0.2\n" + _V.format(key="plant", dist="uniform")
+                 + "low = 1\nhigh = 2\n", "utf-8")  # fmt: skip
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert "vary key 'plant' is a table; vary one of its keys: plant.model, plant.mass, " in str(
+        info.value
+    )
+
+
+def test_loading_errors_name_the_file(tmp_path):
+    from cadc.campaign.spec import builtin_campaigns
+
+    with pytest.raises(ConfigError) as info:
+        load_campaign("no-such-campaign")
+    names = ", ".join(sorted(builtin_campaigns()))
+    assert str(info.value) == (
+        f"no campaign 'no-such-campaign': not a built-in name ({names}) and no file there"
+    )
+    p = tmp_path / "bad.toml"
+    p.write_text("name = \n", "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert str(info.value).startswith(f"{p}: invalid TOML: ")
+    p.write_text('name = "c"\nflights = 3\nscenario = "nope.toml"\n', "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert str(info.value).startswith(f"{p}: scenario: ")
+    _, one = _load_text(tmp_path, 'name = "c"\nflights = 3\nscenario = "paper-step20"\n', flights=1)
+    assert one.flights == 1
+    plan = load_campaign("robustness-square-ideal")
+    assert (
+        plan.label == "robustness-square-ideal" and plan.campaign.name == "robustness-square-ideal"
+    )
+    body = 'name = "c"\nflights = 3\nscenario = "paper-step20"\n'
+    body += _V.format(key="plant.inertia", dist="uniform") + 'low = [0.1, "x"]\nhigh = [1, 1]\n'
+    p.write_text(body, "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert "vary[0].low[1]: Input should be a valid number" in str(info.value)

@@ -658,3 +658,44 @@ def test_loading_errors_name_the_file(tmp_path):
     with pytest.raises(ConfigError) as info:
         load_campaign(p)
     assert "vary[0].low[1]: Input should be a valid number" in str(info.value)
+
+
+def test_vector_draws_with_scalar_parameters_and_a_normal_cut_below(tmp_path):
+    from cadc.campaign.spec import Vary
+
+    lg = Vary(key="k", distribution="loguniform", low=0.5, high=2.0)
+    x = lg.sample(np.random.default_rng(1), 3)
+    want = np.exp(np.random.default_rng(1).uniform(np.log(0.5), np.log(2.0), 3))
+    assert x.shape == (3,) and np.array_equal(x, want)
+    n = Vary(key="k", distribution="normal", mean=1.0, std=0.2)
+    assert np.array_equal(n.sample(np.random.default_rng(1), 3),
+                          np.random.default_rng(1).normal(1.0, 0.2, 3))  # fmt: skip
+    lo = Vary(key="k", distribution="normal", mean=0.0, std=1.0, low=-0.5)
+    x = lo.sample(np.random.default_rng(9), 2000)
+    u = np.random.default_rng(9).uniform(stats.norm.cdf(-0.5), 1.0, 2000)
+    np.testing.assert_allclose(x, stats.norm.ppf(u), rtol=1e-9, atol=1e-12)
+    assert x.min() >= -0.5 and x.max() > 2.0
+    both = Vary(key="k", distribution="normal", mean=0.0, std=1.0, low=-0.5, high=0.5)
+    assert np.all(np.abs(both.sample(np.random.default_rng(2), 500)) <= 0.5)
+
+
+def test_the_support_check_leaves_the_base_and_an_inline_scenario_needs_no_parent(tmp_path):
+    from cadc.scenario import load_scenario
+
+    body = 'name = "c"\nflights = 2\nscenario = "paper-step20"\n'
+    body += _V.format(key="reference.position.1", dist="uniform") + "low = 1.0\nhigh = 2.0\n"
+    _, plan = _load_text(tmp_path, body)
+    paper = load_scenario("paper-step20")
+    assert plan.base_raw["reference"]["position"] == list(paper.reference.position)
+    inline = 'name = "c"\nflights = 1\n[scenario]\nname = "own"\nduration = 1.0\n'
+    inline += '[scenario.reference]\nkind = "step"\nposition = [0.0, 0.0, -1.0]\n'
+    _, own = _load_text(tmp_path, inline)
+    assert own.base_raw["name"] == "own" and own.base_raw["duration"] == 1.0
+    p = tmp_path / "d.toml"
+    body = 'name = "c"\nflights = 1\nscenario = "paper-step20"\n'
+    p.write_text(
+        body + _V.format(key="plant.drag", dist="uniform") + "low = 1\nhigh = 2\n", "utf-8"
+    )
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert str(info.value).startswith(f"{p}: vary key 'plant.drag': the scenario has no key 'drag'")

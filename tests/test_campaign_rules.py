@@ -3,6 +3,8 @@ paired verdict (win rate with ties, median ratio, bootstrap intervals) on small 
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -517,3 +519,183 @@ def test_three_controllers_give_three_pairs_in_order():
 
 
 C2 = ["chadc", "hinf-integral"]
+
+
+def test_the_bootstrap_generator_is_the_documented_one_on_a_continuous_table():
+    # medians of continuous ratios: the 2.5 / 97.5 % points depend on the resamples drawn,
+    # so matching scipy's with the documented generator pins it (and the seed reaches it)
+    r = np.random.default_rng(4)
+    a, b = list(r.uniform(0.5, 1.5, 40)), list(r.uniform(0.5, 1.5, 40))
+    ratios = np.array(a) / np.array(b)
+    scores = np.where(np.array(a) < np.array(b), 1.0, 0.0)
+    kw = {"n_resamples": BOOTSTRAP_RESAMPLES, "method": "percentile", "confidence_level": 0.95}
+    for seed in (11, 12):
+        p = summarize(_table(_rows(a, b)), C2, seed=seed)["pairs"]["chadc vs hinf-integral"]
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+        win = stats.bootstrap((scores,), np.mean, rng=rng, **kw).confidence_interval
+        rat = stats.bootstrap((ratios,), np.median, rng=rng, **kw).confidence_interval
+        np.testing.assert_allclose(p["win_rate_ci95"], [win.low, win.high], rtol=1e-12)
+        np.testing.assert_allclose(p["median_ratio_ci95"], [rat.low, rat.high], rtol=1e-12)
+    s11 = summarize(_table(_rows(a, b)), C2, seed=11)["pairs"]["chadc vs hinf-integral"]
+    s12 = summarize(_table(_rows(a, b)), C2, seed=12)["pairs"]["chadc vs hinf-integral"]
+    assert s11["median_ratio_ci95"] != s12["median_ratio_ci95"]
+
+
+def test_a_flight_one_controller_lacks_is_not_paired():
+    rows = [r for r in _rows([1.0, 2.0, 3.0], [2.0, 1.0, 4.0]) if r[:2] != (1, "hinf-integral")]
+    p = summarize(_table(rows), C2, seed=0)["pairs"]["chadc vs hinf-integral"]
+    assert p["paired_flights"] == 2 and p["win_rate"] == 1.0
+    assert p["median_ratio_tracking_rmse"] == pytest.approx(np.median([0.5, 0.75]))
+
+
+def test_verdicts_of_controllers_without_a_long_name_and_without_rmse():
+    rows = [(0, "x", "completed", 1.0), (0, "y", "completed", 2.0)]
+    doc = summarize(_table(rows), ["x", "y"], seed=0)
+    assert doc["verdict"].startswith("X tracked better than y in 100 % of 1 paired flights")
+    flipped = summarize(_table(rows), ["y", "x"], seed=0)
+    assert flipped["verdict"].startswith("X tracked better than y in 100 % of 1 paired flights")
+    assert "ratio y/x 2.00" in flipped["verdict"]
+    one = summarize(_table(rows[:1]), ["x"], seed=0)
+    assert one["verdict"] == "x completed 1 of 1 flights, median tracking RMSE 1.000 m."
+    t = pa.table({"flight": [0], "controller": ["chadc"], "status": ["completed"]})
+    assert summarize(t, ["chadc"], seed=0)["verdict"] == "CHADC completed 1 of 1 flights."
+
+
+def _load_text(tmp_path, text: str, **kw):
+    path = tmp_path / "c.toml"
+    path.write_text(text, encoding="utf-8")
+    return path, load_campaign(path, **kw)
+
+
+def test_keys_through_lists_and_tables_and_their_errors(tmp_path):
+    head = 'name = "c"\nflights = 2\nseed = 3\n'
+    scen = (
+        '[scenario]\nextends = "paper-step20"\n[scenario.mpc]\nhorizon = 5.0\n'
+        '[[scenario.disturbances]]\nkind = "step"\nstart = 1.0\nforce = [0.5, 0.0, 0.0]\n'
+    )
+    vary = (
+        _V.format(key="disturbances.0.force.1", dist="uniform") + "low = 0.1\nhigh = 0.2\n"
+        + _V.format(key="reference.position.1", dist="uniform") + "low = 1.0\nhigh = 2.0\n"
+        + _V.format(key="plant.inertia", dist="uniform")
+        + "mode = \"scale\"\nlow = 0.9\nhigh = 1.1\n"
+        + _V.format(key="inner.baseline_max_gain", dist="uniform") + "low = 50\nhigh = 60\n"
+    )  # fmt: skip
+    path, plan = _load_text(tmp_path, head + vary + scen)
+    base = plan.base_raw
+    step20 = Scenario(**plan.base_raw)
+    # [scenario.mpc] merged key by key over paper-step20's [mpc]
+    from cadc.scenario import load_scenario
+
+    paper = load_scenario("paper-step20")
+    assert step20.mpc.horizon == 5.0 and step20.mpc.degree == paper.mpc.degree
+    assert step20.mpc.interior_knots == paper.mpc.interior_knots
+    before = copy.deepcopy(base)
+    d = plan.draw(1)
+    sc = plan.scenario(d)
+    assert plan.base_raw == before  # a flight's scenario leaves the base as it was
+    assert sc.disturbances[0].force == (0.5, d.draws[0], 0.0)
+    assert sc.reference.position == (paper.reference.position[0], d.draws[1],
+                                     paper.reference.position[2])  # fmt: skip
+    assert np.asarray(d.draws[2]).shape == (3,) and len(set(d.draws[2])) == 3
+    np.testing.assert_allclose(
+        sc.plant_params().inertia, np.array(paper.vehicle.inertia) * d.draws[2]
+    )
+    assert sc.inner.baseline_max_gain == d.draws[3] and plan.label == str(path)
+    errors = [
+        ("mpc.bogus.x",
+         "vary key 'mpc.bogus.x': the scenario has no key 'mpc.bogus' (keys there: "),
+        ("reference.position.3", "vary key 'reference.position.3': no item 'reference.position.3'"
+         ": reference.position has 3 item(s), indexed from 0"),
+        ("reference.position.x", "vary key 'reference.position.x': no item 'reference.position.x'"
+         ": reference.position has 3 item(s), indexed from 0"),
+        ("name", "vary key 'name': the campaign sets it per flight"),
+    ]  # fmt: skip
+    for key, message in errors:
+        body = head + 'scenario = "paper-step20"\n' + _V.format(key=key, dist="uniform")
+        p = tmp_path / "e.toml"
+        p.write_text(body + "low = 0.1\nhigh = 0.2\n", "utf-8")
+        with pytest.raises(ConfigError) as info:
+            load_campaign(p)
+        assert str(info.value).startswith(f"{p}: {message}"), str(info.value)
+    p = tmp_path / "t.toml"
+    p.write_text(head + 'scenario = "paper-step20"\n' + _V.format(key="wind", dist="uniform")
+                 + "low = 0.1\nhigh = 0.2\n" + _V.format(key="plant", dist="uniform")
+                 + "low = 1\nhigh = 2\n", "utf-8")  # fmt: skip
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert "vary key 'plant' is a table; vary one of its keys: plant.model, plant.mass, " in str(
+        info.value
+    )
+
+
+def test_loading_errors_name_the_file(tmp_path):
+    from cadc.campaign.spec import builtin_campaigns
+
+    with pytest.raises(ConfigError) as info:
+        load_campaign("no-such-campaign")
+    names = ", ".join(sorted(builtin_campaigns()))
+    assert str(info.value) == (
+        f"no campaign 'no-such-campaign': not a built-in name ({names}) and no file there"
+    )
+    p = tmp_path / "bad.toml"
+    p.write_text("name = \n", "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert str(info.value).startswith(f"{p}: invalid TOML: ")
+    p.write_text('name = "c"\nflights = 3\nscenario = "nope.toml"\n', "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert str(info.value).startswith(f"{p}: scenario: ")
+    _, one = _load_text(tmp_path, 'name = "c"\nflights = 3\nscenario = "paper-step20"\n', flights=1)
+    assert one.flights == 1
+    plan = load_campaign("robustness-square-ideal")
+    assert (
+        plan.label == "robustness-square-ideal" and plan.campaign.name == "robustness-square-ideal"
+    )
+    body = 'name = "c"\nflights = 3\nscenario = "paper-step20"\n'
+    body += _V.format(key="plant.inertia", dist="uniform") + 'low = [0.1, "x"]\nhigh = [1, 1]\n'
+    p.write_text(body, "utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert "vary[0].low[1]: Input should be a valid number" in str(info.value)
+
+
+def test_vector_draws_with_scalar_parameters_and_a_normal_cut_below(tmp_path):
+    from cadc.campaign.spec import Vary
+
+    lg = Vary(key="k", distribution="loguniform", low=0.5, high=2.0)
+    x = lg.sample(np.random.default_rng(1), 3)
+    want = np.exp(np.random.default_rng(1).uniform(np.log(0.5), np.log(2.0), 3))
+    assert x.shape == (3,) and np.array_equal(x, want)
+    n = Vary(key="k", distribution="normal", mean=1.0, std=0.2)
+    assert np.array_equal(n.sample(np.random.default_rng(1), 3),
+                          np.random.default_rng(1).normal(1.0, 0.2, 3))  # fmt: skip
+    lo = Vary(key="k", distribution="normal", mean=0.0, std=1.0, low=-0.5)
+    x = lo.sample(np.random.default_rng(9), 2000)
+    u = np.random.default_rng(9).uniform(stats.norm.cdf(-0.5), 1.0, 2000)
+    np.testing.assert_allclose(x, stats.norm.ppf(u), rtol=1e-9, atol=1e-12)
+    assert x.min() >= -0.5 and x.max() > 2.0
+    both = Vary(key="k", distribution="normal", mean=0.0, std=1.0, low=-0.5, high=0.5)
+    assert np.all(np.abs(both.sample(np.random.default_rng(2), 500)) <= 0.5)
+
+
+def test_the_support_check_leaves_the_base_and_an_inline_scenario_needs_no_parent(tmp_path):
+    from cadc.scenario import load_scenario
+
+    body = 'name = "c"\nflights = 2\nscenario = "paper-step20"\n'
+    body += _V.format(key="reference.position.1", dist="uniform") + "low = 1.0\nhigh = 2.0\n"
+    _, plan = _load_text(tmp_path, body)
+    paper = load_scenario("paper-step20")
+    assert plan.base_raw["reference"]["position"] == list(paper.reference.position)
+    inline = 'name = "c"\nflights = 1\n[scenario]\nname = "own"\nduration = 1.0\n'
+    inline += '[scenario.reference]\nkind = "step"\nposition = [0.0, 0.0, -1.0]\n'
+    _, own = _load_text(tmp_path, inline)
+    assert own.base_raw["name"] == "own" and own.base_raw["duration"] == 1.0
+    p = tmp_path / "d.toml"
+    body = 'name = "c"\nflights = 1\nscenario = "paper-step20"\n'
+    p.write_text(
+        body + _V.format(key="plant.drag", dist="uniform") + "low = 1\nhigh = 2\n", "utf-8"
+    )
+    with pytest.raises(ConfigError) as info:
+        load_campaign(p)
+    assert str(info.value).startswith(f"{p}: vary key 'plant.drag': the scenario has no key 'drag'")

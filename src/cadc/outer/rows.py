@@ -63,6 +63,11 @@ def shifted_bounds(C: FloatArray, b: FloatArray, shift: FloatArray) -> FloatArra
     return b + C[:, :3] @ np.asarray(shift, dtype=float)[:3]
 
 
+#: [m/s^2] a row the shift moves toward rest by less than this does not limit it (a smaller
+#: divisor would only overflow the scale)
+TIGHT_TOL = 1e-12
+
+
 def next_shift(
     shift: FloatArray,
     d_hat: FloatArray | None,
@@ -86,7 +91,7 @@ def next_shift(
     size = float(np.linalg.norm(move))
     new = shift + (move * (step / size) if size > step else move)
     lhs = C[:, :3] @ new  # the rows at rest: 0 <= b + C new - hover_slack
-    tight = lhs < 0.0
+    tight = lhs < -TIGHT_TOL
     if np.any(tight):
         scale = float(np.min((b[tight] - hover_slack) / -lhs[tight]))
         new = new * min(max(scale, 0.0), 1.0)
@@ -141,7 +146,7 @@ def shift_rows_nb(
     scale = math.inf
     for r in range(C6.shape[0]):
         lhs = C6[r, 0] * n0 + C6[r, 1] * n1 + C6[r, 2] * n2
-        if lhs < 0.0:
+        if lhs < -TIGHT_TOL:
             scale = min(scale, (b6_base[r] - hover_slack) / -lhs)
     if scale < math.inf:
         scale = min(max(scale, 0.0), 1.0)

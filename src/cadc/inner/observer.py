@@ -18,6 +18,17 @@ from cadc._typing import FloatArray
 from cadc.errors import ShapeError
 
 
+def _zoh(M: FloatArray, N: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """Zero-order hold of ``xi' = M xi + N v`` over ``dt``: ``(e^{M dt}, int_0^dt e^{M s} N ds)``
+    from one matrix exponential."""
+    n, m = M.shape[0], N.shape[1]
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = M
+    big[:n, n:] = N
+    ed = expm(big * dt)
+    return ed[:n, :n], ed[:n, n:]
+
+
 def discretise_observer(
     L: FloatArray, A: FloatArray, B: FloatArray, Bd: FloatArray, dt: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -28,26 +39,14 @@ def discretise_observer(
     Phi : (6, 6) ndarray
     Gamma : (6, 16) ndarray — acting on ``[x (12); u (4)]``
     """
-    M = -L @ Bd
-    N = np.hstack([-L @ Bd @ L - L @ A, -L @ B])
-    n, m = M.shape[0], N.shape[1]
-    big = np.zeros((n + m, n + m))
-    big[:n, :n] = M
-    big[:n, n:] = N
-    ed = expm(big * dt)
-    return ed[:n, :n], ed[:n, n:]
+    return _zoh(-L @ Bd, np.hstack([-L @ Bd @ L - L @ A, -L @ B]), dt)
 
 
 def discretise_mismatch(L: FloatArray, Bd: FloatArray, dt: float) -> FloatArray:
     """(6, 3) zero-order-hold input matrix of a correction ``delta`` (3,) [m/s^2] to the model's
     velocity rows in eq. (38): ``xi' = ... - L Bd [delta; 0]`` (the envelope law's exact rows,
     :func:`cadc.inner.envelope.observer_mismatch`)."""
-    M = -L @ Bd
-    N = -L @ Bd[:, 0:3]
-    big = np.zeros((9, 9))
-    big[:6, :6] = M
-    big[:6, 6:] = N
-    return expm(big * dt)[:6, 6:]
+    return _zoh(-L @ Bd, -L @ Bd[:, 0:3], dt)[1]
 
 
 class DisturbanceObserver:

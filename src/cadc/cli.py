@@ -477,9 +477,8 @@ def campaign(
         from cadc.report.campaign import write_figures, write_report
 
         write_figures(outcome.table, plan.controllers, out_dir)
-        write_report(
-            outcome.table, doc, plan.controllers, plan.campaign.name, out_dir / "report.html"
-        )
+        name, seed = plan.campaign.name, plan.campaign.seed
+        write_report(outcome.table, doc, plan.controllers, name, out_dir / "report.html", seed)
     out.print(doc["verdict"], highlight=False)
     out.print(
         f"{plan.flights} flights ({outcome.flown} flown now, {outcome.skipped} resumed) on "

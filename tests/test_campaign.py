@@ -16,8 +16,8 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from cadc.campaign import flight as campaign_flight
 from cadc.campaign import load_campaign, run_campaign, summarize
-from cadc.campaign import run as campaign_run
 from cadc.campaign.run import flight_rows
 from cadc.cli import app
 
@@ -125,14 +125,14 @@ def test_flight_k_reproduces_its_rows(serial, tmp_path):
 
 def test_a_raising_flight_is_recorded_and_the_rest_fly(short_file, tmp_path, monkeypatch):
     plan = load_campaign(short_file, flights=3)
-    real = campaign_run.simulate
+    real = campaign_flight.simulate
 
     def flaky(scenario, **kw):
         if scenario.name.endswith("#1") and scenario.inner.controller == "chadc":
             raise RuntimeError("boom")
         return real(scenario, **kw)
 
-    monkeypatch.setattr(campaign_run, "simulate", flaky)
+    monkeypatch.setattr(campaign_flight, "simulate", flaky)
     d = run_campaign(plan, tmp_path, workers=1).table.to_pydict()
     assert d["status"] == ["completed", "completed", "error", "completed", "completed", "completed"]
     assert d["message"][2] == "RuntimeError: boom"

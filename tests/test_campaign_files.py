@@ -221,7 +221,7 @@ def test_output_folder_of_another_campaign_and_unflown_parts(tmp_path):
 
 
 def test_a_draw_the_scenario_rejects_and_a_failed_synthesis_are_rows(tmp_path, monkeypatch):
-    from cadc.campaign import run as campaign_run
+    from cadc.campaign import flight as campaign_run
     from cadc.campaign.spec import CampaignPlan
     from cadc.errors import SynthesisError
 

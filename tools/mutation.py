@@ -115,7 +115,7 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         [],
     ),
     "campaign-run": (
-        ["cadc/campaign/run.py"],
+        ["cadc/campaign/run.py", "cadc/campaign/flight.py"],
         ["tests/test_campaign.py", "-m", "not slow"],
         [],
     ),

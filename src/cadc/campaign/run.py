@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing as mp
 import os
 import statistics
+import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -31,18 +33,25 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from cadc.campaign.flight import (  # the campaign's per-flight API, re-exported
+    Gains,
+    fly_batch,
+    fly_flight,
+    gain_key,
+    resolve_campaign_gains,
+    warm_kernels,
+)
 from cadc.campaign.spec import CampaignPlan
 from cadc.errors import CadcError, ConfigError
-from cadc.scenario import Scenario
-from cadc.sim.result import log_columns, to_json
-from cadc.sim.setup import resolve_gains
-from cadc.sim.simulator import simulate
+from cadc.sim.result import to_json
 
 __all__ = [
     "TARGET_BATCH_S",
     "CampaignOutcome",
     "collect",
+    "fly_batch",
     "fly_flight",
+    "gain_key",
     "resolve_campaign_gains",
     "run_campaign",
     "write_table",
@@ -50,173 +59,13 @@ __all__ = [
 
 _SPAWN_ENV = "distributed.nanny.pre-spawn-environ"
 
+#: how local workers start: "fork" (Linux: from this process, kernels loaded) or "spawn"
+WORKER_START = "fork" if sys.platform.startswith("linux") else "spawn"
 #: [s] the wall time a batch of flights aims at
 TARGET_BATCH_S = 1.0
-TIMING_KEYS = ("wall_time_s", "realtime_factor", "mpc.solve_time_us")
 FIXED = ("flight", "controller", "seed")
 PARTS = "parts"
 MANIFEST = "campaign.json"
-
-Gains = Any  # ChadcGains | IntegralHinfGains | str (the message of a synthesis that raised)
-
-
-# -- one flight ----------------------------------------------------------------------------------
-
-
-def gain_key(scenario: Scenario) -> str:
-    """What the gains of a scenario depend on: its ``[inner]`` and ``[vehicle]`` tables."""
-    return f"{scenario.inner.model_dump_json()}|{scenario.vehicle.model_dump_json()}"
-
-
-def _flatten(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in obj.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{name}."))
-        elif (
-            isinstance(v, list | tuple)
-            and v
-            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-        ):
-            out.update({f"{name}.{i}": x for i, x in enumerate(v)})
-        elif isinstance(v, list | tuple):  # records (disturbance events, MPC events): JSON text
-            out[name] = to_json(list(v))
-        else:
-            out[name] = v
-    return out
-
-
-def _metric_cells(metrics: Any) -> dict[str, Any]:
-    m = metrics.to_dict() if hasattr(metrics, "to_dict") else dict(metrics)
-    m = {k: v for k, v in m.items() if k not in ("scenario", "controller", "status")}
-    cells = {}
-    for k, v in _flatten(m).items():
-        timing = any(k == t or k.startswith(f"{t}.") for t in TIMING_KEYS)
-        cells[f"timing.{k}" if timing else k] = v
-    return cells
-
-
-def fly_flight(
-    plan: CampaignPlan,
-    k: int,
-    gains: dict[str, Gains],
-    *,
-    logs: Path | None = None,
-    engine: str = "compiled",
-) -> list[dict[str, Any]]:
-    """Fly flight ``k`` with every controller: one row each; never raises for a flight."""
-    draw = plan.draw(k)
-    common: dict[str, Any] = {"flight": k, "seed": draw.seed}
-    for v, d in zip(plan.vary, draw.draws, strict=True):
-        common.update(v.record(d))
-    rows = []
-    scenario: Scenario | None = None
-    problem = ""
-    start = time.perf_counter()
-    try:
-        scenario = plan.scenario(draw)
-    except Exception as exc:  # an impossible combination of draws: recorded, the rest goes on
-        problem = f"{type(exc).__name__}: {exc}"
-    for name in plan.controllers:
-        row: dict[str, Any] = {**common, "controller": name}
-        try:
-            if scenario is None:
-                raise CadcError(problem)
-            sc = scenario.with_controller(name)
-            g = gains.get(gain_key(sc))
-            if isinstance(g, str):
-                raise CadcError(f"gains: {g}")
-            result = simulate(sc, gains=g, engine=engine)  # type: ignore[arg-type]
-            row.update(status=result.status.value, message=result.message)
-            row.update(_metric_cells(result.metrics))
-            if logs is not None:
-                cols = log_columns()
-                arr = result.log_array()
-                table = pa.table({c: arr[:, i] for i, c in enumerate(cols)})
-                pq.write_table(table, logs / f"flight-{k:06d}-{name}.parquet")
-        except Exception as exc:
-            row.update(status="error", message=f"{type(exc).__name__}: {exc}")
-        now = time.perf_counter()
-        row["timing.row_s"] = now - start
-        start = now
-        rows.append(row)
-    return rows
-
-
-# -- gains, once per distinct controller model ---------------------------------------------------
-
-
-def resolve_campaign_gains(plan: CampaignPlan, flights: Sequence[int]) -> dict[str, Gains]:
-    """Gains for every distinct ``[inner]`` x ``[vehicle]`` the flights fly, each solved once.
-
-    A synthesis that raises is kept as its message: the flights that need it are recorded as
-    errors and the campaign goes on.
-    """
-    touches = any(v.path[0] in ("vehicle", "inner") for v in plan.vary)
-    scenarios: list[Scenario] = []
-    if touches:
-        for k in flights:
-            try:
-                scenarios.append(plan.scenario(plan.draw(k)))
-            except CadcError:
-                continue  # recorded by the flight itself
-    else:
-        scenarios.append(Scenario(**plan.base_raw))
-    out: dict[str, Gains] = {}
-    for sc in scenarios:
-        for name in plan.controllers:
-            s = sc.with_controller(name)
-            key = gain_key(s)
-            if key in out:
-                continue
-            try:
-                out[key] = resolve_gains(s.inner, s.vehicle)
-            except Exception as exc:
-                out[key] = f"{type(exc).__name__}: {exc}"
-    return out
-
-
-# -- workers -------------------------------------------------------------------------------------
-
-_WARM: set[str] = set()
-
-
-def _warm(plan: CampaignPlan, gains: dict[str, Gains], engine: str) -> None:
-    """Load the compiled kernels once per process: a one-re-plan flight of the base scenario."""
-    key = f"{engine}"
-    if key in _WARM:
-        return
-    raw = dict(plan.base_raw)
-    raw["duration"] = raw.get("mpc", {}).get("replan_interval", 1.0)
-    raw["disturbances"] = []
-    try:
-        sc = Scenario(**raw)
-        for name in plan.controllers:
-            s = sc.with_controller(name)
-            g = gains.get(gain_key(s))
-            simulate(s, gains=None if isinstance(g, str) else g, engine=engine)  # type: ignore[arg-type]
-    except Exception:  # warming is an optimisation; a real flight reports any problem
-        pass
-    _WARM.add(key)
-
-
-def fly_batch(
-    plan: CampaignPlan,
-    flights: list[int],
-    gains: dict[str, Gains],
-    logs: str | None,
-    engine: str,
-) -> dict[str, Any]:
-    """A task: warm once per worker, then fly ``flights``; their rows and per-flight times."""
-    _warm(plan, gains, engine)
-    rows: list[dict[str, Any]] = []
-    times: list[float] = []
-    for k in flights:
-        t0 = time.perf_counter()
-        rows += fly_flight(plan, k, gains, logs=Path(logs) if logs else None, engine=engine)
-        times.append(time.perf_counter() - t0)
-    return {"flights": flights, "rows": rows, "times": times}
 
 
 # -- tables --------------------------------------------------------------------------------------
@@ -472,7 +321,17 @@ def _execute_dask(
         # Dask sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's dynamic
         # mmap threshold: a flight's short-lived arrays then cost ~10 % more (measured, see
         # benchmarks/campaign.py). Our workers keep glibc's default; BLAS stays at one thread.
-        with dask.config.set({f"{_SPAWN_ENV}.MALLOC_TRIM_THRESHOLD_": None}):
+        # Where fork is safe (Linux), the workers are forked from this process once it has
+        # loaded the compiled kernels, so a worker starts in a fraction of a second instead of
+        # importing cadc and loading them anew (seconds, which a short campaign never repays).
+        method = WORKER_START if WORKER_START in mp.get_all_start_methods() else "spawn"
+        if method == "fork":
+            warm_kernels(plan, gains, engine)
+        config = {
+            f"{_SPAWN_ENV}.MALLOC_TRIM_THRESHOLD_": None,
+            "distributed.worker.multiprocessing-method": method,
+        }
+        with dask.config.set(config):
             cluster = LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
@@ -542,7 +401,7 @@ def flight_rows(plan: CampaignPlan, k: int, out: str | os.PathLike[str]) -> pa.T
         raise ConfigError(f"--out {out}: holds a whole campaign; give --flight another --out")
     plan.draw(k)  # checks the range
     gains = resolve_campaign_gains(plan, [k])
-    _warm(plan, gains, "compiled")
+    warm_kernels(plan, gains, "compiled")
     rows = fly_flight(plan, k, gains)
     out.mkdir(parents=True, exist_ok=True)
     return write_table(rows, plan, out)

@@ -10,6 +10,8 @@ disturbance and no linearisation error, ``d~' = -L Bd d~``.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 from scipy.linalg import expm
 
@@ -17,10 +19,34 @@ from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import ShapeError
 
+#: how many distinct holds :func:`_zoh` keeps per process (a campaign's designs x steps)
+SHARED_HOLDS = 64
+_HOLDS: OrderedDict[bytes, tuple[FloatArray, FloatArray]] = OrderedDict()
+
 
 def _zoh(M: FloatArray, N: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
     """Zero-order hold of ``xi' = M xi + N v`` over ``dt``: ``(e^{M dt}, int_0^dt e^{M s} N ds)``
-    from one matrix exponential."""
+    from one matrix exponential.
+
+    Computed once per process for each distinct ``(M, N, dt)`` (the flights of a campaign
+    share their designs' observers; the last :data:`SHARED_HOLDS` are kept); each call returns
+    its own copies, the same numbers bit for bit.
+    """
+    M, N = np.asarray(M, dtype=float), np.asarray(N, dtype=float)
+    key = b"|".join((repr((M.shape, N.shape, float(dt))).encode(), M.tobytes(), N.tobytes()))
+    held = _HOLDS.get(key)
+    if held is None:
+        held = _zoh_expm(M, N, dt)
+        _HOLDS[key] = held
+        while len(_HOLDS) > SHARED_HOLDS:
+            _HOLDS.popitem(last=False)
+    else:
+        _HOLDS.move_to_end(key)
+    return held[0].copy(), held[1].copy()
+
+
+def _zoh_expm(M: FloatArray, N: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`_zoh` from one matrix exponential, computed."""
     n, m = M.shape[0], N.shape[1]
     big = np.zeros((n + m, n + m))
     big[:n, :n] = M

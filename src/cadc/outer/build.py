@@ -8,6 +8,8 @@ result and does only the per-re-plan work.
 
 from __future__ import annotations
 
+import dataclasses
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -180,3 +182,34 @@ def build_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
         T_sigma=T_sigma,
         T_free=T_free,
     )
+
+
+#: how many distinct (settings, vehicle model) QPs :func:`shared_qp` keeps per process
+SHARED_QPS = 16
+_SHARED: OrderedDict[str, QpMatrices] = OrderedDict()
+
+
+def shared_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
+    """:func:`build_qp`, built once per process for each distinct ``(settings, params)``.
+
+    The matrices depend on nothing else, so the flights of a campaign that share the MPC's
+    settings and the controller's model of the vehicle share one build (the last
+    :data:`SHARED_QPS` are kept). Each call returns its own copy of every array: an MPC moves
+    its bounds in place and writes into its buffers, and no two MPCs may share them. The numbers
+    are :func:`build_qp`'s, bit for bit.
+    """
+    key = f"{settings.model_dump_json()}|{params.model_dump_json()}"
+    q = _SHARED.get(key)
+    if q is None:
+        q = build_qp(settings, params)
+        _SHARED[key] = q
+        while len(_SHARED) > SHARED_QPS:
+            _SHARED.popitem(last=False)
+    else:
+        _SHARED.move_to_end(key)
+    copies = {
+        f.name: getattr(q, f.name).copy()
+        for f in dataclasses.fields(q)
+        if isinstance(getattr(q, f.name), np.ndarray)
+    }
+    return dataclasses.replace(q, **copies)

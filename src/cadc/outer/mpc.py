@@ -26,7 +26,7 @@ from cadc._typing import FloatArray
 from cadc.errors import ConfigError
 from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
-from cadc.outer.build import build_qp
+from cadc.outer.build import shared_qp
 from cadc.outer.qp import DaqpBackend, QpBackend, QpStatus, make_backend
 from cadc.outer.recovery import RelaxedQp, eased_start, plan_violation, projected, sample_rows
 from cadc.outer.replan import (
@@ -103,7 +103,7 @@ class FlatnessMPC:
         self.settings = settings
         self.params = params
         self.reference = reference
-        q = build_qp(settings, params)
+        q = shared_qp(settings, params)
         self.horizon = q.horizon
         self.basis = q.basis
         self.n_fixed = q.n_fixed

@@ -54,6 +54,18 @@ def constraint_violation(
     return np.maximum((acc @ C[:, :3].T - b).max(axis=1), 0.0)
 
 
+def constraint_violation_max(
+    accel: FloatArray, settings: MpcSettings, params: QuadrotorParams
+) -> float:
+    """The largest entry of :func:`constraint_violation` [m/s^2] (0 for no sample), the same
+    number, from one reduction over the samples rather than one per sample (NaN if any is)."""
+    C, b = constraint_rows(settings, params)
+    acc = np.asarray(accel, dtype=float)[:, :3]
+    if acc.shape[0] == 0:
+        return 0.0
+    return float(np.maximum((acc @ C[:, :3].T - b).max(), 0.0))
+
+
 def shifted_bounds(C: FloatArray, b: FloatArray, shift: FloatArray) -> FloatArray:
     """The bounds of rows ``C acc <= b`` imposed on ``acc - shift`` instead: ``b + C shift``.
 

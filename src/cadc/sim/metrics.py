@@ -19,7 +19,7 @@ import numpy as np
 from cadc._typing import FloatArray
 from cadc.flags import FLAG_RECOVERY, FLAG_SATURATED
 from cadc.indices import PHI, POS, THETA, THRUST
-from cadc.outer.rows import constraint_violation
+from cadc.outer.rows import constraint_violation_max
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
 
@@ -235,7 +235,7 @@ def compute_metrics(
 
     att = roll_pitch(lambda i: np.abs(deg(x[:, i])))
     violation = max(
-        float(constraint_violation(ref_accel[i : i + _BLOCK], mpc_settings, params).max())
+        constraint_violation_max(ref_accel[i : i + _BLOCK], mpc_settings, params)
         for i in range(0, max(len(ref_accel), 1), _BLOCK)
     )
     sat = (flags & FLAG_SATURATED) != 0

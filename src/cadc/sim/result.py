@@ -46,14 +46,22 @@ class StepLog(NamedTuple):
     rotor_speed: FloatArray
 
     @classmethod
-    def empty(cls, n: int, sensing: bool = True) -> StepLog:
+    def empty(cls, n: int, sensing: bool = True, reuse: StepLog | None = None) -> StepLog:
         """The log of ``n`` steps, NaN where a step leaves no entry (``flags`` and ``wind``: 0).
+
+        ``reuse``: a log of the same length and layout to refill in place and return (what a
+        campaign's worker does between flights; the flight that held it must be done with it).
 
         ``sensing`` False (the flight has no sensor model: the controllers measure the true
         state): ``meas`` *is* ``x``, one array, instead of a copy equal to it bit for bit.
         ``wind`` is allocated zeroed and untouched; a flight without wind never writes it, so
         its pages are never made resident.
         """
+        if reuse is not None and reuse.x.shape[0] == n and (reuse.meas is not reuse.x) == sensing:
+            for name in cls._fields:  # the same arrays, refilled: no new pages per flight
+                if name != "meas" or sensing:
+                    getattr(reuse, name).fill(0 if name in ("flags", "wind") else np.nan)
+            return reuse
         nan = lambda *shape: np.full(shape, np.nan)  # noqa: E731
         x = nan(n, 12)
         return cls(

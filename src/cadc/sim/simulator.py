@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Literal
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
 
 import numpy as np
 
+from cadc._typing import FloatArray
 from cadc.disturbances import sample_disturbances
 from cadc.errors import ConfigError
 from cadc.inner.build import Gains
@@ -29,7 +31,12 @@ from cadc.sim.engine_numpy import run_numpy
 from cadc.sim.logfile import ParquetStream
 from cadc.sim.metrics import compute_metrics
 from cadc.sim.result import SimulationResult, StepLog
-from cadc.sim.setup import build_inner_controller, build_world, disturbance_event_times
+from cadc.sim.setup import (
+    World,
+    build_inner_controller,
+    build_world,
+    disturbance_event_times,
+)
 
 Engine = Literal["compiled", "numpy", "python"]
 ENGINES = ("compiled", "numpy", "python")
@@ -44,6 +51,8 @@ def simulate(
     solver: str | None = None,
     gains: Gains | None = None,
     log_stream: ParquetStream | None = None,
+    inputs: FlightInputs | None = None,
+    scratch: LogScratch | None = None,
 ) -> SimulationResult:
     """Run a scenario in closed loop and compute its metrics (docs/reference/cli.md,
     docs/reference/api.md).
@@ -59,6 +68,11 @@ def simulate(
         synthesises them once and ships them to its workers) instead of from ``inner.gains``
     log_stream : ParquetStream, optional — writes ``log.parquet`` while the flight runs
         (opened and ended here; the caller closes it, which raises what its writer raised)
+    inputs : FlightInputs, optional — :func:`flight_inputs` of this scenario with any
+        controller (what the controllers of one flight share: a campaign draws them once)
+    scratch : LogScratch, optional — holds the log of the caller's previous flight, refilled
+        and reused when it has this flight's length and layout (a campaign's worker keeps
+        one); the result's arrays are then views of it, valid until the next flight reuses it
 
     Returns
     -------
@@ -73,13 +87,16 @@ def simulate(
     engine_name = "numpy" if engine == "python" else engine
     params = scenario.vehicle
     dt, n_steps = scenario.dt, scenario.n_steps
-    times = np.arange(n_steps) * dt
-    force, torque = sample_disturbances(scenario.disturbances, times)
+    if inputs is None:
+        inputs = flight_inputs(scenario)
+    elif inputs.times.size != n_steps:
+        raise ConfigError(f"inputs: {inputs.times.size} steps, the scenario has {n_steps}")
+    times, force, torque, y_ref, world, event_times = inputs
     mpc = FlatnessMPC(scenario.mpc, params, scenario.reference, solver=solver, grid_dt=dt)
     inner = build_inner_controller(scenario.inner, params, dt, gains)
-    y_ref = scenario.reference.evaluate_many(times)
-    world = build_world(scenario)  # every random number of the flight, drawn from its seed
-    log = StepLog.empty(n_steps, sensing=world.sensing)
+    log = StepLog.empty(n_steps, world.sensing, reuse=scratch.log if scratch else None)
+    if scratch is not None:
+        scratch.log = log
     if world.qp_failures.any():  # [faults] qp_failure_probability: those re-plans fail
         mpc.forced_failures = world.qp_failures
 
@@ -126,7 +143,7 @@ def simulate(
         wall_time_s=wall,
         mpc_settings=scenario.mpc,
         params=params,
-        event_times=disturbance_event_times(scenario),
+        event_times=event_times,
         engine=engine_name,
     )
     return SimulationResult(
@@ -154,6 +171,36 @@ def simulate(
         duration_s=scenario.duration,
         metrics=metrics,
     )
+
+
+@dataclass
+class LogScratch:
+    """A log kept from one flight to the next (:func:`simulate`'s ``scratch``)."""
+
+    log: StepLog | None = None
+
+
+class FlightInputs(NamedTuple):
+    """What every controller of one flight flies through, drawn before the flight: the steps'
+    times [s] (n,), the disturbance's force and torque (n, 3) [N, N m], the user's reference
+    (n, 4) [m, rad], the :class:`~cadc.sim.setup.World` (every random number, from the seed)
+    and the disturbance's event times [s]. None of it depends on ``[inner]``."""
+
+    times: FloatArray
+    force: FloatArray
+    torque: FloatArray
+    y_ref: FloatArray
+    world: World
+    event_times: list[float]
+
+
+def flight_inputs(scenario: Scenario) -> FlightInputs:
+    """The :class:`FlightInputs` of ``scenario`` (the same for any ``inner.controller``)."""
+    times = np.arange(scenario.n_steps) * scenario.dt
+    force, torque = sample_disturbances(scenario.disturbances, times)
+    y_ref = scenario.reference.evaluate_many(times)
+    world = build_world(scenario)  # every random number of the flight, drawn from its seed
+    return FlightInputs(times, force, torque, y_ref, world, disturbance_event_times(scenario))
 
 
 def _steps_callback(

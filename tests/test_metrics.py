@@ -417,18 +417,18 @@ def test_metrics_is_a_read_only_mapping_of_its_dict():
 
 
 def test_reference_violation_reduced_block_by_block(monkeypatch):
-    # a long log is handed to constraint_violation in blocks of _BLOCK rows, each row once;
-    # the largest violation is that of the whole log
+    # a long log is handed to constraint_violation_max in blocks of _BLOCK rows, each row
+    # once; the largest violation is that of the whole log
     from cadc.sim import metrics as mod
 
     seen = []
-    real = mod.constraint_violation
+    real = mod.constraint_violation_max
 
     def spy(acc, settings, params):
         seen.append(len(acc))
         return real(acc, settings, params)
 
-    monkeypatch.setattr(mod, "constraint_violation", spy)
+    monkeypatch.setattr(mod, "constraint_violation_max", spy)
     monkeypatch.setattr(mod, "_BLOCK", 4)
     kw = _synthetic(k=10)
     kw["ref_accel"][8, 0] = 40.0  # in the last block
@@ -440,6 +440,26 @@ def test_reference_violation_reduced_block_by_block(monkeypatch):
     seen.clear()
     compute_metrics(**_synthetic(k=1))
     assert seen == [1]
+
+
+def test_violation_max_is_the_largest_entry_of_the_per_sample_violation():
+    # one reduction over the samples: the same number as the per-sample form's maximum, bit for
+    # bit (a maximum rounds nothing), NaN when a sample is NaN, 0 inside the set
+    from cadc.outer.rows import constraint_violation, constraint_violation_max
+    from cadc.settings import MpcSettings
+
+    rng = np.random.default_rng(3)
+    settings, params = MpcSettings(), QuadrotorParams()
+    acc = rng.normal(0.0, 12.0, (500, 4))
+    assert (
+        constraint_violation_max(acc, settings, params)
+        == constraint_violation(acc, settings, params).max()
+    )
+    assert constraint_violation_max(acc, settings, params) > 0.0
+    assert constraint_violation_max(acc * 1e-3, settings, params) == 0.0
+    acc[7, 1] = np.nan
+    assert np.isnan(constraint_violation_max(acc, settings, params))
+    assert constraint_violation_max(np.zeros((0, 3)), settings, params) == 0.0
 
 
 def test_distance_is_numpys_norm_bit_for_bit():

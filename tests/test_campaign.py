@@ -101,6 +101,8 @@ def test_local_dask_cluster_gives_the_serial_table(serial, tmp_path):
     plan, table = serial
     outcome = run_campaign(plan, tmp_path, workers=2)
     assert "Dask" in outcome.where
+    # on Linux the workers are forked from this process, its kernels loaded
+    assert ("(forked)" in outcome.where) == sys.platform.startswith("linux")
     assert outcome.table.equals(table)
 
 

@@ -240,8 +240,9 @@ def run_campaign(
 
     Notes
     -----
-    Local workers are spawned processes: a script that calls this must guard its entry point
-    with ``if __name__ == "__main__":`` (as any ``multiprocessing`` program).
+    Local workers are forked (Linux, :data:`WORKER_START`) or spawned processes: a script that
+    calls this must guard its entry point with ``if __name__ == "__main__":`` (as any
+    ``multiprocessing`` program).
     """
     out = Path(out)
     scheduler = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
@@ -341,7 +342,7 @@ def _execute_dask(
                 silence_logs=logging.ERROR,
             )
         client = Client(cluster)
-        outcome.where = f"local Dask cluster, {workers} worker processes"
+        outcome.where = f"local Dask cluster, {workers} worker processes ({method}ed)"
     else:
         try:
             client = Client(scheduler, timeout="20s")

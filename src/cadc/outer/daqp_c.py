@@ -296,6 +296,12 @@ class DaqpWorkspace:
             _libc_free(settings)
         return flag
 
+    @property
+    def solve_time(self) -> float:
+        """[s] DAQP's own clock of its last solve (its result's ``solve_time``: the active-set
+        iterations, without the update of its factorisation for the new vectors)."""
+        return float(self._result.solve_time)
+
     def solve(self, f: FloatArray, upper: FloatArray) -> tuple[int, int]:
         """Copy ``f`` and ``upper`` in, re-solve warm; (exit flag, iterations)."""
         self.f[:] = f

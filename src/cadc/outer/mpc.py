@@ -476,6 +476,11 @@ class FlatnessMPC:
         return projected(sigma0, self._C6, self._b6, PROJECTION_MARGIN)
 
     @property
+    def daqp_solve_time(self) -> float | None:
+        """[s] DAQP's own clock of the last fused re-plan's solve (None off that path)."""
+        return None if self._workspace is None else self._workspace.solve_time
+
+    @property
     def shift(self) -> FloatArray:
         """[m/s^2] (3,) the force estimate the rows are shifted by now."""
         return self._shifted.shift

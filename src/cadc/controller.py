@@ -229,6 +229,14 @@ class Controller:
                 np.zeros(4), np.zeros(4), np.zeros(3), np.zeros(64),
             )  # fmt: skip
             self._cp = constant(mpc.params.packed)
+            law = self._law
+            #: what every compiled step passes after the plan, time and measurement (the same
+            #: arrays, advanced in place)
+            self._step_args = (
+                law.law, law.K, law.L, law.Phi, law.Gamma, law.envelope, law.S, law.pv, law.E,
+                law.Gamma_d, self._cp, dt, self._xi, self._integral, self._d_hat_state,
+                self._out, *self._work,
+            )  # fmt: skip
         self.params: QuadrotorParams = mpc.params
         self.dt = dt
         self.replan_interval = float(mpc.settings.replan_interval)
@@ -384,29 +392,23 @@ class Controller:
         )
 
     def _update_compiled(self, t: float, x: FloatArray, replanned: bool) -> Command:
-        law = self._law
-        flags = control_step_nb(
-            self._breaks, self._coeffs, t, np.ascontiguousarray(x, dtype=np.float64), law.law,
-            law.K, law.L, law.Phi, law.Gamma, law.envelope, law.S, law.pv, law.E, law.Gamma_d,
-            self._cp, self.dt, self._xi, self._integral,
-            self._d_hat_state, self._out, *self._work,
-        )  # fmt: skip
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        flags = control_step_nb(self._breaks, self._coeffs, t, x, *self._step_args)
         o = self._out.copy()
         o.setflags(write=False)  # the command's arrays are read-only views of this copy
         self._thrust = float(o[3, 0])
-        wrench = self.params.mixing @ o[5, :4]
         return Command(
-            rotor_speeds=_frozen(np.sqrt(o[5, :4])),
+            rotor_speeds=o[5, 4:8],
             rotor_speeds_sq=o[5, :4],
-            thrust=float(wrench[0]),
-            torques=_frozen(wrench[1:4]),
+            thrust=float(o[4, 4]),
+            torques=o[4, 5:8],
             u=o[3, :4],
             u_commanded=o[2, :4],
             x_ref=o[0],
             u_ref=o[1, :4],
             ref_accel=o[7, :3],
             d_hat=o[6, :6],
-            flags=StepFlag(int(flags) | self._mpc_flag),
+            flags=StepFlag(flags | self._mpc_flag),
             replanned=replanned,
         )
 

@@ -31,7 +31,7 @@ from cadc.inner.control import (
     scheme_feedback_nb,
 )
 from cadc.inner.se3 import Se3Controller, se3_feedback_nb
-from cadc.models.actuators import actuate_nb
+from cadc.models.actuators import actuate_nb, wrench_from_rotors_nb
 from cadc.params import P_GRAVITY, P_MASS
 
 
@@ -156,8 +156,10 @@ def control_step_nb(
 
     ``xi`` (6,), ``integral`` (4,), ``d_hat`` (6,) are the law's state, advanced in place
     (``d_hat`` is held while a measurement is rejected). ``out`` (8, 12) receives: row 0
-    ``x_ref``, row 1 ``u_ref`` (4), 2 ``u_commanded``, 3 ``u_applied``, 4 commanded and 5
-    applied squared rotor speeds, 6 ``d_hat`` (6), 7 the plan's acceleration (3); ``sig``
+    ``x_ref``, row 1 ``u_ref`` (4), 2 ``u_commanded``, 3 ``u_applied``, 4 commanded squared rotor
+    speeds (4) and the wrench [thrust N, torques N m] the applied ones give (4:8), 5 applied
+    squared rotor speeds (4) and the rotor speeds [rad/s] (4:8), 6 ``d_hat`` (6), 7 the plan's
+    acceleration (3); ``sig``
     (4, 5) the plan's flat outputs. Work arrays: ``xe``, ``xact`` (12,), ``ufb`` (4,), ``work``
     (64,), ``w_cmd``, ``w_app`` (4,), ``tmp`` (3,), ``ework`` (64,). ``envelope``, ``S``,
     ``pv``, ``E``, ``Gamma_d``: the scheme's arrays of :class:`LawArrays`.
@@ -200,4 +202,7 @@ def control_step_nb(
     for i in range(6):
         out[6, i] = d_hat[i]
     out[7, 0], out[7, 1], out[7, 2] = sig[0, 2], sig[1, 2], sig[2, 2]
+    for i in range(4):
+        out[5, 4 + i] = np.sqrt(ra[i])
+    wrench_from_rotors_nb(ra, cp, out[4, 4:8])
     return flags

@@ -24,7 +24,6 @@ import numpy as np
 
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
-from cadc.flat.flatness import measured_flat_state
 from cadc.flat.plan import Plan
 from cadc.outer.build import shared_qp
 from cadc.outer.qp import DaqpBackend, QpBackend, QpStatus, make_backend
@@ -45,6 +44,7 @@ from cadc.outer.replan import (
     replan_vectors,
 )
 from cadc.outer.rows import ShiftedRows, constraint_rows
+from cadc.outer.start import initial_condition, start_nb
 from cadc.outer.status import SOLVED_STATUSES as SOLVED_STATUSES
 from cadc.outer.status import MpcResult as MpcResult
 from cadc.outer.status import MpcStats as MpcStats
@@ -173,6 +173,10 @@ class FlatnessMPC:
                 )  # fmt: skip
 
         self.plan: Plan | None = None
+        self._no_plan = (np.zeros(2), np.zeros((1, q.coef_shape[1], 4)))  # start_nb's "none"
+        self._sig = np.empty((4, 5))
+        #: the start of each re-plan in one compiled call (:func:`cadc.outer.start.start_nb`)
+        self.compiled_start = compiled
         self.stats = MpcStats()
         self._C6, self._b6 = constraint_rows(settings, params)
         # the disturbance-aware rows move these bounds in place (the compiled re-plan holds them)
@@ -452,23 +456,22 @@ class FlatnessMPC:
 
     # ------------------------------------------------------------------ receding horizon
     def initial_condition(self, t: float, x: FloatArray, thrust: float) -> FloatArray:
-        """The initial condition (4, c) of the plan starting at ``t``.
+        """The initial condition (4, c) of the plan starting at ``t``
+        (:func:`cadc.outer.start.initial_condition` after the current plan)."""
+        from_plan = self.settings.initial_condition == "plan"
+        return initial_condition(self.plan, from_plan, t, x, thrust, self.params, self.n_fixed)
 
-        ``"plan"``: the previous plan's flat outputs at ``t`` (a continuous reference);
-        ``"measured"`` or no previous plan: position, velocity, yaw and yaw rate from the state,
-        acceleration from the attitude and the applied thrust through eq. (6), and the higher
-        derivatives from the previous plan (zero before the first plan).
-        """
-        c = self.n_fixed
-        prev = self.plan.evaluate(t)[:, :c] if self.plan is not None else None
-        if self.settings.initial_condition == "plan" and prev is not None:
-            return prev
-        sigma0 = measured_flat_state(x, thrust, self.params, c - 1)
-        if prev is not None and c > 3:
-            sigma0[:, 3:] = prev[:, 3:]
-        if prev is not None:
-            sigma0[3, 2:] = prev[3, 2:]
-        return sigma0
+    def _compiled_start(self, t: float, x: FloatArray, thrust: float) -> tuple[FloatArray, float]:
+        """:meth:`initial_condition` then :meth:`projected_start` in one compiled call."""
+        sigma0, p = np.empty((4, self.n_fixed)), self.plan
+        breaks, coeffs = (p.breaks, p.coeffs) if p is not None else self._no_plan
+        from_plan = self.settings.initial_condition == "plan"
+        m, g = self.params.mass, self.params.gravity
+        excess = start_nb(
+            breaks, coeffs, p is not None, from_plan, t, x, thrust, m, g, self._C6, self._b6,
+            PROJECTION_MARGIN, sigma0, self._sig,
+        )  # fmt: skip
+        return sigma0, excess
 
     def projected_start(self, sigma0: FloatArray) -> tuple[FloatArray, float]:
         """``sigma0`` with its acceleration projected onto set (20) when it lies outside, and
@@ -505,8 +508,12 @@ class FlatnessMPC:
         """
         x = np.asarray(x, dtype=float)
         self._position = x[0:3].copy() if x.shape == (12,) else None
-        sigma0 = self.initial_condition(t, x, thrust)
-        sigma0, excess = self.projected_start(sigma0)
+        fast = self.compiled_start and x.shape == (12,) and isinstance(t, float | int)
+        if fast and math.isfinite(t):
+            x = np.ascontiguousarray(x)
+            sigma0, excess = self._compiled_start(float(t), x, float(thrust))
+        else:
+            sigma0, excess = self.projected_start(self.initial_condition(t, x, thrust))
         index = self.stats.solves
         forced = self.forced_failures
         if forced is not None and index < len(forced) and bool(forced[index]):

@@ -50,7 +50,7 @@ def project_start(
     Returns the projected acceleration and ``max(C acc - b, 0)`` before projection [m/s^2].
     """
     a = np.asarray(acc, dtype=float)
-    lhs = C[:, :3] @ a
+    lhs = C[:, 0] * a[0] + C[:, 1] * a[1] + C[:, 2] * a[2]  # in this order, as start_nb
     violation = float(max((lhs - b).max(), 0.0))
     over = lhs > b - margin
     if not np.any(over):

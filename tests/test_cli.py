@@ -34,7 +34,13 @@ def test_version_and_help():
 
 def test_scenarios_lists_the_builtins():
     res = runner.invoke(app, ["scenarios"])
-    names = [line.split()[0] for line in res.output.strip().splitlines()]
+    scenarios, campaigns, sets = res.output.split("\n\n")
+    assert campaigns.startswith("campaigns:\n") and sets.startswith("sets:\n")
+    assert [line.split()[0] for line in sets.splitlines()[1:]] == ["training", "validation"]
+    assert {"robustness-square", "train-turn", "validation-hop"} <= {
+        line.split()[0] for line in campaigns.splitlines()[1:]
+    }
+    names = [line.split()[0] for line in scenarios.strip().splitlines()]
     assert names == [
         "gusty-hover",
         "paper-square",

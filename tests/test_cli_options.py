@@ -5,7 +5,6 @@ about the command line only."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -18,7 +17,6 @@ from cadc import load_scenario
 from cadc.campaign.run import MANIFEST, CampaignOutcome
 from cadc.cli import app
 from cadc.errors import ConfigError
-from cadc.inner.synthesis import load_gains, paper_gains
 from cadc.tune import command as tune_command
 
 runner = CliRunner()
@@ -69,45 +67,39 @@ def test_run_writes_the_report_and_a_gif(tmp_path):
     assert "paper-step20" in page and "position_rmse_m" in page
 
 
-def test_tune_exits_1_when_no_design_completes(tmp_path, monkeypatch):
-    seen = {}
+def test_tune_passes_its_options_and_exits_1_without_a_design(tmp_path, monkeypatch):
+    passed = []
+    found = [True]
 
-    def no_design(controller, source, **kw):
-        seen.update(kw, controller=controller, source=source)
-        return {"command": kw["command"], "trials": []}, None
+    def fake(opts, *, command, echo):
+        passed.append((opts, command))
+        echo("searching")
+        return {}, found[0]
 
-    monkeypatch.setattr(tune_command, "run_tune", no_design)
-    record, gains = tmp_path / "r" / "record.json", tmp_path / "g.toml"
-    res = runner.invoke(app, ["tune", "--max-gain", "50", "--flights", "3", "--record",
-                              str(record), "--out", str(gains)])  # fmt: skip
-    assert res.exit_code == 1
-    assert "no design within the budgets completed its training flights" in res.output
-    assert seen["max_gain"] == 50.0 and seen["flights"] == 3 and seen["controller"] == "chadc"
-    assert seen["source"] == "robustness-square-ideal"
-    # the evidence is kept (the record), no gains are written
-    assert record.exists() and not gains.exists()
-
-
-def test_tune_writes_the_record_and_the_best_gains(tmp_path, monkeypatch):
-    best = paper_gains()
-    doc = {"command": "cadc tune (test)", "trials": [{"note": "a"}], "best": {"gain_budget": 1.0}}
-    monkeypatch.setattr(tune_command, "run_tune", lambda *a, **kw: (doc, best))
-    record, gains = tmp_path / "r" / "record.json", tmp_path / "g.toml"
-    res = runner.invoke(app, ["tune", "--controller", "chadc", "--record", str(record),
-                              "--out", str(gains)])  # fmt: skip
+    monkeypatch.setattr(tune_command, "run_tune", fake)
+    res = runner.invoke(app, ["tune", "-c", "se3", "-c", "chadc", "--campaign", "train-hover",
+                              "--campaign", "training", "--trials", "3", "--batch", "2",
+                              "--storage", "sqlite:///x.db", "--workers", "2", "--no-prune",
+                              "--max-noise", "17.5", "--out", str(tmp_path)])  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert json.loads(record.read_text()) == doc
-    back = load_gains(gains)
-    assert (back.K == best.K).all() and (back.L == best.L).all()
-    assert f"wrote {gains}" in res.output
+    opts, cmd = passed[-1]
+    assert [str(c) for c in opts["controller"]] == ["se3", "chadc"]
+    assert opts["campaign"] == ["train-hover", "training"] and opts["validate"] == ["validation"]
+    assert (opts["trials"], opts["batch"], opts["workers"], opts["prune"]) == (3, 2, 2, False)
+    assert opts["storage"] == "sqlite:///x.db" and opts["max_noise"] == 17.5
+    assert opts["out"] == tmp_path and opts["seed"] is None and opts["flights"] == 2
+    assert cmd.startswith("cadc ") and "searching" in res.output
+    found[0] = False
+    res = runner.invoke(app, ["tune", "--out", str(tmp_path)])
+    assert res.exit_code == 1 and "found no design within the budgets" in res.output
 
 
-def test_tune_rejects_a_negative_validation_count():
+def test_tune_rejects_a_negative_validation_count(tmp_path):
+    opts = {"controller": ["chadc"], "validate_flights": -1}
     with pytest.raises(ConfigError, match="--validate-flights: expected >= 0, got -1"):
-        tune_command.run_tune(
-            "chadc", "robustness-square-ideal", flights=1, seed=1, candidates=1, search_seed=0,
-            max_gain=154.0, max_noise=None, validate_flights=-1, validate_seed=2, command="t",
-        )  # fmt: skip
+        tune_command.run_tune(opts, command="t")
+    with pytest.raises(ConfigError, match=r"--controller: expected one of .*, got 'pid'"):
+        tune_command.run_tune({"controller": ["pid"]}, command="t")
 
 
 def test_campaign_flight_k_writes_its_rows_only(tiny, tmp_path):

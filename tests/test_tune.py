@@ -137,66 +137,44 @@ def test_cadc_design_is_resynthesised_for_another_vehicle():
 
 
 def test_tune_cli_rejects_bad_input(tmp_path):
-    res = runner.invoke(app, ["tune", "--seed", "3", "--validate-seed", "3"])
-    assert res.exit_code == 2
-    res = runner.invoke(app, ["tune", "--campaign", "nope"])
-    assert res.exit_code == 2
-    res = runner.invoke(app, ["tune", "--candidates", "0", "--out", str(tmp_path / "g.toml")])
-    assert res.exit_code == 2 and not (tmp_path / "g.toml").exists()
+    out = tmp_path / "t"
+    for args in (
+        ["--campaign", "nope"],
+        ["--trials", "0"],
+        ["--controller", "pid"],
+        ["--validate-flights", "-1"],
+        ["--flights", "500"],
+        ["--campaign", "validation-hop", "--validate-flights", "1"],  # trained and validated
+        ["--sampler", "grid"],
+    ):
+        res = runner.invoke(app, ["tune", "--workers", "1", "--out", str(out), *args])
+        assert res.exit_code == 2, (args, res.output)
+        assert not (out / "record.json").exists()
+    both = ["--campaign", "validation-hop", "--validate", "validation-hop"]
+    res = runner.invoke(app, ["tune", *both, "--validate-flights", "1", "--out", str(out)])
+    assert "validate on other seeds" in res.output
 
 
 @pytest.mark.slow
 def test_tune_cli_writes_the_best_design(tmp_path):
-    out, rec = tmp_path / "g.toml", tmp_path / "r.json"
-    res = runner.invoke(
-        app,
-        ["tune", "--flights", "1", "--candidates", "2", "--out", str(out), "--record", str(rec)],
-    )
-    assert res.exit_code == 0, res.output
-    g = load_gains(out)
-    assert isinstance(g, ChadcGains) and gain_budget(g) <= 154.0
     import json
 
-    doc = json.loads(rec.read_text())
-    assert len(doc["trials"]) == 2 and doc["training"]["seed"] == 1
-    assert math.isfinite(doc["best"]["median_tracking_rmse_m"])
-
-
-def test_search_screens_designs_by_budget_before_flying(monkeypatch):
-    from cadc.campaign import load_campaign
-    from cadc.errors import SynthesisError
-    from cadc.tune import search
-
-    plan = load_campaign("robustness-square-ideal")
-    flown = []
-    monkeypatch.setattr(search, "fly_designs", lambda *a: flown.append(a) or [0.1])
-    over_gain = search.tune("chadc", plan, flights=1, candidates=1, max_gain=1.0)
-    assert [t.note for t in over_gain] == ["over the gain budget"]
-    assert over_gain[0].gain_budget > 1.0 and over_gain[0].median_rmse == math.inf
-    seen = []
-    over_noise = search.tune(
-        "chadc", plan, flights=1, candidates=1, max_gain=1e9, max_noise=1e-6, progress=seen.append
+    args = ["tune", "--campaign", "train-hover", "--flights", "1", "--trials", "2",
+            "--workers", "1", "--validate", "validation-hop", "--validate-flights", "1",
+            "--out", str(tmp_path)]  # fmt: skip
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    g = load_gains(tmp_path / "chadc.toml")
+    assert isinstance(g, ChadcGains) and gain_budget(g) <= 154.0
+    assert load_gains_command(str(tmp_path / "chadc.toml")).startswith("cadc ")
+    doc = json.loads((tmp_path / "record.json").read_text())
+    fam = doc["families"]["chadc"]
+    assert len(fam["trials"]) == 2 and doc["training"]["campaigns"] == [
+        {"name": "train-hover", "seed": 101}
+    ]
+    assert math.isfinite(fam["best"]["median_tracking_rmse_m"])
+    assert (
+        fam["validation"]["flown"] == 1
+        and "validation-hop" in fam["validation"]["per_campaign_median_m"]
     )
-    assert [t.note for t in over_noise] == ["over the noise budget"] and seen == over_noise
-    assert over_noise[0].noise_budget > 1e-6 and flown == []  # neither design flew
-
-    def fails(family, design, params, max_gain):
-        raise SynthesisError("LMIs infeasible at gamma = 0.8")
-
-    monkeypatch.setattr(search, "synthesize_design", fails)
-    failed = search.tune("chadc", plan, flights=1, candidates=2, max_gain=154.0)
-    assert [t.note for t in failed] == ["synthesis failed: LMIs infeasible at gamma = 0.8"] * 2
-    assert all(t.gains is None for t in failed) and flown == []
-
-
-def test_search_arguments_are_checked():
-    from cadc.campaign import load_campaign
-    from cadc.tune import search
-
-    plan = load_campaign("robustness-square-ideal")
-    with pytest.raises(ConfigError, match="family: expected one of"):
-        search.draw_designs("pid", 2, 0)
-    with pytest.raises(ConfigError, match=r"max_gain: expected > 0, got 0\.0"):
-        search.tune("chadc", plan, flights=1, candidates=1, max_gain=0.0)
-    with pytest.raises(ConfigError, match="flights and candidates: expected positive numbers"):
-        search.tune("chadc", plan, flights=0, candidates=1, max_gain=154.0)
+    assert doc["storage"] == f"sqlite:///{(tmp_path / 'tune.db').resolve()}"

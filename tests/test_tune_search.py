@@ -1,135 +1,262 @@
-"""The design search's wiring, checked without solving LMIs: the order of the trials, the draws
-(bounds, log-uniform, seed), validation on its own seed, the scoring and naming of flights that
-did not complete, the record written when nothing completes, and the noise budget by hand."""
+"""The design search's rules, checked with fake tasks (no LMIs, no flights) unless a test says so:
+the order of the trials, the same designs from the same seed and storage, a killed search that
+resumes without losing a finished trial, pruning, the same flights for every family, budget
+violations recorded, the scoring and naming of flights that did not complete, and the record
+written when nothing completes."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import socket
 from types import SimpleNamespace
 
 import numpy as np
+import optuna
 import pytest
-from scipy import stats
 from typer.testing import CliRunner
 
-from cadc.campaign import load_campaign
 from cadc.cli import app
-from cadc.errors import CadcError
+from cadc.errors import CadcError, ConfigError
 from cadc.inner.synthesis import paper_gains
-from cadc.models.actuators import pseudo_to_wrench, rotor_speeds_squared
-from cadc.params import QuadrotorParams
-from cadc.scenario import Scenario
 from cadc.sim.result import SimStatus
-from cadc.sim.simulator import simulate
-from cadc.tune import budgets, command, search
-from cadc.tune.search import BASELINE_SPACE, BUDGET_RADIUS, CHADC_SPACE, Trial
+from cadc.tune import flights, search, space
+from cadc.tune.flights import fly_task, for_family, load_set, rounds
+from cadc.tune.search import tune
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def plan():
-    return load_campaign("robustness-square-ideal")
+def plans():
+    return load_set(["train-hover", "train-step"])
+
+
+def _score(design):
+    """A smooth score of a design: its squared distance from the space's centre, in the log."""
+    sp = space.SPACES[design["family"]]
+    return 0.1 + sum(
+        (math.log(design.get(k, lo)) - 0.5 * math.log(lo * hi)) ** 2 for k, (lo, hi) in sp.items()
+    )
+
+
+def _fake(monkeypatch, gain=None, noise=None, error=None, score=None):
+    """Fake tasks; each trial's gains are ``{"slot": call number, **design}``."""
+    calls = {"prepare": [], "fly": []}
+
+    def prepare(family, design, params, max_gain, sensors):
+        slot = len(calls["prepare"])
+        calls["prepare"].append((family, dict(design)))
+        if error is not None and slot in error:
+            return {"error": error[slot]}
+        g = {"slot": slot, "family": family, **design}
+        return {
+            "gains": g,
+            "gain_budget": _or(gain, slot, 10.0),
+            "noise_budget": _or(noise, slot, 1.0),
+        }
+
+    def fly(handle, gains, fl, engine):
+        calls["fly"].append((handle[0].controllers[0], gains["slot"], list(fl)))
+        if score is not None:
+            return [score(gains, c, k) for c, k in fl]
+        return [(_score(gains), "") for _ in fl]
+
+    monkeypatch.setattr(search, "prepare_task", prepare)
+    monkeypatch.setattr(search, "fly_task", fly)
+    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: ("gains", d))
+    return calls
+
+
+def _or(f, slot, default):
+    v = f(slot) if f is not None else None
+    return default if v is None else v
+
+
+def _kw(**over):
+    kw = {"flights": 2, "trials": 14, "batch": 4, "max_gain": 154.0, "seed": 3}
+    return kw | over
+
+
+def _designs(trials):
+    return {t.slot: t.design for t in trials}
 
 
 # -- the order of the trials ---------------------------------------------------------------------
 
 
-def test_trials_come_best_first_ties_by_the_smaller_gain(plan, monkeypatch):
-    # five designs; the score and the gain of each are set by the test
-    scores = [[0.3, 0.3], [0.1, math.inf, 0.1], [0.2], [math.inf], [0.1]]
-    gain = [10.0, 50.0, 20.0, 5.0, 30.0]
-    designs = [{"i": float(i)} for i in range(5)]
-    monkeypatch.setattr(search, "draw_designs", lambda *a: [dict(d) for d in designs])
-    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: d["i"])
-    monkeypatch.setattr(search, "gain_budget", lambda g: gain[int(g)])
-    monkeypatch.setattr(search, "noise_budget", lambda *a, **k: 0.0)
-    monkeypatch.setattr(search, "fly_designs", lambda p, fl, fam, g, why: list(scores[int(g)]))
-    trials = search.tune("chadc", plan, flights=1, candidates=5, max_gain=100.0)
-    # medians: 0.3, 0.1, 0.2, inf, 0.1; the two at 0.1 ordered by their gain (30 before 50)
-    assert [int(t.design["i"]) for t in trials] == [4, 1, 2, 0, 3]
-    assert [t.median_rmse for t in trials] == [0.1, 0.1, 0.2, 0.3, math.inf]
+def test_trials_come_best_first_ties_by_the_smaller_gain(plans, monkeypatch):
+    scores = {0: 0.3, 1: 0.1, 2: 0.2, 3: math.inf, 4: 0.1}
+    gains = {0: 10.0, 1: 50.0, 2: 20.0, 3: 5.0, 4: 30.0}
+    _fake(monkeypatch, gain=gains.get, score=lambda g, c, k: (scores[g["slot"]], ""))
+    got = tune("chadc", plans, **_kw(trials=5, batch=5))
+    assert [t.slot for t in got] == [4, 1, 2, 0, 3]  # 0.1 (gain 30) before 0.1 (gain 50)
+    assert [t.median_rmse for t in got] == [0.1, 0.1, 0.2, 0.3, math.inf]
+    assert got[0].gains is not None and all(t.gains is None for t in got[1:])
+    first = next(t for t in got if t.slot == 0)
+    assert first.design == space.default_designs("chadc")[0]  # the shipped design first
 
 
-# -- the draws -----------------------------------------------------------------------------------
+# -- the same seed, the same designs; resuming ---------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    ("family", "space"), [("chadc", CHADC_SPACE), ("hinf-integral", BASELINE_SPACE)]
-)
-def test_designs_are_drawn_log_uniformly_from_the_space_with_the_seed(family, space):
-    n, seed = 200, 42
-    got = search.draw_designs(family, n, seed)
-    assert len(got) == n
-    first = {
-        "chadc": {"gamma": 0.8, "lam": 2.0, "observer_translational": 0.5,
-                  "observer_rotational": 0.5, "decay": 1.0, "radius": 12.0},
-        "hinf-integral": {"gamma_slack": 0.1, "integral_weight": 0.3, "decay": 0.5, "radius": 5.0},
-    }[family]  # fmt: skip
-    assert got[0] == first  # the default design first
-    assert search.draw_designs(family, 1, seed) == [first]
-    raised = 0
-    rng = np.random.default_rng(seed)  # by hand: exp(U(ln lo, ln hi)), the space's order
-    for d in got[1:]:
-        want = {
-            k: float(np.exp(rng.uniform(np.log(lo), np.log(hi)))) for k, (lo, hi) in space.items()
-        }
-        if want["radius"] <= 2.0 * want["decay"]:
-            want["radius"] = 2.0 * want["decay"] + 1.0
-            raised += 1
-        assert d == want
-    assert search.draw_designs(family, n, seed) == got
-    assert search.draw_designs(family, n, seed + 1)[1:] != got[1:]
-    # a baseline radius drawn below twice its decay is raised (CHADC's space never needs it)
-    assert (raised > 0) == (family == "hinf-integral")
+def test_the_same_seed_and_storage_give_the_same_designs(plans, tmp_path, monkeypatch):
+    calls = _fake(monkeypatch)
+    runs = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        url = f"sqlite:///{tmp_path / name}.db"
+        runs[name] = tune("chadc", plans, **_kw(seed=seed), storage=url)
+    a, b, c = (_designs(runs[n]) for n in "abc")
+    assert len(a) == 14 and a == b
+    assert [t.median_rmse for t in runs["a"]] == [t.median_rmse for t in runs["b"]]
+    assert a[0] == c[0] and all(a[s] != c[s] for s in range(1, 14))  # another seed
+    # past the random start-up, TPE models the space: designs near the centre (smaller scores)
+    assert search.TPE_STARTUP < 14
+    n = len(calls["prepare"])
+    again = tune("chadc", plans, **_kw(), storage=f"sqlite:///{tmp_path / 'a'}.db")
+    assert len(calls["prepare"]) == n and _designs(again) == a  # nothing flown again
 
 
-def test_draws_stay_in_their_bounds_and_are_uniform_in_the_log():
-    got = search.draw_designs("chadc", 401, 0)[1:]
-    for k, (lo, hi) in CHADC_SPACE.items():
-        v = np.array([d[k] for d in got])
-        assert np.all(v >= lo) and np.all(v <= hi), k
-        if k == "radius":
-            continue  # raised above 2 decay + 1 where needed
-        u = (np.log(v) - np.log(lo)) / (np.log(hi) - np.log(lo))
-        assert stats.kstest(u, "uniform").pvalue > 1e-3, k
-        # uniform (not in the log) would put the median at (lo + hi) / 2
-        assert np.median(v) == pytest.approx(math.sqrt(lo * hi), rel=0.15), k
-
-
-def test_the_baseline_search_also_flies_the_budget_radius_design(plan, monkeypatch):
+def test_a_killed_search_resumes_and_loses_no_finished_trial(plans, tmp_path, monkeypatch):
+    _fake(monkeypatch)
+    url = f"sqlite:///{tmp_path / 'k'}.db"
     seen = []
-    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: seen.append(d) or 0)
-    monkeypatch.setattr(search, "gain_budget", lambda g: 1.0)
-    monkeypatch.setattr(search, "noise_budget", lambda *a, **k: 0.0)
-    monkeypatch.setattr(search, "fly_designs", lambda *a: [0.1])
-    search.tune("hinf-integral", plan, flights=1, candidates=2, max_gain=154.0, search_seed=3)
-    assert seen[0] == BUDGET_RADIUS and seen[1:] == search.draw_designs("hinf-integral", 2, 3)
+
+    def killer(t):
+        seen.append(t.record())
+        if len(seen) == 6:  # halfway through the second batch
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tune("chadc", plans, **_kw(), storage=url, progress=killer)
+    study = optuna.load_study(study_name="cadc-tune-chadc", storage=url)
+    states = [t.state for t in study.get_trials()]
+    assert states.count(optuna.trial.TrialState.COMPLETE) == 6
+    assert states.count(optuna.trial.TrialState.RUNNING) == 2  # the rest of the batch
+    assert study.user_attrs["driver"] is None  # released on the way out
+    resumed = tune("chadc", plans, **_kw(), storage=url)
+    assert sorted(t.slot for t in resumed) == list(range(14))
+    by_slot = {t.slot: t.record() for t in resumed}
+    for r in seen:  # every trial that finished before the kill, unchanged
+        assert by_slot[r["trial"]] == r
+    trials = optuna.load_study(study_name="cadc-tune-chadc", storage=url).get_trials()
+    failed = [t for t in trials if t.state == optuna.trial.TrialState.FAIL]
+    reruns = [t for t in trials if "rerun_of" in t.user_attrs]
+    assert len(failed) == 2 and sorted(t.user_attrs["rerun_of"] for t in reruns) == sorted(
+        t.number for t in failed
+    )
+    assert all(r.params == trials[r.user_attrs["rerun_of"]].params for r in reruns)
+    # and the resumed search is the search that was never stopped
+    whole = tune("chadc", plans, **_kw(), storage=f"sqlite:///{tmp_path / 'w'}.db")
+    assert _designs(whole) == _designs(resumed)
+
+
+def test_a_study_resumes_only_with_its_own_settings_and_one_search_at_a_time(
+    plans, tmp_path, monkeypatch
+):
+    _fake(monkeypatch)
+    url = f"sqlite:///{tmp_path / 's'}.db"
+    tune("se3", plans, **_kw(trials=2), storage=url)
+    with pytest.raises(ConfigError, match=r"other flights, max_gain; give the same options"):
+        tune("se3", plans, **_kw(trials=2, flights=1, max_gain=100.0), storage=url)
+    tune("se3", plans, **_kw(trials=3), storage=url)  # more trials: the search goes on
+    tune("se3", plans, **_kw(trials=2), storage=url, study="other")  # another study
+    study = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+    study.set_user_attr("driver", {"host": socket.gethostname(), "pid": os.getppid()})
+    with pytest.raises(ConfigError, match=rf"process {os.getppid()} on this host is searching"):
+        tune("se3", plans, **_kw(trials=3), storage=url)
+    study.set_user_attr("driver", {"host": socket.gethostname(), "pid": 2**22 + 12345})
+    assert len(tune("se3", plans, **_kw(trials=3), storage=url)) == 3  # a dead one's: taken over
+
+
+# -- pruning, the same flights for every family, budgets ------------------------------------------
+
+
+def test_pruning_prunes_a_hopeless_trial_after_its_first_round(plans, monkeypatch):
+    def score(g, c, k):
+        return (0.1 if g["slot"] < 6 else 1.0 + k, "")
+
+    calls = _fake(monkeypatch, score=score)
+    got = {t.slot: t for t in tune("chadc", plans, **_kw(trials=12, batch=6, flights=3))}
+    assert all(got[s].state == "complete" for s in range(6))  # nothing before them to compare
+    for s in range(6, 12):
+        assert got[s].state == "pruned" and got[s].median_rmse == math.inf
+        assert got[s].note == "pruned after 2 of 6 flights (running median 1.0000 m)"
+        assert len(got[s].rmses) == 2
+    flown = [sl for _, sl, _ in calls["fly"]]
+    assert all(flown.count(s) == 3 for s in range(6)) and all(
+        flown.count(s) == 1 for s in range(6, 12)
+    )
+    calls["fly"].clear()
+    calls["prepare"].clear()
+    kept = tune("chadc", plans, **_kw(trials=12, batch=6, flights=3), prune=False)
+    assert all(t.state == "complete" for t in kept)
+
+
+def test_every_family_gets_the_same_trials_and_the_same_flights(plans, monkeypatch):
+    calls = _fake(monkeypatch)
+    for family in space.FAMILIES:
+        got = tune(family, plans, **_kw(trials=5, batch=5, flights=3))
+        assert len(got) == 5 and all(len(t.rmses) == 6 for t in got)
+    want = rounds(plans, 3)
+    assert want == [[(0, 0), (1, 0)], [(0, 1), (1, 1)], [(0, 2), (1, 2)]]
+    per = {}
+    for family, slot, fl in calls["fly"]:
+        per.setdefault(family, {}).setdefault(slot % 5, []).append(fl)
+    assert set(per) == set(space.FAMILIES)
+    for family in space.FAMILIES:
+        assert list(per[family].values()) == [want] * 5, family
+
+
+def test_budget_violations_and_failed_syntheses_are_recorded_and_never_fly(plans, monkeypatch):
+    calls = _fake(
+        monkeypatch,
+        gain={1: 154.0 * (1 + 1e-8), 4: 154.0 * (1 + 1e-10)}.get,
+        noise={2: 2.5, 5: 2.0}.get,
+        error={3: "synthesis failed: LMIs infeasible"},
+    )
+    got = {t.slot: t for t in tune("chadc", plans, **_kw(trials=6, batch=6), max_noise=2.0)}
+    assert got[1].note == "over the gain budget (154.0 > 154)" and got[1].state == "pruned"
+    assert got[2].note == "over the noise budget (2.50 > 2 rad/s)"
+    assert got[3].note == "synthesis failed: LMIs infeasible" and math.isnan(got[3].gain_budget)
+    assert {t.slot for t in got.values() if t.state == "complete"} == {0, 4, 5}  # 1e-9 of slack
+    assert {sl for _, sl, _ in calls["fly"]} == {0, 4, 5}
+    assert all(got[s].median_rmse == math.inf and got[s].rmses == [] for s in (1, 2, 3))
+
+
+def test_an_over_budget_trial_is_infeasible_for_the_sampler(plans, tmp_path, monkeypatch):
+    _fake(monkeypatch, gain={1: 308.0}.get, error={2: "synthesis failed: x"})
+    url = f"sqlite:///{tmp_path / 'c'}.db"
+    tune("hinf-integral", plans, **_kw(trials=3, batch=3), storage=url, max_noise=4.0)
+    t = {
+        x.user_attrs["slot"]: x
+        for x in optuna.load_study(study_name="cadc-tune-hinf-integral", storage=url).trials
+    }
+    assert t[0].constraints == {"gain": 10.0 / 154.0 - 1.0, "noise": 1.0 / 4.0 - 1.0}
+    assert t[1].constraints["gain"] == pytest.approx(1.0) and t[2].constraints == {"synthesis": 1.0}
+    assert t[1].state == optuna.trial.TrialState.PRUNED
+    assert t[1].user_attrs["record"]["note"] == "over the gain budget (308.0 > 154)"
+    # the baseline's default designs: its shipped one, then the equal-budget one
+    assert t[0].user_attrs["design"] == space.default_designs("hinf-integral")[0]
+    assert t[1].user_attrs["design"] == space.BUDGET_RADIUS
+
+
+def test_the_design_task_records_a_failed_synthesis(monkeypatch):
+    def fails(*a):
+        raise CadcError("LMIs infeasible " + "x" * 200)
+
+    monkeypatch.setattr(flights, "synthesize_design", fails)
+    got = flights.prepare_task("chadc", {}, None, 154.0, None)
+    assert got == {"error": "synthesis failed: " + ("LMIs infeasible " + "x" * 200)[:120]}
 
 
 # -- the scoring of flights that did not complete ------------------------------------------------
 
 
-def _fake_results(monkeypatch, outcomes):
-    seen = []
+def test_a_flight_that_did_not_complete_scores_inf_and_says_why(plans, monkeypatch):
+    from cadc.campaign import run
 
-    def fake(sc, gains=None, **kw):
-        k = int(sc.name.rsplit("#", 1)[1])
-        seen.append((k, sc.inner.controller, gains))
-        o = outcomes[k]
-        if isinstance(o, Exception):
-            raise o
-        status, rmse = o
-        msg = "completed" if status is SimStatus.COMPLETED else f"{status.value} at t = 1.000 s"
-        ok = status is SimStatus.COMPLETED
-        return SimpleNamespace(ok=ok, status=status, message=msg, metrics={"tracking_rmse_m": rmse})
-
-    monkeypatch.setattr(search, "simulate", fake)
-    return seen
-
-
-def test_a_flight_that_did_not_complete_scores_inf_and_says_why(plan, monkeypatch):
     outcomes = [
         (SimStatus.COMPLETED, 0.25),
         (SimStatus.DIVERGED, 0.5),  # a finite RMSE until it diverged: not a score
@@ -137,449 +264,153 @@ def test_a_flight_that_did_not_complete_scores_inf_and_says_why(plan, monkeypatc
         (SimStatus.COMPLETED, math.nan),
         (SimStatus.BEYOND_AUTHORITY, 3.0),
     ]
-    seen = _fake_results(monkeypatch, outcomes)
-    why: list[str] = []
-    g = paper_gains()
-    rm = search.fly_designs(plan, range(5), "hinf-integral", g, why)
-    assert rm == [0.25, math.inf, math.inf, math.inf, math.inf]
-    assert [s[:2] for s in seen] == [(k, "hinf-integral") for k in range(4)] + [
-        (4, "hinf-integral")
-    ]
-    assert all(s[2] is g for s in seen)
-    assert why == [
-        "flight 1: diverged: diverged at t = 1.000 s",
-        "flight 2: error: CadcError: gains: LMIs infeasible",
-        "flight 3: completed with a non-finite tracking RMSE (nan)",
-        "flight 4: beyond_authority: beyond_authority at t = 1.000 s",
-    ]
-    assert search.fly_designs(plan, [0], "chadc", g) == [0.25]  # why is optional
-
-
-def test_a_trial_records_why_it_scored_inf(plan, monkeypatch):
-    _fake_results(monkeypatch, [(SimStatus.DIVERGED, 0.5), (SimStatus.COMPLETED, 0.2)] * 3)
-    monkeypatch.setattr(search, "synthesize_design", lambda *a: paper_gains())
-    monkeypatch.setattr(search, "noise_budget", lambda *a, **k: 1.0)
-    lines = []
-    trials = search.tune(
-        "chadc", plan, flights=2, candidates=1, max_gain=200.0, progress=lines.append
-    )
-    t = trials[0]
-    assert t.rmses == [math.inf, 0.2] and t.median_rmse == math.inf
-    r = t.record()
-    assert r["not_completed"] == ["flight 0: diverged: diverged at t = 1.000 s"]
-    assert r["note"] == "1 of 2 flights not completed" and r["completed"] == 1 and r["flown"] == 2
-
-
-def test_tune_writes_its_record_even_when_no_design_completes(tmp_path, monkeypatch):
-    monkeypatch.setattr(search, "synthesize_design", lambda *a: paper_gains())
-    monkeypatch.setattr(search, "noise_budget", lambda *a, **k: 1.0)
-
-    def boom(*a, **k):
-        raise CadcError("boom")
-
-    monkeypatch.setattr(search, "simulate", boom)
-    rec = tmp_path / "r.json"
-    res = runner.invoke(app, ["tune", "--flights", "2", "--candidates", "2", "--record", str(rec),
-                              "--max-gain", "200"])  # fmt: skip
-    assert res.exit_code == 1, res.output
-    assert "no design within the budgets completed" in res.output and str(rec) in res.output
-    assert "flight 1: error: CadcError: boom" in res.output  # in the progress lines too
-    doc = json.loads(rec.read_text())
-    assert len(doc["trials"]) == 2 and "validation" not in doc
-    for t in doc["trials"]:
-        assert t["not_completed"] == ["flight 0: error: CadcError: boom",
-                                      "flight 1: error: CadcError: boom"]  # fmt: skip
-        assert t["note"] == "2 of 2 flights not completed"
-
-
-# -- validation ----------------------------------------------------------------------------------
-
-
-def test_the_best_design_is_validated_on_the_validation_seed(monkeypatch):
-    best = Trial("chadc", {"gamma": 0.5}, 100.0, 1.0, 0.2, [0.2], gains=paper_gains())
-    trained = []
-
-    def fake_tune(family, train, **kw):
-        trained.append((family, train.campaign.seed, kw["flights"]))
-        return [best]
-
-    flown = []
-
-    def fake_fly(p, flights, family, gains, why):
-        flown.append((p.campaign.seed, p.flights, list(flights), family, gains))
-        why.append("flight 2: diverged: at t = 3.000 s")
-        return [0.1, 0.3, math.inf]
-
-    monkeypatch.setattr(command, "tune", fake_tune)
-    monkeypatch.setattr(command, "fly_designs", fake_fly)
-    doc, gains = command.run_tune(
-        "chadc", "robustness-square-ideal", flights=2, seed=5, candidates=1, search_seed=0,
-        max_gain=154.0, max_noise=None, validate_flights=3, validate_seed=9, command="cadc tune",
-        echo=lambda s: None,
-    )  # fmt: skip
-    assert trained == [("chadc", 5, 2)]
-    assert flown == [(9, 3, [0, 1, 2], "chadc", best.gains)] and gains is best.gains
-    assert doc["validation"] == {
-        "seed": 9,
-        "flights": 3,
-        "median_tracking_rmse_m": 0.3,
-        "completed": 2,
-        "not_completed": ["flight 2: diverged: at t = 3.000 s"],
-    }
-    assert doc["training"] == {"seed": 5, "flights": 2} and doc["best"] == best.record()
-    flown.clear()
-    doc, _ = command.run_tune(
-        "chadc", "robustness-square-ideal", flights=2, seed=5, candidates=1, search_seed=0,
-        max_gain=154.0, max_noise=None, validate_flights=1, validate_seed=9, command="",
-        echo=lambda s: None,
-    )  # fmt: skip
-    assert [f[:3] for f in flown] == [(9, 1, [0])] and doc["validation"]["flights"] == 1
-    lines = []
-    doc, _ = command.run_tune(
-        "chadc", "robustness-square-ideal", flights=2, seed=5, candidates=1, search_seed=0,
-        max_gain=154.0, max_noise=None, validate_flights=1, validate_seed=9, command="",
-        echo=lines.append,
-    )  # fmt: skip
-    assert lines[-1] == f"validation: {doc['validation']}"
-
-
-# -- the noise budget ----------------------------------------------------------------------------
-
-
-def test_the_noise_budget_by_hand_on_a_short_hover():
-    g, params, seed = paper_gains(), QuadrotorParams(), 4
-    got = budgets.noise_budget(g, params, seed=seed, duration=1.6)
-    sc = Scenario.model_validate(
-        {
-            "name": "hand",
-            "duration": 1.6,
-            "seed": seed,
-            "vehicle": params.model_dump(),
-            "initial": {"position": [0.0, 0.0, -5.0]},
-            "reference": {"kind": "step", "position": [0.0, 0.0, -5.0]},
-            "inner": {"controller": "chadc", "gains": "paper"},
-            "sensors": dict(budgets.DEFAULT_NOISE),
-        }
-    )
-    res = simulate(sc, gains=g)
-    keep = res.t >= 1.0  # the settling second left out
-    assert keep.sum() == 600 and np.isfinite(res.x_meas).all()
-    omega = np.array(
-        [
-            np.sqrt(np.maximum(rotor_speeds_squared(pseudo_to_wrench(x, u, params), params), 0))
-            for x, u in zip(res.x_meas[keep], res.u_cmd[keep], strict=True)
-        ]
-    )  # the commanded rotor speeds at the *measured* state
-    dev = omega - omega.mean(axis=0)
-    assert got == pytest.approx(math.sqrt(float(np.mean(dev**2))), rel=1e-12)
-    # the settling window and the measured state matter at this precision
-    omega_true = np.array(
-        [
-            np.sqrt(np.maximum(rotor_speeds_squared(pseudo_to_wrench(x, u, params), params), 0))
-            for x, u in zip(res.x[keep], res.u_cmd[keep], strict=True)
-        ]
-    )
-    dev_true = omega_true - omega_true.mean(axis=0)
-    assert abs(got - math.sqrt(float(np.mean(dev_true**2)))) > 1e-6 * got
-
-
-def test_the_noise_budget_of_the_paper_gains_is_pinned():
-    # measured with this code (python -c "from cadc.tune import noise_budget; from
-    # cadc.inner.synthesis import paper_gains; print(noise_budget(paper_gains()))")
-    assert budgets.noise_budget(paper_gains()) == pytest.approx(PAPER_NOISE, rel=1e-6)
-
-
-# rad/s; on the envelope scheme (the default; 20.098729077269788 on the paper's linear law)
-PAPER_NOISE = 20.128017199519796
-
-
-# -- the designs' synthesis, the budgets' arguments, the command ---------------------------------
-
-
-def _spy_synthesis(monkeypatch):
-    from cadc.inner.synthesis import baseline, lmi
-
-    calls = []
-    monkeypatch.setattr(lmi, "synthesize_chadc", lambda *a, **k: calls.append(("c", a, k)) or "C")
-    monkeypatch.setattr(
-        baseline, "synthesize_integral_hinf", lambda *a, **k: calls.append(("b", a, k)) or "B"
-    )
-    return calls
-
-
-def test_a_design_reaches_the_synthesis_as_its_parameters(monkeypatch):
-    calls = _spy_synthesis(monkeypatch)
-    p = QuadrotorParams(mass=0.6)
-    d = {"gamma": 0.4, "lam": 1.5, "observer_translational": 2.0, "observer_rotational": 5.0}
-    d |= {"decay": 1.2, "radius": 9.0}
-    assert search.synthesize_design("chadc", d, p, 100.0) == "C"
-    assert calls.pop() == (
-        "c",
-        (p,),
-        {
-            "gamma": 0.4,
-            "lam": 1.5,
-            "decay": 1.2,
-            "radius": 9.0,
-            "observer_translational": (2.0, 8.0),  # radius = 4 x decay
-            "observer_rotational": (5.0, 20.0),
-        },
-    )
-    b = {"gamma_slack": 0.2, "integral_weight": 0.7, "decay": 0.4, "radius": 6.0}
-    assert search.synthesize_design("hinf-integral", b, p, 100.0) == "B"
-    kw = {"integral_weight": 0.7, "gamma_slack": 0.2, "decay": 0.4}
-    assert calls.pop() == ("b", (p,), kw | {"radius": 6.0, "max_gain": None})
-    # the budget-radius design: its radius searched up to the gain budget (if finite)
-    assert search.synthesize_design("hinf-integral", dict(BUDGET_RADIUS), p, 100.0) == "B"
-    kw = {"integral_weight": 0.3, "gamma_slack": 0.1, "decay": 0.5}
-    assert calls.pop() == ("b", (p,), kw | {"radius": 12.0, "max_gain": 100.0})
-    search.synthesize_design("hinf-integral", dict(BUDGET_RADIUS), p, math.inf)
-    assert calls.pop()[2]["max_gain"] is None
-    search.synthesize_design("hinf-integral", {**kw, "radius_search": 9.0}, p, 100.0)
-    assert calls.pop()[2] == kw | {"radius": 9.0, "max_gain": 100.0}
-    search.synthesize_design("hinf-integral", dict(kw), p, 100.0)  # neither: radius 12
-    assert calls.pop()[2] == kw | {"radius": 12.0, "max_gain": None}
-
-
-def test_the_search_screens_with_the_budgets_and_the_campaign_vehicle(plan, monkeypatch):
-    got = []
-    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: got.append((p, g)) or 0)
-    gains = [154.0 * (1 + 1e-9), 154.0 * (1 + 1e-8), 10.0, 10.0]
-    monkeypatch.setattr(search, "gain_budget", lambda g: gains.pop(0) if gains else 10.0)
-    noise = []
-    monkeypatch.setattr(
-        search, "noise_budget", lambda g, p, sensors=None: noise.append((p, sensors)) or 2.0
-    )
-    monkeypatch.setattr(search, "fly_designs", lambda *a: [0.5])
-    sens = {"position_noise": 0.1}
-    trials = search.tune(
-        "chadc", plan, flights=1, candidates=4, max_gain=154.0, max_noise=2.0, sensors=sens
-    )
-    notes = sorted(t.note for t in trials)
-    # 1e-9 of slack over the gain budget (a radius searched up to it), no more; a noise
-    # budget equal to the bound passes
-    assert notes == ["", "", "", "over the gain budget"]
-    vehicle = QuadrotorParams(**plan.base_raw["vehicle"])
-    assert all(p == vehicle and g == 154.0 for p, g in got) and len(got) == 4
-    assert noise == [(vehicle, sens)] * 4
-    over = search.tune("chadc", plan, flights=1, candidates=1, max_gain=154.0, max_noise=1.99)
-    assert over[0].note == "over the noise budget"
-
-
-def test_the_search_defaults_and_what_a_trial_keeps(plan, monkeypatch):
-    got = []
-    made = object()
-    monkeypatch.setattr(search, "synthesize_design", lambda f, d, p, g: got.append((d, p)) or made)
-    monkeypatch.setattr(search, "gain_budget", lambda g: 1.0)
-    monkeypatch.setattr(search, "noise_budget", lambda *a, **k: 0.0)
-    monkeypatch.setattr(search, "fly_designs", lambda *a: [0.5])
-    trials = search.tune("chadc", plan, flights=1, candidates=3, max_gain=154.0)
-    assert [d for d, _ in got] == search.draw_designs("chadc", 3, 0)  # search seed 0
-    assert all(t.family == "chadc" and t.gains is made for t in trials)
-    mine = QuadrotorParams(mass=0.7)
-    got.clear()
-    search.tune("chadc", plan, flights=1, candidates=1, max_gain=154.0, params=mine)
-    assert got[0][1] is mine
-    with pytest.raises(CadcError, match=r"^flights and candidates: expected positive numbers$"):
-        search.tune("chadc", plan, flights=1, candidates=0, max_gain=154.0)
-
-
-def test_the_command_checks_its_seeds_and_flights():
-    with pytest.raises(
-        CadcError, match=r"^--validate-seed: must differ from --seed \(the training seed\)$"
-    ):
-        command.run_tune("chadc", "robustness-square-ideal", flights=1, seed=3, candidates=1,
-                         search_seed=0, max_gain=1.0, max_noise=None, validate_flights=0,
-                         validate_seed=3, command="")  # fmt: skip
-    with pytest.raises(CadcError, match=r"^--validate-flights: expected >= 0, got -1$"):
-        command.run_tune("chadc", "robustness-square-ideal", flights=1, seed=3, candidates=1,
-                         search_seed=0, max_gain=1.0, max_noise=None, validate_flights=-1,
-                         validate_seed=4, command="")  # fmt: skip
-
-
-def test_the_command_record_and_its_progress_lines(monkeypatch):
-    note = "1 of 2 flights not completed"
-    t = Trial("chadc", {"gamma": 0.5}, 120.5, 3.25, 0.125, [0.125, math.inf], note,
-              ["flight 1: diverged: boom"], gains=paper_gains())  # fmt: skip
-    passed = {}
-
-    def fake_tune(family, train, **kw):
-        passed.update(kw)
-        kw["progress"](t)
-        return [t]
-
-    monkeypatch.setattr(command, "tune", fake_tune)
-    monkeypatch.setattr(command, "fly_designs", lambda *a: pytest.fail("no validation asked"))
-    lines = []
-    doc, gains = command.run_tune(
-        "chadc", "robustness-square-ideal", flights=3, seed=5, candidates=4, search_seed=7,
-        max_gain=154.0, max_noise=2.5, validate_flights=0, validate_seed=9, command="cadc tune x",
-        echo=lines.append,
-    )  # fmt: skip
-    assert {k: passed[k] for k in ("flights", "candidates", "max_gain", "max_noise")} == {
-        "flights": 3, "candidates": 4, "max_gain": 154.0, "max_noise": 2.5,
-    }  # fmt: skip
-    assert passed["search_seed"] == 7 and gains is t.gains
-    assert lines[0] == (
-        "max|K|   120.5  noise   3.25 rad/s  median RMSE 0.1250 m  1 of 2 flights not completed"
-    )
-    assert lines[1] == "  flight 1: diverged: boom" and lines[2] == f"best: {t.record()}"
-    assert doc == {
-        "command": "cadc tune x",
-        "controller": "chadc",
-        "campaign": "robustness-square-ideal",
-        "training": {"seed": 5, "flights": 3},
-        "budgets": {"max_gain": 154.0, "max_noise_rad_s": 2.5},
-        "best": t.record(),
-        "trials": [t.record()],
-    }
-    # training flights beyond the campaign's are not asked for
-    command.run_tune("chadc", "robustness-square-ideal", flights=10**6, seed=5, candidates=1,
-                     search_seed=0, max_gain=1.0, max_noise=None, validate_flights=0,
-                     validate_seed=9, command="", echo=lines.append)  # fmt: skip
-    assert passed["flights"] == load_campaign("robustness-square-ideal").flights
-
-
-def test_no_completed_design_gives_no_gains_and_no_validation(monkeypatch):
-    inf = Trial("chadc", {}, 10.0, 1.0, math.inf, [math.inf], gains=paper_gains())
-    none = Trial("chadc", {}, note="synthesis failed: x")
-    for best in (inf, none):
-        monkeypatch.setattr(command, "tune", lambda *a, best=best, **k: [best])
-        monkeypatch.setattr(command, "fly_designs", lambda *a: pytest.fail("validated"))
-        doc, gains = command.run_tune(
-            "chadc", "robustness-square-ideal", flights=1, seed=5, candidates=1, search_seed=0,
-            max_gain=1.0, max_noise=None, validate_flights=3, validate_seed=9, command="",
-            echo=lambda s: None,
-        )  # fmt: skip
-        assert gains is None and "validation" not in doc and doc["best"] == best.record()
-
-
-def test_synth_command_passes_its_options(monkeypatch):
-    calls = _spy_synthesis(monkeypatch)
-    assert command.synthesize_named("chadc", 0.7, gamma=0.5, lam=1.0, decay=None, radius=9.0,
-                                    observer_translational=(1.0, 4.0),
-                                    observer_rotational=(2, 8))  == "C"  # fmt: skip
-    _, args, kw = calls.pop()
-    assert args == (QuadrotorParams(mass=0.7),)
-    assert kw == {
-        "gamma": 0.5, "lam": 1.0, "observer_translational": (1.0, 4.0),
-        "observer_rotational": (2.0, 8.0), "radius": 9.0,
-    }  # fmt: skip
-    command.synthesize_named("chadc", 0.5, gamma=0.5, lam=1.0, observer_translational=(None, None))
-    assert calls.pop()[2]["observer_translational"] is None
-    command.synthesize_named("chadc", 0.5, gamma=0.5, lam=1.0, observer_rotational=())
-    assert calls.pop()[2]["observer_rotational"] is None
-    assert command.synthesize_named("hinf-integral", 0.5, integral_weight=0.2, gamma_slack=0.3,
-                                    decay=0.4) == "B"  # fmt: skip
-    _, args, kw = calls.pop()
-    assert args == (QuadrotorParams(),)
-    assert kw == {"integral_weight": 0.2, "gamma_slack": 0.3, "decay": 0.4}
-
-
-def test_budgets_by_hand(monkeypatch):
-    from cadc.inner.synthesis.files import shipped_gains
-
-    g = paper_gains()
-    assert budgets.gain_budget(g) == float(np.max(np.abs(g.K))) == 154.0
-    with pytest.raises(CadcError, match=r"duration: expected > 1.0 s, got 1.0"):
-        budgets.noise_budget(g, duration=1.0)
-    flown = []
-    real = budgets.simulate
-    monkeypatch.setattr(
-        budgets, "simulate", lambda sc, gains: flown.append((sc, gains)) or real(sc, gains=gains)
-    )
-    b = shipped_gains("hinf-integral")
-    budgets.noise_budget(b, QuadrotorParams(mass=0.55), duration=1.1, seed=8, sensors={})
-    sc, passed = flown[-1]
-    assert passed is b  # the gains under test fly, not the scenario's
-    assert sc.inner.controller == "hinf-integral" and sc.seed == 8 and sc.duration == 1.1
-    assert sc.name == "noise-budget-hover" and sc.inner.gains == "paper"
-    assert sc.vehicle == QuadrotorParams(mass=0.55) and sc.sensors.position_noise == 0.0
-    assert sc.wind is None and sc.disturbances == () and sc.plant.motors is None
-    budgets.noise_budget(g, duration=1.1)
-    sc, passed = flown[-1]
-    assert passed is g
-    assert sc.inner.controller == "chadc" and sc.seed == 0 and sc.vehicle == QuadrotorParams()
-    assert sc.sensors.position_noise == budgets.DEFAULT_NOISE["position_noise"]
-    assert sc.sensors.rate_noise_deg == budgets.DEFAULT_NOISE["rate_noise_deg"]
-    np.testing.assert_array_equal(sc.initial_state()[:3], [0.0, 0.0, -5.0])
-
-
-def test_a_trial_record_by_hand():
-    t = Trial("hinf-integral", {"decay": 0.5}, 80.0, 4.5, 0.25, [0.25, math.inf, 0.5], "n", ["x"])
-    assert t.record() == {
-        "family": "hinf-integral",
-        "design": {"decay": 0.5},
-        "gain_budget": 80.0,
-        "noise_budget_rad_s": 4.5,
-        "median_tracking_rmse_m": 0.25,
-        "completed": 2,
-        "flown": 3,
-        "note": "n",
-        "not_completed": ["x"],
-    }
-    fresh = Trial("chadc", {})
-    assert (fresh.median_rmse, fresh.note, fresh.rmses, fresh.not_completed) == (
-        math.inf,
-        "",
-        [],
-        [],
-    )
-    assert math.isnan(fresh.gain_budget) and math.isnan(fresh.noise_budget) and fresh.gains is None
-    assert search.FAMILIES == ("chadc", "hinf-integral")
-
-
-def test_a_failed_synthesis_is_reported_as_it_happens(plan, monkeypatch):
-    def fails(*a):
-        raise CadcError("LMIs infeasible " + "x" * 200)
-
-    monkeypatch.setattr(search, "synthesize_design", fails)
     seen = []
-    trials = search.tune("chadc", plan, flights=1, candidates=1, max_gain=1.0, progress=seen.append)
-    assert (
-        seen == trials
-        and trials[0].note == "synthesis failed: " + ("LMIs infeasible " + "x" * 200)[:120]
-    )
 
+    def fake(sc, gains=None, engine="compiled", **kw):
+        k = int(sc.name.rsplit("#", 1)[1])
+        seen.append((k, sc.inner.controller, gains))
+        o = outcomes[k]
+        if isinstance(o, Exception):
+            raise o
+        status, rmse = o
+        msg = "completed" if status is SimStatus.COMPLETED else f"{status.value} at t = 1.000 s"
+        metrics = {"tracking_rmse_m": rmse}
+        return SimpleNamespace(status=status, message=msg, metrics=metrics, ok=True)
 
-def _budget_by_hand(g, params, sensors, seed, duration):
-    sc = Scenario.model_validate(
-        {
-            "name": "hand",
-            "duration": duration,
-            "seed": seed,
-            "vehicle": params.model_dump(),
-            "initial": {"position": [0.0, 0.0, -5.0]},
-            "reference": {"kind": "step", "position": [0.0, 0.0, -5.0]},
-            "inner": {"controller": "chadc", "gains": "paper"},
-            "sensors": sensors,
-        }
-    )
-    res = simulate(sc, gains=g)
-    keep = res.t >= 1.0
-    # a missing measurement (NaN): the true state in its place
-    xs = np.where(np.isfinite(res.x_meas), res.x_meas, res.x)[keep]
-    sq = [rotor_speeds_squared(pseudo_to_wrench(x, u, params), params) for x, u in
-          zip(xs, res.u_cmd[keep], strict=True)]  # fmt: skip
-    omega = np.sqrt(np.maximum(np.array(sq), 0.0))
-    return math.sqrt(float(np.mean((omega - omega.mean(axis=0)) ** 2))), res
-
-
-def test_the_noise_budget_with_dropouts_and_with_rotors_below_one_rad_s():
+    monkeypatch.setattr(run, "_WARM", {"compiled"})
+    monkeypatch.setattr(run, "simulate", fake)
     g = paper_gains()
-    sensors = {"position_noise": 0.02, "attitude_noise_deg": 0.3, "dropout_probability": 0.3}
-    want, res = _budget_by_hand(g, QuadrotorParams(), sensors, 2, 1.3)
-    assert not np.isfinite(res.x_meas).all()  # some measurements were dropped
-    assert budgets.noise_budget(g, sensors=sensors, seed=2, duration=1.3) == pytest.approx(
-        want, rel=1e-12
+    own = for_family(plans, "hinf-integral")
+    got = fly_task(own, g, [(0, k) for k in range(5)], "compiled")
+    assert [x for x, _ in got] == [0.25, math.inf, math.inf, math.inf, math.inf]
+    assert seen == [(k, "hinf-integral", g) for k in (0, 1, 2, 3, 4)]  # the trial's gains fly
+    assert [n for _, n in got] == [
+        "",
+        "train-hover flight 1: diverged: diverged at t = 1.000 s",
+        "train-hover flight 2: error: CadcError: gains: LMIs infeasible",
+        "train-hover flight 3: completed with a non-finite tracking RMSE (nan)",
+        "train-hover flight 4: beyond_authority: beyond_authority at t = 1.000 s",
+    ]
+
+
+def test_a_trial_records_why_it_scored_inf(plans, monkeypatch):
+    def score(g, c, k):
+        return (math.inf, f"flight {c}/{k}: diverged") if (c, k) == (1, 0) else (0.2, "")
+
+    _fake(monkeypatch, score=score)
+    t = tune("chadc", plans, **_kw(trials=1, batch=1, flights=2))[0]
+    assert t.rmses == [0.2, math.inf, 0.2, 0.2] and t.median_rmse == 0.2
+    r = t.record()
+    assert r["not_completed"] == ["flight 1/0: diverged"] and r["state"] == "complete"
+    assert r["note"] == "1 of 4 flights not completed" and r["completed"] == 3 and r["flown"] == 4
+
+
+def test_the_cli_writes_its_record_even_when_no_design_completes(tmp_path, monkeypatch):
+    _fake(monkeypatch, gain=lambda s: 1e6)
+    res = runner.invoke(app, ["tune", "-c", "chadc", "-c", "se3", "--campaign", "train-hover",
+                              "--flights", "1", "--trials", "2", "--workers", "1",
+                              "--out", str(tmp_path)])  # fmt: skip
+    assert res.exit_code == 1, res.output
+    assert "found no design within the budgets" in res.output
+    assert "over the gain budget (1000000.0 > 154)" in res.output  # in the progress lines too
+    doc = json.loads((tmp_path / "record.json").read_text())
+    assert set(doc["families"]) == {"chadc", "se3"}
+    for fam in doc["families"].values():
+        assert fam["best"]["median_tracking_rmse_m"] == math.inf and fam["pruned"] == 2
+        assert [t["note"] for t in fam["trials"]] == ["over the gain budget (1000000.0 > 154)"] * 2
+    assert not (tmp_path / "chadc.toml").exists() and (tmp_path / "tune.db").exists()
+
+
+# -- arguments -----------------------------------------------------------------------------------
+
+
+def test_the_search_arguments_are_checked(plans):
+    for kw, match in [
+        ({"trials": 0}, "flights and trials: expected positive numbers"),
+        ({"max_gain": 0.0}, r"max_gain: expected > 0, got 0\.0"),
+        ({"batch": 0}, "--batch: expected at least 1, got 0"),
+        ({"sampler": "grid"}, r"--sampler: expected one of \['tpe', 'random', 'cmaes'\]"),
+        ({"flights": 201}, "--flights 201: train-hover has 200 flights; ask for fewer"),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            tune("chadc", plans, **_kw(**kw))
+    with pytest.raises(ConfigError, match="family: expected one of"):
+        tune("pid", plans, **_kw())
+    with pytest.raises(ConfigError, match="train-step is named twice"):
+        load_set(["training", "train-step"])
+    assert [p.campaign.seed for p in load_set(["train-hover", "train-step"], seed=7)] == [7, 8]
+    assert flights.expand_sets(["validation"]) == list(flights.SETS["validation"])
+
+
+def test_designs_are_drawn_from_each_space_in_order_log_uniformly():
+    asked = []
+
+    def suggest(name, lo, hi):
+        asked.append((name, lo, hi))
+        return hi if name == "decay" else lo
+
+    for family, sp in space.SPACES.items():
+        asked.clear()
+        d = space.draw_design(family, suggest)
+        assert asked == [(k, lo, hi) for k, (lo, hi) in sp.items()]
+        want = {k: hi if k == "decay" else lo for k, (lo, hi) in sp.items()}
+        if family == "hinf-integral":  # a radius below twice the decay is raised
+            assert (d["decay"], want["radius"], d["radius"]) == (2.0, 2.5, 5.0)
+            want["radius"] = 5.0
+        assert d == want
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(0))
+    t = study.ask()
+    space.draw_design("se3", lambda k, lo, hi: t.suggest_float(k, lo, hi, log=True))
+    assert all(d.log for d in t.distributions.values())
+    with pytest.raises(ConfigError, match="family: expected one of"):
+        space.space("pid")
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_results_of_one(tmp_path):
+    plans = load_set(["train-hover", "train-turn"])
+    got = {}
+    for w in (1, 2):
+        trials = tune("se3", plans, flights=1, trials=4, batch=2, max_gain=154.0, workers=w,
+                      storage=f"sqlite:///{tmp_path / str(w)}.db")  # fmt: skip
+        got[w] = [t.record() for t in trials]
+    assert got[1] == got[2] and any(np.isfinite(r["median_tracking_rmse_m"]) for r in got[1])
+
+
+def test_the_validation_flies_every_campaign_and_an_se3_design_is_an_inner_table(
+    tmp_path, monkeypatch
+):
+    import tomllib
+
+    from cadc.scenario import load_scenario
+    from cadc.tune import command
+    from cadc.tune.pool import Pool
+
+    val = load_set(["validation"])
+    flown = []
+
+    def fly(handle, gains, fl, engine):
+        flown.append(list(fl))
+        assert handle[0].controllers == ["se3"] and gains == "G"
+        return [(0.1 * (c + 1), "") if k < 2 else (math.inf, f"{c}/{k}: diverged") for c, k in fl]
+
+    monkeypatch.setattr(command, "fly_task", fly)
+    got = command.validate("se3", val, 3, "G", Pool())
+    assert flown == rounds(val, 3)
+    assert (
+        got["flown"] == 12
+        and got["completed"] == 8
+        and got["median_tracking_rmse_m"] == pytest.approx(0.35)
     )
-    # the same vehicle with rotors 5e5 times stronger and slower: it hovers at 0.904 rad/s
-    d, f = QuadrotorParams(), 5e5
-    strong = QuadrotorParams(
-        thrust_coefficient=d.thrust_coefficient * f,
-        torque_coefficient=d.torque_coefficient * f,
-        max_rotor_speed=d.max_rotor_speed / math.sqrt(f),
+    assert got["per_campaign_median_m"] == pytest.approx(
+        {p.campaign.name: 0.1 * (c + 1) for c, p in enumerate(val)}
     )
-    want, res = _budget_by_hand(g, strong, dict(budgets.DEFAULT_NOISE), 0, 1.3)
-    assert res.ok and 0.0 < want < 0.1
-    assert budgets.noise_budget(g, strong, duration=1.3) == pytest.approx(want, rel=1e-12)
+    assert got["not_completed"] == [f"{c}/2: diverged" for c in range(4)]
+    d = space.default_designs("se3")[0] | {"kp_xy": 3.0}
+    path = command.write_design(tmp_path / "se3.toml", space.se3_gains(d), "cadc tune -c se3")
+    table = tomllib.loads(path.read_text())
+    assert path.read_text().startswith("# cadc tune -c se3\n")
+    sc = load_scenario("windy-square").model_copy(
+        update={"inner": load_scenario("windy-square").inner.model_validate(table["inner"])}
+    )
+    assert sc.inner.controller == "se3" and sc.inner.se3.kp == (3.0, 3.0, d["kp_z"])

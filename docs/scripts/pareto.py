@@ -23,7 +23,7 @@ from cadc.params import QuadrotorParams
 from cadc.report.pareto import PARETO_FILE, plot_pareto
 from cadc.report.plots import save
 from cadc.tune import fly_designs, gain_budget, noise_budget, with_seed
-from cadc.tune.search import BUDGET_RADIUS, synthesize_design
+from cadc.tune.space import BUDGET_RADIUS, synthesize_design
 
 BUDGETS = [40.0, 60.0, 100.0, 154.0, 250.0]
 NOISE_GAIN = 154.0

@@ -18,7 +18,7 @@ from cadc.inner.synthesis import save_gains
 from cadc.inner.synthesis.files import DESIGNS_DIR
 from cadc.params import QuadrotorParams
 from cadc.report.pareto import load_pareto
-from cadc.tune.search import BUDGET_RADIUS, synthesize_design
+from cadc.tune.space import BUDGET_RADIUS, synthesize_design
 
 BUDGET = 154.0
 COMMAND = {

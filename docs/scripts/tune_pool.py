@@ -2,6 +2,10 @@
 
 Usage: python docs/scripts/tune_pool.py FAMILY CANDIDATES FLIGHTS OUT.json
 (robustness-square-ideal drawn from seed 1, its first FLIGHTS flights; designs up to max |K| 250).
+
+The pools in docs/data/ came from the seeded random search ``cadc tune`` had before its Optuna
+search (at commit 49b96ec, ``candidates=N``); this script now runs the Optuna search with the
+random sampler, which draws other designs.
 """
 
 import json
@@ -24,12 +28,13 @@ def progress(t):
 
 trials = tune(
     family,
-    plan,
+    [plan],
     flights=flights,
-    candidates=n,
+    trials=n,
     max_gain=250.0,
     progress=progress,
-    search_seed=11 if family == "chadc" else 12,
+    sampler="random",
+    seed=11 if family == "chadc" else 12,
 )
 with open(out, "w") as f:
     json.dump(

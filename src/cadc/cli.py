@@ -6,7 +6,6 @@ that went wrong at run time (diverged, non-finite state) exits 1 after writing w
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import sys
@@ -154,14 +153,19 @@ def _root(
 
 @app.command()
 def scenarios() -> None:
-    """List the built-in scenarios, a line each."""
+    """List the built-in scenarios, then the campaigns and the campaign sets, a line each."""
+    from cadc.campaign import builtin_campaigns
+    from cadc.campaigns import SETS
     from cadc.scenario import builtin_scenarios
 
     with _errors():
-        items = builtin_scenarios()
-    width = max(len(n) for n in items)
-    for name, desc in items.items():
-        typer.echo(f"{name:<{width}}  {desc}")
+        sets = {name: "cadc tune: " + ", ".join(names) for name, names in SETS.items()}
+        groups = {"": builtin_scenarios(), "campaigns:": builtin_campaigns(), "sets:": sets}
+    width = max(len(n) for items in groups.values() for n in items)
+    for head, items in groups.items():
+        typer.echo(f"\n{head}" if head else "", nl=bool(head))
+        for name, desc in items.items():
+            typer.echo(f"{name:<{width}}  {desc}")
 
 
 @app.command()
@@ -325,9 +329,18 @@ _HELP = {
     "trans": "CHADC: region DECAY RADIUS [1/s] of the d_x, d_y, d_z observer eigenvalues.",
     "rot": "CHADC: region DECAY RADIUS [1/s] of the d_phi, d_theta, d_psi observer eigenvalues.",
     "slack": "Baseline: slack above its smallest γ spent on smaller gains.",
-    "campaign": "Training campaign: a built-in name or a file.",
+    "campaign": "Training campaigns or sets (built-in names or files); repeatable.",
     "noise": "Noise budget [rad/s] (hover rotor-speed noise RMS), where sensors are noisy.",
-    "val": "Fly the best design on this many validation flights.",
+    "val": "Validation flights per campaign for each best design (0: none).",
+    "fam": "Family: chadc, hinf-integral, se3; repeatable (same trials, same flights).",
+    "seed": "Draw training campaign i from root seed SEED + i (default: the files' seeds).",
+    "batch": "Trials drawn together (the designs depend on it, not on --workers).",
+    "prune": "Prune trials by the median rule after each round of flights.",
+    "vset": "Validation campaigns or sets; repeatable.",
+    "storage": "Optuna storage URL (default: sqlite:///OUT/tune.db); a shared database.",
+    "workers": "Local worker processes (default: all cores; 1: this process).",
+    "scheduler": "Dask scheduler tcp://host:port (default: $DASK_SCHEDULER_ADDRESS, else local).",
+    "tout": "Output folder: record.json, FAMILY.toml, tune.db.",
 }
 
 
@@ -374,47 +387,33 @@ def synth(
 
 @app.command()
 def tune(
-    controller: Controller = typer.Option(Controller.chadc, "--controller", "-c"),
-    source: str = typer.Option("robustness-square-ideal", "--campaign", help=_HELP["campaign"]),
-    flights: int = typer.Option(20, "--flights", help="Training flights per design."),
-    seed: int = typer.Option(1, "--seed", help="Root seed of the training campaign (seed A)."),
-    candidates: int = typer.Option(16, "--candidates", help="Designs drawn (random search)."),
-    search_seed: int = typer.Option(0, "--search-seed", help="Seed of the random search."),
+    controller: list[Controller] = typer.Option(["chadc"], "--controller", "-c", help=_HELP["fam"]),
+    campaign: list[str] = typer.Option(["training"], "--campaign", help=_HELP["campaign"]),
+    flights: int = typer.Option(2, "--flights", help="Flights per campaign per trial."),
+    seed: int | None = typer.Option(None, "--seed", help=_HELP["seed"]),
+    trials: int = typer.Option(48, "--trials", help="Trials per family (designs searched)."),
+    batch: int = typer.Option(8, "--batch", help=_HELP["batch"]),
+    search_seed: int = typer.Option(0, "--search-seed", help="Seed of the sampler."),
+    sampler: str = typer.Option("tpe", "--sampler", help="tpe, random or cmaes."),
+    prune: bool = typer.Option(True, "--prune/--no-prune", help=_HELP["prune"]),
     max_gain: float = typer.Option(154.0, "--max-gain", help="Gain budget: largest |K| entry."),
     max_noise: float | None = typer.Option(None, "--max-noise", help=_HELP["noise"]),
+    validate: list[str] = typer.Option(["validation"], "--validate", help=_HELP["vset"]),
     validate_flights: int = typer.Option(0, "--validate-flights", help=_HELP["val"]),
-    validate_seed: int = typer.Option(2026, "--validate-seed", help="Validation seed (seed B)."),
-    out_file: Path | None = typer.Option(None, "--out", "-o", help="Write the best gains file."),
-    record: Path | None = typer.Option(None, "--record", help="Write every trial as JSON."),
+    storage: str | None = typer.Option(None, "--storage", help=_HELP["storage"]),
+    study: str = typer.Option("cadc-tune", "--study", help="Study name prefix (+ -FAMILY)."),
+    workers: int | None = typer.Option(None, "--workers", help=_HELP["workers"]),
+    scheduler: str | None = typer.Option(None, "--scheduler", help=_HELP["scheduler"]),
+    out_dir: Path = typer.Option(Path("cadc-tune"), "--out", "-o", help=_HELP["tout"]),
 ) -> None:
-    """Search a family's design parameters under budgets; keep the best on a training campaign."""
-    from cadc.inner.synthesis import save_gains
+    """Search each family's design under the budgets on the training set (Optuna; resumable)."""
     from cadc.tune.command import run_tune
 
+    opts = dict(locals()) | {"out": out_dir}
     with _errors():
-        doc, best = run_tune(
-            controller.value,
-            source,
-            flights=flights,
-            seed=seed,
-            candidates=candidates,
-            search_seed=search_seed,
-            max_gain=max_gain,
-            max_noise=max_noise,
-            validate_flights=validate_flights,
-            validate_seed=validate_seed,
-            command=" ".join(["cadc", *sys.argv[1:]]),
-            echo=out.print,
-        )
-        if record is not None:  # also when nothing completed: the record says why
-            record.parent.mkdir(parents=True, exist_ok=True)
-            record.write_text(json.dumps(doc, indent=1, allow_nan=True))
-        if best is None:
-            why = f" (every trial in {record})" if record is not None else ""
-            raise _fail(f"no design within the budgets completed its training flights{why}", 1)
-        if out_file is not None:
-            save_gains(out_file, best, command=doc["command"])
-            out.print(f"wrote {out_file}")
+        _, found = run_tune(opts, command=" ".join(["cadc", *sys.argv[1:]]), echo=out.print)
+    if not found:
+        raise _fail(f"a family found no design within the budgets (every trial: {out_dir})", 1)
 
 
 @app.command()

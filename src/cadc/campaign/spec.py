@@ -496,7 +496,7 @@ def load_campaign(name_or_path: str | os.PathLike[str], flights: int | None = No
     else:
         path = Path(text_name)
         if not path.is_file():
-            names = ", ".join(builtins)
+            names = ", ".join(sorted(builtins))
             raise ConfigError(
                 f"no campaign '{text_name}': not a built-in name ({names}) and no file there"
             )

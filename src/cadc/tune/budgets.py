@@ -1,5 +1,10 @@
-"""The budgets two inner-loop designs are compared under (docs/guide/fairness.md): gain and
-noise."""
+"""The budgets inner-loop designs are compared under (docs/guide/fairness.md): gain and noise.
+
+Both bind every family alike. The gain budget is the largest entry of the linear state feedback
+``u_fb = K x_e`` a design amounts to at hover, in one set of units for all (thrust [N] and
+pseudo-controls [rad/s^2] per unit of state error, the units of CHADC's ``K``); the noise budget
+is the hover rotor-speed noise that sensor noise alone causes.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,14 @@ from typing import Any
 import numpy as np
 
 from cadc.errors import ConfigError
+from cadc.inner.se3 import Se3Gains, se3_hover_gain
 from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
 from cadc.models.actuators import pseudo_to_wrench, rotor_speeds_squared
 from cadc.params import QuadrotorParams
 from cadc.scenario import Scenario
 from cadc.sim.simulator import simulate
 
-Gains = ChadcGains | IntegralHinfGains
+Gains = ChadcGains | IntegralHinfGains | Se3Gains
 
 #: The sensor noise the noise budget is measured with by default: windy-square's ``[sensors]``
 #: (GNSS-RTK + IMU class estimate; see that scenario's notes), without its delay.
@@ -29,12 +35,24 @@ NOISE_HOVER_S = 6.0
 NOISE_SETTLE_S = 1.0
 
 
-def gain_budget(gains: Gains) -> float:
-    """The largest gain entry ``max |K_ij|`` (feedback and, for the baseline, integral gains).
+def gain_budget(gains: Gains, params: QuadrotorParams | None = None) -> float:
+    """The largest gain entry ``max |K_ij|`` of the design's state feedback at hover.
 
-    The observer gain ``L`` is not counted: it is bounded by the observer's pole regions and
-    its noise shows in :func:`noise_budget`.
+    CHADC and the baseline: their ``K`` (for the baseline, feedback and integral gains). The
+    observer gain ``L`` is not counted: it is bounded by the observer's pole regions and its
+    noise shows in :func:`noise_budget`.
+
+    SE(3): read from its linearisation at hover. Near hover (level, yaw 0) the law is, to first
+    order, a linear state feedback ``u_fb = K x_e`` (4, 12) in the same units as CHADC's ``K``
+    (:func:`cadc.inner.se3.se3_hover_gain`): thrust ``m (kp_z e_z + kv_z e_vz)``, the attitude
+    loop ``-kR e_eta - kOmega e_eta_dot``, and the position loop through the commanded tilt,
+    ``kR kp / g`` and ``kR kv / g``. The budget is its largest ``|K_ij|``; it depends on the
+    vehicle's mass and gravity, hence ``params`` (docs/guide/conventions.md defaults when
+    omitted).
     """
+    if isinstance(gains, Se3Gains):
+        p = QuadrotorParams() if params is None else params
+        return float(np.max(np.abs(se3_hover_gain(gains, p))))
     return float(np.max(np.abs(gains.K)))
 
 
@@ -57,7 +75,7 @@ def noise_budget(
 
     Parameters
     ----------
-    gains : ChadcGains or IntegralHinfGains
+    gains : ChadcGains, IntegralHinfGains or Se3Gains
     params : QuadrotorParams, optional
         Vehicle (model and plant); docs/guide/conventions.md defaults when omitted.
     sensors : dict, optional
@@ -70,7 +88,13 @@ def noise_budget(
     params = QuadrotorParams() if params is None else params
     if not duration > NOISE_SETTLE_S:
         raise ConfigError(f"duration: expected > {NOISE_SETTLE_S} s, got {duration!r}")
-    controller = "chadc" if isinstance(gains, ChadcGains) else "hinf-integral"
+    controller = (
+        "chadc"
+        if isinstance(gains, ChadcGains)
+        else "se3"
+        if isinstance(gains, Se3Gains)
+        else "hinf-integral"
+    )
     sc = Scenario.model_validate(
         {
             "name": "noise-budget-hover",

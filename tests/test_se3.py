@@ -221,7 +221,7 @@ def test_agrees_with_rotorpys_se3control_in_a_plane(axis):
 # -- the command line and campaigns ----------------------------------------------------------
 
 
-def test_cli_flies_se3_and_synth_tune_refuse_it(tmp_path):
+def test_cli_flies_se3_and_synth_refuses_it(tmp_path):
     import json
 
     from typer.testing import CliRunner
@@ -239,9 +239,10 @@ def test_cli_flies_se3_and_synth_tune_refuse_it(tmp_path):
     assert res.exit_code == 0, res.output
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["controller"] == "se3" and metrics["status"] == "completed"
-    for cmd in (["synth", "-c", "se3"], ["tune", "-c", "se3", "--flights", "1"]):
-        res = runner.invoke(app, cmd)
-        assert res.exit_code == 2 and "[inner.se3]" in res.output, res.output
+    # SE(3) has no LMIs to solve: its gains are [inner.se3] (cadc tune searches them:
+    # tests/test_tune_search.py)
+    res = runner.invoke(app, ["synth", "-c", "se3"])
+    assert res.exit_code == 2 and "[inner.se3]" in res.output, res.output
 
 
 def test_campaign_files_take_se3():

@@ -171,6 +171,27 @@ class BenchDirective(Directive):
                     literal={0},
                 )
             )
+        own = (data.get("mpc_replan_us") or {}).get("daqp", {})
+        if "daqp_solve" in own:
+            out.append(nodes.rubric(text="The DAQP re-plan: DAQP's own solve and the rest"))
+            rows = [
+                ["whole re-plan", _us(own["median"]), _us(own["p99"])],
+                ["DAQP's solve (its own clock)", _us(own["daqp_solve"]["median"]),
+                 _us(own["daqp_solve"]["p99"])],
+                ["the rest (vectors, DAQP's update, plan, Python)",
+                 _us(own["overhead"]["median"]), _us(own["overhead"]["p99"])],
+            ]  # fmt: skip
+            out.append(_table(["part", "median", "p99"], rows, [50, 25, 25]))
+        paths = data.get("replan_paths_us")
+        if paths:
+            out.append(nodes.rubric(text="A re-plan as flown: in the compiled loop and embedded"))
+            rows = [
+                ["in the compiled loop (paper-square)", _us(paths["in_loop"]["median"]),
+                 _us(paths["in_loop"]["p99"])],
+                ["a Controller.update that re-plans", _us(paths["controller_update"]["median"]),
+                 _us(paths["controller_update"]["p99"])],
+            ]  # fmt: skip
+            out.append(_table(["re-plan", "median", "p99"], rows, [50, 25, 25]))
         step = data.get("inner_step_us")
         if step:
             out.append(

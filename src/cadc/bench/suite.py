@@ -89,6 +89,8 @@ class _ReplanRunner:
         self.mpc.step(0.0, self.x0, self.thrust)  # setup, warm
         self.seq = seq
         self.times: list[float] = []
+        #: [s] DAQP's own clock of each timed re-plan's solve (the fused path; else empty)
+        self.daqp_times: list[float] = []
         self.plans: list[Any] = []
 
     def run_pass(self, timed: bool = True) -> None:
@@ -102,6 +104,9 @@ class _ReplanRunner:
             mpc.plan = res.plan
             if timed:
                 self.times.append(clock() - start)
+                own = mpc.daqp_solve_time
+                if own is not None and res.status is MpcStatus.OPTIMAL:
+                    self.daqp_times.append(own)
             if record:
                 self.plans.append(res.plan if res.status is MpcStatus.OPTIMAL else None)
 
@@ -164,10 +169,14 @@ def bench_backends(
             for _ in range(passes):
                 runner.run_pass()
     ref_plans = runners["daqp"][0].plans
-    out: dict[str, dict[str, float]] = {}
+    out: dict[str, dict[str, Any]] = {}
     for name, (runner, _) in runners.items():
         diff = _plan_difference(ref_plans, runner.plans, settings.horizon)
         out[name] = {**_stats(runner.times), "max_plan_difference_m": diff}
+        if runner.daqp_times and len(runner.daqp_times) == len(runner.times):
+            own = np.asarray(runner.daqp_times)
+            out[name]["daqp_solve"] = _stats(own)  # DAQP's own clock, the solve alone
+            out[name]["overhead"] = _stats(np.asarray(runner.times) - own)  # the rest
     for missing in ("qpoases", "osqp", "proxqp"):
         if missing not in out and missing not in notes:
             notes[missing] = "not installed: pip install 'cadc[bench]'"
@@ -263,6 +272,41 @@ def bench_controller_update(steps: int = 5000, compiled: bool = True) -> dict[st
         py = bench_controller_update(max(steps // 5, 1000), compiled=False)
         out["python"] = {k: py[k] for k in ("median", "p99", "mean", "n")}
     return out
+
+
+def bench_replan_in_loop(name: str = "paper-square") -> dict[str, float]:
+    """[us] one re-plan as the compiled closed loop makes it (the disturbance's rows, then
+    :meth:`~cadc.outer.mpc.FlatnessMPC.step`, between two segments of the compiled inner loop):
+    median and p99 over a whole flight of ``name``."""
+    from cadc.sim.engine_numba import run_numba, warm_up
+    from cadc.sim.result import StepLog
+    from cadc.sim.setup import build_inner_controller
+    from cadc.sim.simulator import flight_inputs
+
+    class Timed(FlatnessMPC):
+        times: list[float]
+
+        def set_disturbance(self, d_hat: Any) -> None:
+            self._t0 = time.perf_counter()
+            super().set_disturbance(d_hat)
+
+        def step(self, t: float, x: Any, thrust: float) -> Any:
+            res = super().step(t, x, thrust)
+            self.times.append(time.perf_counter() - self._t0)
+            return res
+
+    sc = load_scenario(name)
+    warm_up()
+    samples: list[float] = []
+    for _ in range(2):  # the first flight loads what it calls; the second is timed
+        mpc = Timed(sc.mpc, sc.vehicle, sc.reference, grid_dt=sc.dt)
+        mpc.times = []
+        inner = build_inner_controller(sc.inner, sc.vehicle, sc.dt)
+        inputs = flight_inputs(sc)
+        log = StepLog.empty(sc.n_steps, inputs.world.sensing)
+        run_numba(sc, mpc, inner, inputs.force, inputs.torque, log, None, inputs.world)
+        samples = mpc.times[1:]  # the first re-plan starts the flight
+    return _stats(samples)
 
 
 def bench_closed_loop(name: str = "paper-square", repeats: int = 3) -> dict[str, Any]:
@@ -380,6 +424,14 @@ def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) 
     result["inner_step_us"] = bench_inner_step(blocks=30 if quick else 300)
     say("embedded controller, Controller.update")
     result["controller_update_us"] = bench_controller_update(steps=2000 if quick else 10000)
+    say("re-plan in the compiled loop and through Controller.update")
+    in_loop = bench_replan_in_loop()
+    embedded = result["controller_update_us"]["replan"]
+    result["replan_paths_us"] = {
+        "in_loop": in_loop,
+        "controller_update": embedded,
+        "controller_over_loop": embedded["median"] / in_loop["median"],
+    }
     say("closed loop, paper-square and windy-square in turns")
     loops = bench_closed_loops(repeats=1 if quick else 9)
     cl, windy = loops["paper-square"], loops["windy-square"]
@@ -400,5 +452,10 @@ def run_all(quick: bool = False, progress: Callable[[str], None] | None = None) 
     if "nmpc_ipopt_replan_us" in result:
         ratios["nmpc_ipopt_over_daqp"] = result["nmpc_ipopt_replan_us"]["median"] / d
     ratios["windy_over_paper_realtime"] = windy["realtime_factor"] / cl["realtime_factor"]
+    own = result["mpc_replan_us"]["daqp"].get("daqp_solve")
+    if own is not None:  # the re-plan's work around DAQP's own solve, against that solve
+        ratios["daqp_overhead_over_solve"] = (
+            result["mpc_replan_us"]["daqp"]["overhead"]["median"] / own["median"]
+        )
     result["ratios"] = ratios
     return result

@@ -174,3 +174,35 @@ def test_an_unstable_law_diverges_although_the_rotors_could_follow(engine):
     log = StepLog(r.x, r.x_ref, r.u_cmd, r.u_applied, r.d_true, r.d_hat, r.ref_accel, r.flags,
                   r.wind, r.x_meas, r.rotor_speeds)  # fmt: skip
     assert _old_rule(log, len(r.t), 1e-3)  # which called it beyond authority
+
+
+def test_the_compiled_rows_are_the_python_rows():
+    """required_row_nb, the compiled engine's verdict, against required_rotor_thrusts' numpy
+    rows: a real flight with lagging unequal motors and a rotor fault, against two plans (a
+    plan the MPC made and a hold plan), steps before and after the fault, and a NaN step."""
+    raw = load_scenario("windy-square").model_dump()
+    raw["duration"] = 2.5
+    raw["faults"] = {"rotor": [{"rotor": 3, "at": 1.2, "thrust_scale": 0.6}]}
+    raw["plant"]["mass"] = 1.15 * raw["vehicle"]["mass"]  # the model and the plant apart
+    raw["plant"]["inertia"] = [0.9 * j for j in raw["vehicle"]["inertia"]]
+    sc = Scenario.model_validate(raw)
+    r = simulate(sc, engine="numpy")
+    log = StepLog(r.x.copy(), r.x_ref, r.u_cmd, r.u_applied, r.d_true, r.d_hat, r.ref_accel,
+                  r.flags, r.wind, r.x_meas, r.rotor_speeds)  # fmt: skip
+    log.x[1501, 4] = np.nan  # one of the steps below
+    from cadc.outer.mpc import FlatnessMPC
+
+    plans = _hold(-1.0)
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    plans.add(1000, mpc.step(1.0, r.x[1000], sc.vehicle.hover_thrust).plan)
+    steps = np.arange(500, 2400, 7)
+    world = build_world(sc)
+    args = (log, steps, sc.dt, plans, sc.vehicle, sc.plant_params(), world)
+    py, nb = required_rotor_thrusts(*args), required_rotor_thrusts(*args, compiled=True)
+    np.testing.assert_allclose(nb.required, py.required, rtol=1e-12, atol=1e-6)
+    np.testing.assert_array_equal(np.isnan(nb.required), np.isnan(py.required))
+    assert np.isnan(py.required).any() and np.isfinite(py.required).any()
+    np.testing.assert_array_equal(nb.low, py.low)
+    np.testing.assert_array_equal(nb.high, py.high)
+    np.testing.assert_array_equal(nb.infeasible, py.infeasible)
+    assert py.high[0].sum() > py.high[-1].sum()  # the fault is in the bounds

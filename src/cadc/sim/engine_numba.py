@@ -442,7 +442,7 @@ def run_numba(
             return SimStatus.NON_FINITE, f"state became non-finite at t = {k * dt:.3f} s", k
         if status == STATUS_DIVERGED:
             verdict, message = divergence_verdict(
-                log, k, dt, plans, params, scenario.plant_params(), world
+                log, k, dt, plans, params, scenario.plant_params(), world, compiled=True
             )
             return verdict, message, k
         if progress is not None:

@@ -3,25 +3,34 @@
 from __future__ import annotations
 
 import bisect
+import math
 from typing import NamedTuple
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import BoolArray, FloatArray, IntArray
 from cadc.flags import FLAG_SATURATED
-from cadc.flat.plan import Plan, reference_at
+from cadc.flat.plan import Plan, reference_at, reference_at_nb
 from cadc.indices import ATT, PHI, POS, THETA, VEL
 
 # the inner controller's construction lives with the inner loop (cadc.Controller shares it)
 from cadc.inner.build import build_inner_controller as build_inner_controller
 from cadc.inner.build import resolve_gains as resolve_gains
-from cadc.models.actuators import pseudo_to_wrench, rotor_speeds_squared, wrench_from_rotors
+from cadc.models.actuators import (
+    pseudo_to_wrench,
+    pseudo_to_wrench_nb,
+    rotor_speeds_squared,
+    rotor_speeds_squared_nb,
+    wrench_from_rotors,
+    wrench_from_rotors_nb,
+)
 from cadc.models.drag import DragModel, rotor_positions
-from cadc.models.motors import thrust_scales_at
-from cadc.models.nominal import nominal_dynamics
+from cadc.models.motors import thrust_scales_at, thrust_scales_at_nb
+from cadc.models.nominal import nominal_dynamics, nominal_dynamics_nb
 from cadc.models.plants import NominalPlant, Plant, RigidBodyPlant
-from cadc.models.rotation import rotation_matrix
-from cadc.params import QuadrotorParams
+from cadc.models.rotation import rotation_matrix, rotation_matrix_nb
+from cadc.params import P_GRAVITY, P_MASS, QuadrotorParams
 from cadc.scenario import Scenario
 from cadc.sim.result import SimStatus, StepLog
 from cadc.world import draw_world
@@ -219,10 +228,12 @@ def required_rotor_thrusts(
     model: QuadrotorParams,
     plant: QuadrotorParams,
     world: World,
+    compiled: bool = False,
 ) -> RequiredRotors:
     """The rotor thrusts that following the plan exactly against the disturbance that acted
     would have needed, at the log's ``steps`` (the verdict's criterion;
-    docs/guide/extra/verdicts.md).
+    docs/guide/extra/verdicts.md). ``compiled``: each step's row by :func:`required_row_nb`
+    (the compiled engine's verdict; the same numbers to rounding).
 
     The external force and torque that acted at step k come from the log, exactly: the true
     lumped disturbance ``d`` is the plant's acceleration minus eq. (6) of the controller's
@@ -250,6 +261,8 @@ def required_rotor_thrusts(
     """
     steps = np.asarray(steps, dtype=np.int64)
     n = steps.size
+    if compiled:
+        return _required_compiled(log, steps, dt, plans, model, plant, world)
     required = np.full((n, 4), np.nan)
     low = np.zeros((n, 4))
     high = np.zeros((n, 4))
@@ -291,6 +304,98 @@ def required_rotor_thrusts(
     return RequiredRotors(required, low, high, infeasible)
 
 
+def _bounds(world: World, plant: QuadrotorParams, t: float, scales: FloatArray) -> None:
+    """The plant's rotors' thrust scales at ``t`` into ``scales`` (4,)."""
+    if world.motors:
+        thrust_scales_at_nb(
+            t, world.base_scale, world.fault_rotor, world.fault_at, world.fault_scale, scales
+        )
+    else:
+        scales[:] = 1.0
+
+
+def _required_compiled(
+    log: StepLog,
+    steps: IntArray,
+    dt: float,
+    plans: PlanHistory,
+    model: QuadrotorParams,
+    plant: QuadrotorParams,
+    world: World,
+) -> RequiredRotors:
+    """:func:`required_rotor_thrusts` with each step's row from :func:`required_row_nb`."""
+    n = steps.size
+    required = np.full((n, 4), np.nan)
+    low, high = np.zeros((n, 4)), np.zeros((n, 4))
+    w_max2 = world.max_speed**2 if world.motors else plant.max_rotor_speed**2
+    w_min2 = world.min_speed**2 if world.motors else 0.0
+    cm, cp = model.packed, plant.packed
+    scales, work = np.ones(4), np.empty(64)
+    sig, x_ref, u_ref, R = np.empty((4, 5)), np.empty(12), np.empty(4), np.empty((3, 3))
+    for i, k in enumerate(steps):
+        t = float(k) * dt
+        _bounds(world, plant, t, scales)
+        low[i], high[i] = scales * w_min2, scales * w_max2
+        plan = plans.at(int(k))
+        if plan is None:
+            continue
+        required_row_nb(
+            log.x[k], log.u_applied[k], log.d_true[k], log.rotor_speed[k], scales,
+            plan.breaks, plan.coeffs, t, cm, cp, required[i], sig, x_ref, u_ref, R, work,
+        )  # fmt: skip
+    slack = _BOUND_SLACK * w_max2
+    with np.errstate(invalid="ignore"):
+        outside = (required < low - slack) | (required > high + slack)
+    infeasible = np.any(outside, axis=1) & np.isfinite(required).all(axis=1)
+    return RequiredRotors(required, low, high, infeasible)
+
+
+@twin
+def _finite_nb(v):  # pragma: no cover - compiled
+    for i in range(v.size):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@twin
+def required_row_nb(
+    x, u_app, d, omega_rot, scales, breaks, coeffs, t, cm, cp, out, sig, x_ref, u_ref, R, work
+):  # pragma: no cover - compiled
+    """One row of :func:`required_rotor_thrusts` into ``out`` (4,) [rad^2/s^2]: the plan
+    (``breaks``, ``coeffs``) at ``t`` against the disturbance of the logged step (state ``x``,
+    applied input ``u_app``, lumped disturbance ``d``, rotor speeds ``omega_rot``, thrust
+    ``scales``); ``cm``, ``cp``: the model's and the plant's packed parameters. Leaves ``out``
+    as it is (NaN) where the logged step is not finite. ``R`` (3, 3), ``work`` (64,)."""
+    if not (_finite_nb(x) and _finite_nb(u_app) and _finite_nb(d) and _finite_nb(omega_rot)):
+        return
+    m, g, m_p = cm[P_MASS], cm[P_GRAVITY], cp[P_MASS]
+    reference_at_nb(breaks, coeffs, t, m, g, sig, x_ref, u_ref)
+    rot, w_plant, w, v4 = work[0:4], work[4:8], work[8:12], work[12:16]
+    xdd, tmp = work[16:28], work[28:31]
+    for i in range(4):
+        rot[i] = scales[i] * omega_rot[i] ** 2
+    wrench_from_rotors_nb(rot, cp, w_plant)
+    rotation_matrix_nb(x[PHI], x[THETA], x[8], R)
+    nominal_dynamics_nb(x, u_app, d, m, g, xdd)
+    # F_ext = m_p (xdd - g e3) + T_p R e3; the thrust u_req = |m_p (a_plan - g e3) - F_ext|
+    f0 = m_p * (xdd[3] - 0.0) + w_plant[0] * R[0, 2]
+    f1 = m_p * (xdd[4] - 0.0) + w_plant[0] * R[1, 2]
+    f2 = m_p * (xdd[5] - g) + w_plant[0] * R[2, 2]
+    r0 = m_p * (sig[0, 2] - 0.0) - f0
+    r1 = m_p * (sig[1, 2] - 0.0) - f1
+    r2 = m_p * (sig[2, 2] - g) - f2
+    thrust = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    v4[0] = 0.0
+    for i in range(3):
+        v4[1 + i] = u_app[1 + i] + d[3 + i]
+    pseudo_to_wrench_nb(x, v4, cp, w, tmp)  # the plant's torque from the motion, less M_p
+    e0, e1, e2 = w[1] - w_plant[1], w[2] - w_plant[2], w[3] - w_plant[3]
+    pseudo_to_wrench_nb(x_ref, u_ref, cp, w, tmp)  # what the plan's attitude needs
+    v4[0], v4[1], v4[2], v4[3] = thrust, w[1] - e0, w[2] - e1, w[3] - e2
+    rotor_speeds_squared_nb(v4, cp, out)
+
+
 def divergence_verdict(
     log: StepLog,
     k_end: int,
@@ -299,6 +404,7 @@ def divergence_verdict(
     model: QuadrotorParams,
     plant: QuadrotorParams,
     world: World,
+    compiled: bool = False,
 ) -> tuple[SimStatus, str]:
     """The status and message of a run that diverged at step ``k_end`` (its last row k_end-1).
 
@@ -306,14 +412,15 @@ def divergence_verdict(
     followed the plan: in the :data:`AUTHORITY_WINDOW_S` before the divergence, the rotor
     thrusts that following it against the disturbance that acted needed
     (:func:`required_rotor_thrusts`) lay outside what the plant's rotors can give for at least
-    :data:`AUTHORITY_MIN_INFEASIBLE_S` in all. Otherwise ``diverged``: the rotors could have
+    :data:`AUTHORITY_MIN_INFEASIBLE_S` in all (``compiled``: rows by :func:`required_row_nb`).
+    Otherwise ``diverged``: the rotors could have
     followed, and the message says what the controller did (the tilt it reached, how often its
     rotors saturated, the axis along which the error grew).
     """
     last = max(k_end - 1, 0)
     k0 = max(k_end - max(round(AUTHORITY_WINDOW_S / dt), 1), 0)
     steps = np.arange(k0, k_end)
-    req = required_rotor_thrusts(log, steps, dt, plans, model, plant, world)
+    req = required_rotor_thrusts(log, steps, dt, plans, model, plant, world, compiled)
     infeasible_s = float(np.count_nonzero(req.infeasible)) * dt
     window_s = (k_end - k0) * dt
     saturated = float(np.count_nonzero(log.flags[k0:k_end] & FLAG_SATURATED)) / max(steps.size, 1)

@@ -255,7 +255,7 @@ def test_the_design_task_records_a_failed_synthesis(monkeypatch):
 
 
 def test_a_flight_that_did_not_complete_scores_inf_and_says_why(plans, monkeypatch):
-    from cadc.campaign import run
+    from cadc.campaign import flight as run
 
     outcomes = [
         (SimStatus.COMPLETED, 0.25),
@@ -277,7 +277,7 @@ def test_a_flight_that_did_not_complete_scores_inf_and_says_why(plans, monkeypat
         metrics = {"tracking_rmse_m": rmse}
         return SimpleNamespace(status=status, message=msg, metrics=metrics, ok=True)
 
-    monkeypatch.setattr(run, "_WARM", {"compiled"})
+    monkeypatch.setattr(run, "_WARMED", {"compiled"})
     monkeypatch.setattr(run, "simulate", fake)
     g = paper_gains()
     own = for_family(plans, "hinf-integral")

@@ -58,8 +58,9 @@ def sensor_noise(rng: np.random.Generator, n_steps: int, sigmas: FloatArray) -> 
     -------
     (n_steps, 12) ndarray — columns [p (3), v (3), eta (3), Omega (3)] in SI units
     """
-    s = np.repeat(np.asarray(sigmas, dtype=float), 3)
-    return rng.standard_normal((n_steps, 12)) * s
+    noise = rng.standard_normal((n_steps, 12))
+    noise *= np.repeat(np.asarray(sigmas, dtype=float), 3)  # in place: one array per flight
+    return noise
 
 
 def dropouts(rng: np.random.Generator, n_steps: int, probability: float) -> BoolArray:

@@ -215,13 +215,17 @@ def bench_inner_step(
     observer = getattr(inner, "observer", None)  # CHADC's starts from its reset; others: none
     s0, xi0 = state.s.copy(), (state.xi if observer is None else observer.xi).copy()
     per_step: list[float] = []
-    for b in range(blocks + 1):
+    # two passes over the log, the second timed: a step's first write to a page of the log
+    # faults it in, and what a fault costs depends on the machine's memory (with transparent
+    # huge pages, a 2 MB page zeroed and perhaps compacted), not on the step; in a flight, the
+    # log's pages are written once, as in the first pass
+    for b in range(2 * blocks):
         k0 = (b % blocks) * steps
         state.s[:] = s0
         state.xi[:] = xi0
         start = time.perf_counter()
         run_segment(k0, k0 + steps, plan.breaks, plan.coeffs, 0, data, world, state, log, pw)
-        if b:
+        if b >= blocks:
             per_step.append((time.perf_counter() - start) / steps)
     compiled = _stats(per_step)
     # the numpy engine's blocks, same work per step

@@ -8,7 +8,10 @@ does it once per campaign; here it is shared by both runs). Reported per run: th
 (`timing.row_s`: scenario, MPC set-up, closed loop, metrics) and the ratio
 wall / (sum / workers), which the issue bounds by 1.15; and the 2-vs-1 speed-up.
 
-    python benchmarks/campaign.py [FLIGHTS]      # default 200
+    python benchmarks/campaign.py [FLIGHTS] [CAMPAIGN]   # default 200 of robustness-square
+
+``CAMPAIGN``: a built-in name or a file, e.g. ``benchmarks/campaigns/hop-12s.toml`` (160 paired
+12 s flights).
 """
 
 import sys
@@ -22,8 +25,9 @@ from cadc.campaign.run import resolve_campaign_gains
 
 if __name__ == "__main__":
     flights = int(sys.argv[1]) if len(sys.argv) > 1 else 200
-    header(f"campaign: robustness-square, first {flights} flights")
-    plan = load_campaign("robustness-square", flights=flights)
+    name = sys.argv[2] if len(sys.argv) > 2 else "robustness-square"
+    header(f"campaign: {name}, first {flights} flights")
+    plan = load_campaign(name, flights=flights)
     resolve_campaign_gains(plan, [0])  # fills the synthesis cache for both runs
     res = {}
     for workers in (1, 2):

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
-MATHS = ("cadc.flat", "cadc.outer", "cadc.inner", "cadc.models")
+MATHS = ("cadc.flat", "cadc.flatsys", "cadc.outer", "cadc.inner", "cadc.models")
 
 
 def _module_name(path: Path) -> str:

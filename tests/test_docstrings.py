@@ -24,6 +24,7 @@ PUBLIC_MODULES = [
     "cadc.interop.control",
     "cadc.interop.rotorpy",
     "cadc.schema",
+    "cadc.flatsys",
 ]
 # names re-exported for convenience whose own module is checked elsewhere, or plain data
 SKIP = {"__version__", "flatness", "models", "sim", "synthesis"}
@@ -97,6 +98,8 @@ def test_public_name_has_a_docstring(name, obj):
 def test_every_parameter_is_documented(name, obj):
     if inspect.isclass(obj) and issubclass(obj, BaseModel | BaseException | enum.Enum):
         return  # pydantic models: tests/test_schema.py; exceptions take a message
+    if inspect.isclass(obj) and getattr(obj, "_is_protocol", False):
+        return  # a Protocol is never built: its members are checked one by one
     params = _parameters(obj)
     if not params or (inspect.isclass(obj) and obj.__init__ is object.__init__):
         return

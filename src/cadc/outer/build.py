@@ -19,6 +19,7 @@ from cadc._typing import FloatArray
 from cadc.flat.bspline import BSplineBasis
 from cadc.outer.qp import INFINITY
 from cadc.outer.rows import constraint_rows
+from cadc.outer.spline import derivative_hull, initial_condition_map, output_cost
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
 
@@ -71,21 +72,15 @@ def build_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
     fixed, free = slice(0, c), slice(c, n)
 
     # Initial condition (eq. 34 generalised): sigma0[r] = N^(r)(0) P / T^r, r < c.
-    E = np.array([basis.evaluate(0.0, r)[:c] / T**r for r in range(c)])
-    E_inv = np.linalg.inv(E)
+    E_inv = initial_condition_map(basis, T, c)
 
     # Cost (33) per output: P' H0 P - 2 P' g, g = G_ref @ r_nodes.
-    wq, wr, ws = (
+    H0, G_ref, node_times = output_cost(
+        basis,
+        T,
         settings.terminal_weight,
         settings.tracking_weight,
         settings.acceleration_weight,
-    )
-    N1 = basis.evaluate(1.0)
-    H0 = wq * np.outer(N1, N1) + wr * T * basis.gram(0) + ws * basis.gram(2) / T**3
-    nodes, weights = basis.quadrature(p + 1)
-    node_times = np.concatenate([nodes * T, [T]])  # relative to the re-plan time
-    G_ref = np.column_stack(
-        [wr * T * (basis.evaluate(nodes) * weights[:, None]).T, wq * N1[:, None]]
     )
     F_sigma = 2.0 * H0[free, fixed] @ E_inv  # (nv, c)
     F_ref = -2.0 * G_ref[free]  # (nv, nodes + 1)
@@ -105,17 +100,17 @@ def build_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
         # Tilt rows on the refined hull (tight where the manoeuvre saturates); the
         # vertical rows (thrust floor and ceiling) on the coarse hull, which bounds the
         # curve as well: they rarely bind, and each refined point costs QP rows.
-        acc_basis = basis.derivative_basis(2)
         D2 = basis.derivative_matrix(2) / T**2
-        refine = acc_basis.insert_knots_matrix(
-            acc_basis.refined_knots(
-                settings.hull_refinement,
-                settings.hull_refinement_tail,
-                split=settings.replan_interval / T,
-            )
+        refined = derivative_hull(
+            basis,
+            T,
+            2,
+            settings.hull_refinement,
+            settings.hull_refinement_tail,
+            split=settings.replan_interval / T,
         )
-        Ca: FloatArray = np.vstack([refine @ D2, D2])
-        m_t = refine.shape[0]
+        Ca: FloatArray = np.vstack([refined, D2])
+        m_t = refined.shape[0]
         pairs = [(q, r) for q in range(m_t) for r in range(4)]
         pairs += [(m_t + q, r) for q in range(D2.shape[0]) for r in (4, 5)]
     else:

@@ -11,7 +11,8 @@ imports cvxpy:
 - :mod:`~cadc.inner.synthesis.gains`: the checked gain objects and the paper's printed gains;
 - :mod:`~cadc.inner.synthesis.files`: gains files (TOML) and the report that ``cadc synth`` prints;
 - :mod:`~cadc.inner.synthesis.lmi` and :mod:`~cadc.inner.synthesis.baseline` (cvxpy, imported
-  on first use): LMI (50)-(51) for CHADC, the bounded real lemma for the baseline.
+  on first use): LMI (50)-(51) for CHADC, the bounded real lemma for the baseline;
+- :mod:`~cadc.inner.synthesis.linear` (cvxpy): LMI (50)-(51) for any system's linearisation.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from cadc.inner.synthesis.norms import hinf_norm
 
 if TYPE_CHECKING:
     from cadc.inner.synthesis.baseline import synthesize_integral_hinf
+    from cadc.inner.synthesis.linear import synthesize_linear_chadc
     from cadc.inner.synthesis.lmi import chadc_lmi, synthesize_chadc
 
 __all__ = [
@@ -50,12 +52,14 @@ __all__ = [
     "save_gains",
     "synthesize_chadc",
     "synthesize_integral_hinf",
+    "synthesize_linear_chadc",
 ]
 
 _LAZY = {
     "chadc_lmi": "cadc.inner.synthesis.lmi",
     "synthesize_chadc": "cadc.inner.synthesis.lmi",
     "synthesize_integral_hinf": "cadc.inner.synthesis.baseline",
+    "synthesize_linear_chadc": "cadc.inner.synthesis.linear",
 }
 
 

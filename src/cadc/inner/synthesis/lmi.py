@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import functools
-import warnings
-from collections.abc import Callable
 from typing import Any
 
 import cvxpy as cp
@@ -14,6 +12,12 @@ from cadc._typing import FloatArray
 from cadc.errors import ConfigError, SynthesisError
 from cadc.inner.synthesis.gains import ChadcGains, evaluate_chadc
 from cadc.inner.synthesis.model import check_shape, corrected_B3, positive
+from cadc.inner.synthesis.sdp import DEFAULT_MARGIN as DEFAULT_MARGIN
+from cadc.inner.synthesis.sdp import effort_lmi as effort_lmi
+from cadc.inner.synthesis.sdp import linear_chadc_lmi
+from cadc.inner.synthesis.sdp import other_solver as other_solver
+from cadc.inner.synthesis.sdp import region_lmis as region_lmis
+from cadc.inner.synthesis.sdp import solve_sdp as solve_sdp
 from cadc.models import hover_linearisation, output_matrix
 from cadc.params import QuadrotorParams
 
@@ -28,7 +32,6 @@ DEFAULT_OBSERVER_RADIUS = 6.0  # [1/s] |eig(-L Bd)| <= DEFAULT_OBSERVER_RADIUS
 # region that gives integral gains of 140-590. This region gives max |K| 62, integral gains 2-30.
 BASELINE_DECAY = 0.5  # [1/s]
 BASELINE_RADIUS = 5.0  # [1/s]
-DEFAULT_MARGIN = 1e-6  # strict LMIs "< 0" are imposed as "<= -margin I"
 
 
 def chadc_lmi(
@@ -71,72 +74,9 @@ def chadc_lmi(
     (54, 54) ndarray or cvxpy expression
     """
     A, B, Bd = hover_linearisation(params)
-    C = output_matrix()
-    B3 = corrected_B3(params)
-    U = np.zeros((12, 12)) if U is None else U
-    numeric = all(isinstance(v, np.ndarray) for v in (V1, W2, Y1, Y2))
-    bmat: Callable[[list[list[Any]]], Any] = np.block if numeric else cp.bmat
-    z = np.zeros
-    Pi1 = V1 @ A.T + A @ V1 + Y1.T @ B.T + B @ Y1
-    Pi2 = -(Y2 @ Bd).T - Y2 @ Bd
-    I2, I4, I6, I12 = np.eye(2), np.eye(4), np.eye(6), np.eye(12)
-    upper: list[list[Any]] = [
-        [Pi1, Bd, I12, B3, z((12, 6)), V1 @ U.T, V1 @ C.T],
-        [None, Pi2, -Y2, z((6, 2)), W2, z((6, 12)), z((6, 4))],
-        [None, None, -(1.0 / lam**2) * I12, z((12, 2)), z((12, 6)), z((12, 12)), z((12, 4))],
-        [None, None, None, -gamma_sq * I2, z((2, 6)), z((2, 12)), z((2, 4))],
-        [None, None, None, None, -gamma_sq * I6, z((6, 12)), z((6, 4))],
-        [None, None, None, None, None, -(lam**2) * I12, z((12, 4))],
-        [None, None, None, None, None, None, -I4],
-    ]
-    for i in range(7):
-        for j in range(i):
-            upper[i][j] = upper[j][i].T
-    M = bmat(upper)
-    return (M + M.T) / 2  # exactly symmetric, also for cvxpy's ">>"
-
-
-def region_lmis(M_X: Any, X: Any, decay: float, radius: float) -> list[Any]:
-    """Chilali-Gahinet LMIs placing eig(M) in {Re s <= -decay} cap {|s| <= radius}.
-
-    ``M_X`` is ``M X`` (linear in the decision variables), ``X > 0`` the Lyapunov matrix.
-    """
-    n = X.shape[0]
-    half = M_X + M_X.T + 2.0 * decay * X
-    disc = cp.bmat([[-radius * X, M_X], [M_X.T, -radius * X]])
-    return [(half + half.T) / 2 << 0, (disc + disc.T) / 2 << 0] if n else []
-
-
-def effort_lmi(Y: Any, X: Any) -> tuple[Any, list[Any]]:
-    """trace(T) with T >= Y X^-1 Y^T: for K = Y X^-1 it bounds trace(K X K^T), the mean squared
-    feedback ``K x`` over states distributed with covariance X (the Lyapunov ellipsoid)."""
-    r = Y.shape[0]
-    T = cp.Variable((r, r), symmetric=True)
-    E = cp.bmat([[T, Y], [Y.T, X]])
-    return cp.trace(T), [(E + E.T) / 2 >> 0]
-
-
-def solve_sdp(problem: cp.Problem, solver: str) -> tuple[str, str]:
-    """Solve with ``solver``, falling back to SCS when it errors out. -> (status, solver used).
-
-    An "inaccurate" status is returned as is: the caller's independent check (stability and
-    :func:`hinf_norm`) decides whether an inaccurate optimum is good enough, and an inaccurate
-    infeasibility is reported as infeasible (SCS, slow on these LMIs, would rarely do better).
-    """
-    tried: list[str] = []
-    for name in dict.fromkeys([solver.upper(), "SCS"]):
-        tried.append(name)
-        options: dict[str, Any] = {"time_limit_secs": 30.0} if name == "SCS" else {}
-        try:
-            with warnings.catch_warnings():
-                # cvxpy warns on inaccurate statuses; they are reported through the status.
-                warnings.simplefilter("ignore", UserWarning)
-                problem.solve(solver=name, **options)
-        except cp.error.SolverError:
-            continue
-        if problem.status is not None:
-            return str(problem.status), name
-    return "solver error", "/".join(tried)
+    return linear_chadc_lmi(
+        V1, W2, Y1, Y2, A, B, Bd, output_matrix(), corrected_B3(params), gamma_sq, lam, U
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -244,11 +184,6 @@ def _observer_text(decay: float, radius: float, split: tuple[float, ...] | None)
         f"translational Re <= -{split[0]:g}, |s| <= {split[1]:g}; "
         f"rotational Re <= -{split[2]:g}, |s| <= {split[3]:g}"
     )
-
-
-def other_solver(used: str) -> str:
-    """The hint after a solver's answer failed its check: the other of Clarabel and SCS."""
-    return "try solver='CLARABEL'" if "SCS" in used.upper() else "try solver='SCS'"
 
 
 def _check_chadc(gains: ChadcGains, gamma: float, solver: str, status: str) -> None:

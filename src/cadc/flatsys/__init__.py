@@ -1,0 +1,43 @@
+"""Differentially flat systems beyond the quadrotor: the interface and the layers on it.
+
+- :mod:`~cadc.flatsys.system`: the :class:`FlatSystem` protocol, constraint rows
+  (:class:`FlatRow`), the inner loop's :class:`LinearModel` with its matched/mismatched split;
+- :mod:`~cadc.flatsys.jet`: truncated Taylor series to write a flat map once;
+- :mod:`~cadc.flatsys.mpc`: the B-spline MPC for any flat system (:class:`FlatMpc`);
+- :mod:`~cadc.flatsys.control`: CHADC (:class:`CompositeController`) and an integral baseline;
+- :mod:`~cadc.flatsys.crane`: a gantry crane with a hoist (:class:`GantryCrane`).
+
+The closed loop is :func:`cadc.sim.flatsys.simulate_flat`; the LMI synthesis for any
+linearisation :func:`cadc.inner.synthesis.synthesize_linear_chadc`.
+"""
+
+from cadc.flatsys.control import (
+    CompositeController,
+    IntegralController,
+    compensation_gain,
+    integral_lqr,
+    lqr,
+)
+from cadc.flatsys.crane import CraneParams, GantryCrane
+from cadc.flatsys.mpc import FlatMpc, FlatMpcSettings, FlatPlan, PlanResult, PlanStatus
+from cadc.flatsys.system import FlatRow, FlatSystem, LinearModel, check_system, disturbance_split
+
+__all__ = [
+    "CompositeController",
+    "CraneParams",
+    "FlatMpc",
+    "FlatMpcSettings",
+    "FlatPlan",
+    "FlatRow",
+    "FlatSystem",
+    "GantryCrane",
+    "IntegralController",
+    "LinearModel",
+    "PlanResult",
+    "PlanStatus",
+    "check_system",
+    "compensation_gain",
+    "disturbance_split",
+    "integral_lqr",
+    "lqr",
+]

@@ -1,0 +1,143 @@
+"""The closed loop of any :class:`~cadc.flatsys.system.FlatSystem` (numpy engine).
+
+Outer loop: :class:`~cadc.flatsys.mpc.FlatMpc` re-plans every ``replan_interval`` from the
+previous plan at the re-plan instant (the first plan from the initial state). Inner loop, every
+``dt``: the plan's flat outputs and derivatives, the system's flat maps to ``x_ref, u_ref``, the
+controller's input, held over the step while the plant's ``dynamics`` are integrated by RK4 with
+the disturbance held too. The quadrotor's compiled engine is not used here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from cadc._typing import FloatArray
+from cadc.flatsys.mpc import FlatMpc, PlanStatus, Reference
+from cadc.flatsys.system import FlatSystem
+
+
+class InnerLoop(Protocol):
+    def reset(self, e: FloatArray) -> None: ...
+
+    def step(self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> FloatArray: ...
+
+
+@dataclass(frozen=True, eq=False)
+class FlatRun:
+    """A flown closed loop, sampled every inner step.
+
+    Attributes
+    ----------
+    t : (N,) ndarray — [s]
+    x, x_ref : (N, n) ndarray — state and its reference
+    u : (N, m) ndarray — input applied over ``[t, t + dt)``
+    sigma : (N, q, k + 1) ndarray — the plan's flat outputs and derivatives
+    outputs : (N, q) ndarray — the flat outputs of the flown state
+    reference : (N, q) ndarray — the user's reference
+    d, d_hat : (N, l) ndarray — disturbance and its estimate (zeros without an observer)
+    statuses : tuple of PlanStatus — per re-plan
+    """
+
+    t: FloatArray
+    x: FloatArray
+    x_ref: FloatArray
+    u: FloatArray
+    sigma: FloatArray
+    outputs: FloatArray
+    reference: FloatArray
+    d: FloatArray
+    d_hat: FloatArray
+    statuses: tuple[PlanStatus, ...]
+
+    def rmse(self) -> float:
+        """Root mean square of the tracking error ``|outputs - reference|`` over the run."""
+        err = self.outputs - self.reference
+        return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def rk4(
+    f: Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray],
+    t: float,
+    x: FloatArray,
+    u: FloatArray,
+    d: FloatArray,
+    dt: float,
+) -> FloatArray:
+    """One classical Runge-Kutta step of ``x' = f(t, x, u, d)`` with ``u`` and ``d`` held."""
+    k1 = f(t, x, u, d)
+    k2 = f(t + dt / 2, x + dt / 2 * k1, u, d)
+    k3 = f(t + dt / 2, x + dt / 2 * k2, u, d)
+    k4 = f(t + dt, x + dt * k3, u, d)
+    return np.asarray(x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+
+
+def simulate_flat(
+    system: FlatSystem,
+    mpc: FlatMpc,
+    controller: InnerLoop,
+    reference: Reference,
+    duration: float,
+    x0: FloatArray,
+    disturbance: Callable[[float], FloatArray] | None = None,
+    dt: float = 1e-3,
+) -> FlatRun:
+    """Fly ``system`` for ``duration`` [s] from ``x0`` (n,) under ``disturbance(t)`` (l,).
+
+    Parameters
+    ----------
+    system : FlatSystem — its ``dynamics`` is the plant, its flat maps give the references
+    mpc : FlatMpc — built for ``system``
+    controller : object with ``reset(e)`` and ``step(x, x_ref, u_ref) -> u``
+    reference : callable, times (k,) -> (k, q) — what the plan tracks
+    duration : float — [s]
+    x0 : (n,) ndarray — initial state
+    disturbance : callable, t -> (l,), optional — zero when omitted
+    dt : float — [s] inner-loop and integration step
+    """
+    k = system.flat_order
+    l_dist = len(system.disturbance_names)
+    steps = round(duration / dt)
+    every = max(round(mpc.settings.replan_interval / dt), 1)
+    x = np.asarray(x0, dtype=float).copy()
+    start = system.state_to_flat(x)
+    sigma0: FloatArray = np.zeros((mpc.q, mpc.c))
+    sigma0[:, : start.shape[1]] = start[:, : mpc.c]
+    logs: dict[str, list[FloatArray]] = {key: [] for key in ("t", "x", "xr", "u", "s", "d", "dh")}
+    statuses: list[PlanStatus] = []
+    plan = None
+    for i in range(steps):
+        t = i * dt
+        if i % every == 0:
+            if plan is not None:
+                sigma0 = plan.evaluate(t, mpc.c - 1)
+            result = mpc.solve(t, sigma0, reference)
+            plan = result.plan
+            statuses.append(result.status)
+        sig = plan.evaluate(t, k)  # type: ignore[union-attr]
+        x_ref, u_ref = system.flat_to_state_input(sig)
+        if i == 0:
+            controller.reset(x - x_ref)
+        u = controller.step(x, x_ref, u_ref)
+        d = np.zeros(l_dist) if disturbance is None else np.asarray(disturbance(t), dtype=float)
+        for key, v in zip(logs, (np.array([t]), x, x_ref, u, sig, d), strict=False):
+            logs[key].append(np.array(v, dtype=float))
+        logs["dh"].append(np.array(getattr(controller, "d_hat", np.zeros(l_dist)), dtype=float))
+        x = rk4(system.dynamics, t, x, u, d, dt)
+    t_arr = np.concatenate(logs["t"])
+    X = np.array(logs["x"])
+    return FlatRun(
+        t=t_arr,
+        x=X,
+        x_ref=np.array(logs["xr"]),
+        u=np.array(logs["u"]),
+        sigma=np.array(logs["s"]),
+        outputs=np.array([system.outputs(xi) for xi in X]),
+        reference=np.asarray(reference(t_arr), dtype=float).reshape(t_arr.size, -1),
+        d=np.array(logs["d"]),
+        d_hat=np.array(logs["dh"]),
+        statuses=tuple(statuses),
+    )

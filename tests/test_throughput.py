@@ -161,3 +161,24 @@ def test_a_campaign_row_is_the_flight_flown_alone():
         assert row["status"] == alone.status
         assert row["tracking_rmse_m"] == alone.tracking_rmse_m, row["controller"]
         assert row["attitude_max_deg.roll"] == alone.attitude_max_deg.roll
+
+
+def test_threads_of_one_worker_fly_their_flights_apart():
+    # a Dask worker with two threads flies two batches at once: each thread refills its own
+    # log, and the shared builds are taken under a lock; the rows are the serial ones
+    from concurrent.futures import ThreadPoolExecutor
+
+    from cadc.campaign import load_campaign
+    from cadc.campaign.flight import fly_flight, resolve_campaign_gains
+
+    plan = load_campaign("robustness-square", flights=6)
+    plan = dataclasses.replace(plan, base_raw={**plan.base_raw, "duration": 1.0})
+    gains = resolve_campaign_gains(plan, list(range(6)))
+
+    def clean(rows):
+        return [{k: v for k, v in r.items() if not k.startswith("timing.")} for r in rows]
+
+    serial = [clean(fly_flight(plan, k, gains)) for k in range(6)]
+    with ThreadPoolExecutor(2) as pool:
+        threaded = list(pool.map(lambda k: clean(fly_flight(plan, k, gains)), range(6)))
+    assert threaded == serial

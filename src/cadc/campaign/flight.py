@@ -11,6 +11,7 @@ next one refills (:class:`cadc.sim.simulator.LogScratch`).
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -68,8 +69,16 @@ def _metric_cells(metrics: Any) -> dict[str, Any]:
     return cells
 
 
-#: the latest flight's log in this process, refilled by the next flight of the same layout
-_SCRATCH = LogScratch()
+#: the latest flight's log in each thread, refilled by its next flight of the same layout (a
+#: Dask worker with several threads flies a batch in each)
+_SCRATCH = threading.local()
+
+
+def _scratch() -> LogScratch:
+    held: LogScratch | None = getattr(_SCRATCH, "log", None)
+    if held is None:
+        held = _SCRATCH.log = LogScratch()
+    return held
 
 
 def fly_flight(
@@ -104,7 +113,7 @@ def fly_flight(
             g = gains.get(gain_key(sc))
             if isinstance(g, str):
                 raise CadcError(f"gains: {g}")
-            kw: dict[str, Any] = {"engine": engine, "inputs": inputs, "scratch": _SCRATCH}
+            kw: dict[str, Any] = {"engine": engine, "inputs": inputs, "scratch": _scratch()}
             result = simulate(sc, gains=g, **kw)
             row.update(status=result.status.value, message=result.message)
             row.update(_metric_cells(result.metrics))

@@ -10,6 +10,7 @@ disturbance and no linearisation error, ``d~' = -L Bd d~``.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -22,6 +23,7 @@ from cadc.errors import ShapeError
 #: how many distinct holds :func:`_zoh` keeps per process (a campaign's designs x steps)
 SHARED_HOLDS = 64
 _HOLDS: OrderedDict[bytes, tuple[FloatArray, FloatArray]] = OrderedDict()
+_HOLDS_LOCK = threading.Lock()
 
 
 def _zoh(M: FloatArray, N: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
@@ -34,14 +36,15 @@ def _zoh(M: FloatArray, N: FloatArray, dt: float) -> tuple[FloatArray, FloatArra
     """
     M, N = np.asarray(M, dtype=float), np.asarray(N, dtype=float)
     key = b"|".join((repr((M.shape, N.shape, float(dt))).encode(), M.tobytes(), N.tobytes()))
-    held = _HOLDS.get(key)
-    if held is None:
-        held = _zoh_expm(M, N, dt)
-        _HOLDS[key] = held
-        while len(_HOLDS) > SHARED_HOLDS:
-            _HOLDS.popitem(last=False)
-    else:
-        _HOLDS.move_to_end(key)
+    with _HOLDS_LOCK:  # threads of one worker may build observers at once
+        held = _HOLDS.get(key)
+        if held is None:
+            held = _zoh_expm(M, N, dt)
+            _HOLDS[key] = held
+            while len(_HOLDS) > SHARED_HOLDS:
+                _HOLDS.popitem(last=False)
+        else:
+            _HOLDS.move_to_end(key)
     return held[0].copy(), held[1].copy()
 
 

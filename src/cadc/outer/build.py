@@ -9,6 +9,7 @@ result and does only the per-re-plan work.
 from __future__ import annotations
 
 import dataclasses
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -182,6 +183,7 @@ def build_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
 #: how many distinct (settings, vehicle model) QPs :func:`shared_qp` keeps per process
 SHARED_QPS = 16
 _SHARED: OrderedDict[str, QpMatrices] = OrderedDict()
+_SHARED_LOCK = threading.Lock()
 
 
 def shared_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
@@ -194,14 +196,15 @@ def shared_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
     are :func:`build_qp`'s, bit for bit.
     """
     key = f"{settings.model_dump_json()}|{params.model_dump_json()}"
-    q = _SHARED.get(key)
-    if q is None:
-        q = build_qp(settings, params)
-        _SHARED[key] = q
-        while len(_SHARED) > SHARED_QPS:
-            _SHARED.popitem(last=False)
-    else:
-        _SHARED.move_to_end(key)
+    with _SHARED_LOCK:  # threads of one worker may build MPCs at once
+        q = _SHARED.get(key)
+        if q is None:
+            q = build_qp(settings, params)
+            _SHARED[key] = q
+            while len(_SHARED) > SHARED_QPS:
+                _SHARED.popitem(last=False)
+        else:
+            _SHARED.move_to_end(key)
     copies = {
         f.name: getattr(q, f.name).copy()
         for f in dataclasses.fields(q)

@@ -268,8 +268,7 @@ def required_rotor_thrusts(
     high = np.zeros((n, 4))
     e3 = np.array([0.0, 0.0, 1.0])
     m_p, g = plant.mass, plant.gravity
-    w_max2 = world.max_speed**2 if world.motors else plant.max_rotor_speed**2
-    w_min2 = world.min_speed**2 if world.motors else 0.0
+    w_min2, w_max2 = _rotor_range(world, plant)
     for i, k in enumerate(steps):
         t = float(k) * dt
         scales = (
@@ -297,6 +296,20 @@ def required_rotor_thrusts(
         thrust = float(np.linalg.norm(m_p * (a_plan - g * e3) - f_ext))
         m_plan = pseudo_to_wrench(x_ref, u_ref, plant)[1:4]
         required[i] = rotor_speeds_squared(np.concatenate([[thrust], m_plan - m_ext]), plant)
+    return _checked(required, low, high, w_max2)
+
+
+def _rotor_range(world: World, plant: QuadrotorParams) -> tuple[float, float]:
+    """[rad^2/s^2] the squared rotor speeds a full-strength rotor of the plant can run at."""
+    if world.motors:
+        return world.min_speed**2, world.max_speed**2
+    return 0.0, plant.max_rotor_speed**2
+
+
+def _checked(
+    required: FloatArray, low: FloatArray, high: FloatArray, w_max2: float
+) -> RequiredRotors:
+    """The rows with ``infeasible``: a finite row with a rotor outside its range."""
     slack = _BOUND_SLACK * w_max2
     with np.errstate(invalid="ignore"):
         outside = (required < low - slack) | (required > high + slack)
@@ -327,8 +340,7 @@ def _required_compiled(
     n = steps.size
     required = np.full((n, 4), np.nan)
     low, high = np.zeros((n, 4)), np.zeros((n, 4))
-    w_max2 = world.max_speed**2 if world.motors else plant.max_rotor_speed**2
-    w_min2 = world.min_speed**2 if world.motors else 0.0
+    w_min2, w_max2 = _rotor_range(world, plant)
     cm, cp = model.packed, plant.packed
     scales, work = np.ones(4), np.empty(64)
     sig, x_ref, u_ref, R = np.empty((4, 5)), np.empty(12), np.empty(4), np.empty((3, 3))
@@ -343,11 +355,7 @@ def _required_compiled(
             log.x[k], log.u_applied[k], log.d_true[k], log.rotor_speed[k], scales,
             plan.breaks, plan.coeffs, t, cm, cp, required[i], sig, x_ref, u_ref, R, work,
         )  # fmt: skip
-    slack = _BOUND_SLACK * w_max2
-    with np.errstate(invalid="ignore"):
-        outside = (required < low - slack) | (required > high + slack)
-    infeasible = np.any(outside, axis=1) & np.isfinite(required).all(axis=1)
-    return RequiredRotors(required, low, high, infeasible)
+    return _checked(required, low, high, w_max2)
 
 
 @twin

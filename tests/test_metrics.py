@@ -493,3 +493,36 @@ def test_distance_allocates_two_rows_of_k_and_wants_two_k_by_3_arrays():
         _distance(a, np.zeros((n, 4)))
     with pytest.raises(ValueError, match="two"):
         _distance(a[:, :2], b[:, :2])
+
+
+@pytest.mark.parametrize("nan_row", [None, 0, 17])
+def test_the_compiled_pass_is_the_numpy_expressions_bit_for_bit(nan_row):
+    # the errors and the attitude's extrema of compute_metrics from one compiled pass: the
+    # numbers of the numpy expressions they replaced, a NaN propagating as in np.max
+    from cadc.flags import FLAG_RECOVERY, FLAG_SATURATED
+    from cadc.sim.metrics import _attitude_pass_nb, _distance, _distance_nb
+
+    rng = np.random.default_rng(11 if nan_row is None else nan_row)
+    k = 400
+    x, x_ref = rng.normal(0.0, 0.6, (k, 12)), rng.normal(0.0, 0.6, (k, 12))
+    flags = rng.integers(0, 512, k)
+    if nan_row is not None:
+        x[nan_row, 6] = np.nan
+    for a, b in ((x[:, 0:3], x_ref[:, 0:3]), (x[:, 0:3], x_ref[:, 3:6])):
+        got = np.empty(k)
+        _distance_nb(a, b, got)
+        np.testing.assert_array_equal(got, _distance(a, b))
+    out = np.empty(9)
+    tilt = np.radians(30.0)
+    _attitude_pass_nb(x, x_ref, flags, tilt, FLAG_SATURATED, FLAG_RECOVERY, out)
+    deg = np.degrees
+    want = [
+        np.max(np.abs(deg(x[:, 6]))), np.max(np.abs(deg(x[:, 7]))),
+        np.max(np.abs(deg(x_ref[:, 6]))), np.max(np.abs(deg(x_ref[:, 7]))),
+        np.max(np.abs(deg(x[:, 6] - x_ref[:, 6]))), np.max(np.abs(deg(x[:, 7] - x_ref[:, 7]))),
+        np.count_nonzero(np.maximum(np.abs(x[:, 6]), np.abs(x[:, 7])) <= tilt),
+        np.count_nonzero((flags & FLAG_SATURATED) != 0),
+        np.count_nonzero(flags & FLAG_RECOVERY),
+    ]  # fmt: skip
+    np.testing.assert_array_equal(out, np.array(want, dtype=float))
+    assert np.isnan(out[0]) == (nan_row is not None) and 0 < out[6] < k

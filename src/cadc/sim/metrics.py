@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.flags import FLAG_RECOVERY, FLAG_SATURATED
 from cadc.indices import PHI, POS, THETA, THRUST
@@ -200,6 +201,63 @@ def _distance(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.sqrt(acc, out=acc)
 
 
+#: np.degrees' factor (its loop multiplies by 180 / pi, this double)
+_DEG = 180.0 / math.pi
+assert THETA == PHI + 1  # the pass reads roll and pitch as two neighbouring columns
+
+
+@twin
+def _max_nb(m, v):  # pragma: no cover - compiled
+    """``max(m, v)`` as numpy's maximum reduces: a NaN, once met, stays."""
+    if m != m:
+        return m
+    if v != v or v > m:
+        return v
+    return m
+
+
+@twin
+def _distance_nb(a, b, out):  # pragma: no cover - compiled
+    """:func:`_distance` into ``out`` (k,), bit for bit (the same operations in the same order)."""
+    for i in range(a.shape[0]):
+        d = a[i, 0] - b[i, 0]
+        acc = d * d
+        d = a[i, 1] - b[i, 1]
+        acc += d * d
+        d = a[i, 2] - b[i, 2]
+        acc += d * d
+        out[i] = math.sqrt(acc)
+
+
+@twin
+def _attitude_pass_nb(x, x_ref, flags, tilt_rad, saturated, recovery, out):  # pragma: no cover
+    """One pass over a flight's rows for :func:`compute_metrics`, the numbers of its numpy
+    expressions bit for bit (maxima round nothing; NaN propagates as in ``np.max``). ``out``
+    (9,): the largest ``|roll|``, ``|pitch|`` of ``x`` [deg], of ``x_ref``, of ``x - x_ref``;
+    the rows with both within ``tilt_rad`` [rad], with the ``saturated`` flag, with the
+    ``recovery`` flag (counts, as floats)."""
+    n = x.shape[0]
+    for j in range(6):
+        out[j] = -1.0
+    within = 0
+    sat = 0
+    rec = 0
+    for i in range(n):
+        for c in range(2):
+            k = PHI + c
+            out[c] = _max_nb(out[c], abs(x[i, k] * _DEG))
+            out[2 + c] = _max_nb(out[2 + c], abs(x_ref[i, k] * _DEG))
+            out[4 + c] = _max_nb(out[4 + c], abs((x[i, k] - x_ref[i, k]) * _DEG))
+        a, b = abs(x[i, PHI]), abs(x[i, THETA])
+        if a == a and b == b and max(a, b) <= tilt_rad:
+            within += 1
+        if flags[i] & saturated:
+            sat += 1
+        if flags[i] & recovery:
+            rec += 1
+    out[6], out[7], out[8] = within, sat, rec
+
+
 def compute_metrics(
     *,
     scenario: str,
@@ -224,21 +282,24 @@ def compute_metrics(
     engine: str,
 ) -> Metrics:
     """The metrics of a run from its time series (one row per inner step)."""
-    pos_err = _distance(x[:, POS], y_ref[:, 0:3])
-    trk_err = _distance(x[:, POS], x_ref[:, POS])
+    # one compiled pass over the rows for the errors and the attitude's extrema: the numbers
+    # of the numpy expressions they replace, bit for bit (tests/test_metrics.py)
+    pos_err, trk_err = np.empty(len(x)), np.empty(len(x))
+    _distance_nb(x[:, POS], y_ref[:, 0:3], pos_err)
+    _distance_nb(x[:, POS], x_ref[:, POS], trk_err)
+    ext = np.empty(9)
+    tilt = math.radians(mpc_settings.max_tilt_deg)
+    _attitude_pass_nb(x, x_ref, flags, tilt, FLAG_SATURATED, FLAG_RECOVERY, ext)
     deg = np.degrees
 
-    # per column and per block of rows: a long flight's metrics allocate a few (k,) arrays, not
-    # copies of its log (the same numbers as whole-array expressions)
     def roll_pitch(f: Any, reduce: Any = np.max) -> RollPitch:
         return RollPitch(roll=float(reduce(f(PHI))), pitch=float(reduce(f(THETA))))
 
-    att = roll_pitch(lambda i: np.abs(deg(x[:, i])))
+    att = RollPitch(roll=float(ext[0]), pitch=float(ext[1]))
     violation = max(
         constraint_violation_max(ref_accel[i : i + _BLOCK], mpc_settings, params)
         for i in range(0, max(len(ref_accel), 1), _BLOCK)
     )
-    sat = (flags & FLAG_SATURATED) != 0
     n = max(t.size, 1)
     simulated = float(t[-1] + (t[1] - t[0])) if t.size > 1 else 0.0
 
@@ -254,23 +315,18 @@ def compute_metrics(
         tracking_rmse_m=float(np.sqrt(np.mean(trk_err**2))),
         tracking_error_max_m=float(trk_err.max()),
         attitude_max_deg=att,
-        reference_attitude_max_deg=roll_pitch(lambda i: np.abs(deg(x_ref[:, i]))),
+        reference_attitude_max_deg=RollPitch(roll=float(ext[2]), pitch=float(ext[3])),
+        # a minimum may meet -0.0 and 0.0, whose order numpy's reduction decides: numpy's
         reference_attitude_min_deg=roll_pitch(lambda i: deg(x_ref[:, i]), np.min),
-        attitude_tracking_error_max_deg=roll_pitch(lambda i: np.abs(deg(x[:, i] - x_ref[:, i]))),
+        attitude_tracking_error_max_deg=RollPitch(roll=float(ext[4]), pitch=float(ext[5])),
         attitude_envelope_excess_deg=float(
             max(max(att.roll, att.pitch) - mpc_settings.max_tilt_deg, 0.0)
         ),
-        tilt_within_bound_fraction=float(
-            np.count_nonzero(
-                np.maximum(np.abs(x[:, PHI]), np.abs(x[:, THETA]))
-                <= math.radians(mpc_settings.max_tilt_deg)
-            )
-            / n
-        ),
-        recovery_fraction=float(np.count_nonzero(flags & FLAG_RECOVERY) / n),
+        tilt_within_bound_fraction=float(int(ext[6]) / n),
+        recovery_fraction=float(int(ext[8]) / n),
         reference_constraint_violation=violation,
         thrust_range_n=(float(u_applied[:, THRUST].min()), float(u_applied[:, THRUST].max())),
-        rotor_saturation_fraction=float(np.count_nonzero(sat) / n),
+        rotor_saturation_fraction=float(int(ext[7]) / n),
         mpc=MpcMetrics(
             solves=int(mpc_solve_times_s.size),
             failures=int(mpc_failures),

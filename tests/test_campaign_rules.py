@@ -699,3 +699,108 @@ def test_the_support_check_leaves_the_base_and_an_inline_scenario_needs_no_paren
     with pytest.raises(ConfigError) as info:
         load_campaign(p)
     assert str(info.value).startswith(f"{p}: vary key 'plant.drag': the scenario has no key 'drag'")
+
+
+def test_a_two_sided_truncated_normal_is_scipys_truncnorm_of_the_same_uniforms():
+    from cadc.campaign.spec import Vary
+
+    v = Vary(key="k", distribution="normal", mean=1.0, std=0.5, low=0.6, high=1.9)
+    x = v.sample(np.random.default_rng(4), 1000)
+    alpha, beta = (0.6 - 1.0) / 0.5, (1.9 - 1.0) / 0.5
+    a, b = stats.norm.cdf(alpha), stats.norm.cdf(beta)
+    q = (np.random.default_rng(4).uniform(a, b, 1000) - a) / (b - a)
+    want = stats.truncnorm.ppf(q, alpha, beta, loc=1.0, scale=0.5)
+    np.testing.assert_allclose(x, want, rtol=1e-9, atol=1e-12)
+    assert x.min() >= 0.6 and x.max() <= 1.9
+
+
+class _EdgeUniform:
+    """A generator whose uniform draws are the two ends of its range, ``[low, high]``: numpy's
+    uniform lies in ``[low, high)`` and may return ``high`` by rounding (its documentation)."""
+
+    def uniform(self, low, high, shape):
+        assert shape == (2,)
+        return np.array([float(low), float(high)])
+
+
+def test_a_truncated_normal_drawn_at_the_ends_of_its_uniform_is_its_truncation_points():
+    # mean 1, std 0.5 cut to [-1.0, 1.8]: the inverse CDF of the CDF at each end overshoots it
+    # by rounding (-1.0 - 4e-16 and 1.8 + 2e-16); scipy's truncnorm puts its 0 and 1 quantiles
+    # on the points themselves, and so must the draws
+    from scipy.special import ndtr, ndtri
+
+    from cadc.campaign.spec import Vary
+
+    lo, hi = -1.0, 1.8
+    assert 1.0 + 0.5 * ndtri(ndtr((lo - 1.0) / 0.5)) < lo  # the rounding this test needs
+    assert 1.0 + 0.5 * ndtri(ndtr((hi - 1.0) / 0.5)) > hi
+    want = stats.truncnorm.ppf([0.0, 1.0], (lo - 1.0) / 0.5, (hi - 1.0) / 0.5, 1.0, 0.5)
+    assert list(want) == [lo, hi]
+    v = Vary(key="k", distribution="normal", mean=1.0, std=0.5, low=lo, high=hi)
+    assert list(v.sample(_EdgeUniform(), 2)) == [lo, hi]
+
+
+@pytest.mark.parametrize(
+    ("low", "high"),
+    [(-40.0, -39.0), (9.0, 10.0), (39.0, 40.0)],
+    ids=["lower-cdf-underflows-to-0", "upper-cdf-rounds-to-1", "both-cdfs-round-to-1"],
+)
+def test_a_normal_truncated_far_in_a_tail_stays_between_its_bounds(low, high):
+    # where the normal CDF of both truncation points rounds to 0 (or to 1), the uniform draw
+    # between them is 0 (or 1) and its inverse CDF -inf (or inf): the draws must still be
+    # finite and inside [low, high] (scipy's truncnorm puts them there too)
+    from cadc.campaign.spec import Vary
+
+    lo, hi = 1.0 + 0.5 * low, 1.0 + 0.5 * high
+    v = Vary(key="k", distribution="normal", mean=1.0, std=0.5, low=lo, high=hi)
+    x = v.sample(np.random.default_rng(0), 50)
+    ref = stats.truncnorm.rvs(low, high, loc=1.0, scale=0.5, size=50, random_state=0)
+    assert np.all(np.isfinite(ref)) and ref.min() >= lo and ref.max() <= hi
+    assert np.all(np.isfinite(x)) and x.min() >= lo and x.max() <= hi
+    one = v.sample(np.random.default_rng(0), None)
+    assert lo <= one <= hi
+    # one-sided: the same with the other side unbounded
+    side = {"low": lo} if low > 0 else {"high": hi}
+    w = Vary(key="k", distribution="normal", mean=1.0, std=0.5, **side)
+    y = w.sample(np.random.default_rng(0), 50)
+    assert np.all(np.isfinite(y)) and (y.min() >= lo if low > 0 else y.max() <= hi)
+
+
+def test_a_builtin_campaign_without_a_description_lists_an_empty_one(monkeypatch, tmp_path):
+    from cadc.campaign import spec
+
+    (tmp_path / "plain.toml").write_text('name = "plain"\nflights = 1\n', "utf-8")
+    (tmp_path / "told.toml").write_text('name = "told"\ndescription = "d"\n', "utf-8")
+    monkeypatch.setattr(
+        spec, "_builtin_files", lambda: {p.stem: p for p in sorted(tmp_path.glob("*.toml"))}
+    )
+    assert spec.builtin_campaigns() == {"plain": "", "told": "d"}
+
+
+def test_campaign_files_are_read_as_utf8_whatever_the_locale(monkeypatch, tmp_path):
+    # Python reads a text file without an encoding in the locale's codec: simulate a Latin-1
+    # locale, under which a UTF-8 file with non-ASCII text decodes wrongly unless it is asked
+    # for as UTF-8
+    import pathlib
+
+    from cadc.campaign import spec
+
+    real = pathlib.Path.read_text
+
+    def locale_read_text(self, encoding=None, errors=None):
+        return real(self, encoding="latin-1" if encoding is None else encoding, errors=errors)
+
+    text = 'name = "ĉ"\ndescription = "H∞ vs µ"\nflights = 1\nscenario = "paper-step20"\n'
+    folder = tmp_path / "builtin"
+    folder.mkdir()
+    (folder / "uni.toml").write_text(text, encoding="utf-8")
+    monkeypatch.setattr(pathlib.Path, "read_text", locale_read_text)
+    assert (folder / "uni.toml").read_text() != text  # the simulated locale is not UTF-8
+    monkeypatch.setattr(spec, "_builtin_files", lambda: {"uni": folder / "uni.toml"})
+    assert spec.builtin_campaigns() == {"uni": "H∞ vs µ"}
+    plan = spec.load_campaign("uni")
+    assert plan.campaign.name == "ĉ" and plan.campaign.description == "H∞ vs µ"
+    own = tmp_path / "own.toml"
+    own.write_text(text, encoding="utf-8")
+    plan = spec.load_campaign(own)
+    assert plan.campaign.name == "ĉ" and plan.campaign.description == "H∞ vs µ"

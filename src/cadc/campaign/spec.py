@@ -148,10 +148,10 @@ class Vary(FrozenModel):
             out = rng.normal(_arr(self.mean), _arr(self.std), shape)
         else:  # truncated normal by inverting the CDF between the truncation points
             mean, std = _arr(self.mean), _arr(self.std)
-            a = ndtr((_arr(self.low, -np.inf) - mean) / std)
-            b = ndtr((_arr(self.high, np.inf) - mean) / std)
-            u = rng.uniform(a, b, shape)
-            out = np.clip(mean + std * ndtri(u), _arr(self.low, -np.inf), _arr(self.high, np.inf))
+            lo, hi = _arr(self.low, -np.inf), _arr(self.high, np.inf)
+            u = rng.uniform(ndtr((lo - mean) / std), ndtr((hi - mean) / std), shape)
+            out = np.clip(mean + std * ndtri(u), lo, hi)  # the inverse CDF's rounding at the ends
+            out = np.where(np.isinf(out), np.where(np.isinf(lo), hi, lo), out)  # both CDFs 0 or 1
         return float(out) if size is None else np.asarray(out, dtype=float)
 
     def support_ends(self) -> list[tuple[str, Any]]:

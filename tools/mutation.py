@@ -145,7 +145,9 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     "controller": (["cadc/controller.py"], ["tests/test_controller.py", "-m", "not slow"], []),
     "logfile": (
         ["cadc/sim/logfile.py"],
-        ["tests/test_log_stream.py", "tests/test_outputs.py", "-m", "not slow"],
+        # (made-up logs, and the stream on short flights; not tests/test_outputs.py: with its
+        # figures, a first run checked 188 of 479 mutants in 28 minutes on the shared machine)
+        ["tests/test_logfile.py", "tests/test_log_stream.py", "-m", "not slow"],
         [],
     ),
     "outputs": (["cadc/report/outputs.py"], ["tests/test_outputs.py", "-m", "not slow"], []),

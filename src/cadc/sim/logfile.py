@@ -356,7 +356,11 @@ def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     if path.suffix.lower() == ".csv":
         with path.open(encoding="utf-8") as f:
             names = f.readline().strip().split(",")
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            rows = bool(f.readline().strip())  # write_csv of no rows writes the header alone
+        if rows:
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        else:  # (np.loadtxt would warn, and return one column)
+            data = np.empty((0, len(names)))
         out: dict[str, np.ndarray] = {name: data[:, j] for j, name in enumerate(names)}
         if "flags" in out:
             out["flags"] = out["flags"].astype(np.int64)

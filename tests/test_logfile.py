@@ -62,6 +62,13 @@ def test_the_defaults_keep_every_row():
     assert np.array_equal(np.column_stack([v for _, v in fields]), src.array())
 
 
+def test_write_log_passes_every_on_to_either_format(tmp_path):
+    src = FakeLog(23)
+    for suffix in ("parquet", "csv"):
+        got = _table(write_log(src, tmp_path / f"log.{suffix}", every=3))
+        assert got.shape == (8, 65) and np.allclose(got, src.array()[::3], rtol=1e-9, atol=0)
+
+
 def test_write_log_without_every_writes_every_row_in_the_suffixs_format(tmp_path):
     src = FakeLog(23)
     for name in ("log.parquet", "log.csv", "LOG.CSV", "log.Parquet"):
@@ -92,6 +99,10 @@ def test_csv_in_several_blocks_is_what_savetxt_writes(tmp_path, monkeypatch):
     # blocks of 4 lines: a log of 10 rows ends with a block of 2
     monkeypatch.setattr(logfile, "_CSV_ROWS_PER_BLOCK", 4)
     src = FakeLog(10)
+    src.blocks[7][:, 0] *= 1e-12  # wind: numbers that %.9g writes with an exponent
+    src.blocks[7][:, 1] *= 1e30
+    src.blocks[8][3:5] = np.nan  # a dropped measurement
+    src.blocks[9][2, 1] = np.inf
     for every, rows in ((1, 10), (3, 4), (4, 3)):
         old = tmp_path / f"old{every}.csv"
         np.savetxt(old, src.array()[::every], delimiter=",", header=",".join(log_columns()),
@@ -99,6 +110,12 @@ def test_csv_in_several_blocks_is_what_savetxt_writes(tmp_path, monkeypatch):
         new = write_csv(src, tmp_path / f"new{every}.csv", every)
         assert new.read_bytes() == old.read_bytes()
         assert len(new.read_bytes().splitlines()) == rows + 1
+    text = (tmp_path / "new1.csv").read_text(encoding="ascii")
+    assert "e-12," in text and "e+30," in text and ",nan," in text and ",inf," in text
+    assert (
+        write_csv(src, tmp_path / "default.csv").read_bytes()
+        == (tmp_path / "old1.csv").read_bytes()
+    )
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 9, 10, 11, 99, 100, 101, 12345])
@@ -217,6 +234,13 @@ def test_a_log_that_is_neither_parquet_nor_csv_is_named(tmp_path):
         assert str(info.value) == f"{tmp_path / name}: expected a .parquet or .csv log"
 
 
+def _settled(stream: ParquetStream) -> None:
+    """The writer has ended (within 10 s: a writer left waiting fails the test, not hangs it)."""
+    assert stream._thread is not None
+    stream._thread.join(10.0)
+    assert not stream._thread.is_alive(), "the log's writer is still waiting"
+
+
 class _Writes:
     """A spy on the row groups' writes: each one's rows, with the steps the engine had finished
     when it began (``done``, set by the test before each ``advance``)."""
@@ -267,6 +291,7 @@ def test_a_row_group_is_written_as_soon_as_its_rows_are_final_and_not_before(
         assert writes.wait_for(complete), (step, writes.made)
         assert len(writes.made) == complete, (step, writes.made)
     stream.end(n)
+    _settled(stream)
     assert stream.close() == tmp_path / "log.parquet"
     rows = -(-n // every)
     groups = [slice(s, min(s + chunk, rows)) for s in range(0, rows, chunk)]
@@ -283,6 +308,7 @@ def test_a_flight_that_raised_before_its_first_row_group_writes_none(tmp_path, m
     stream.open(FakeLog(10).log_blocks())
     stream.advance(3)
     stream.end(None)
+    _settled(stream)
     with pytest.raises(RuntimeError, match="the flight raised, so no log was written"):
         stream.close()
     assert writes.made == [] and list(tmp_path.iterdir()) == []

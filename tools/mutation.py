@@ -145,12 +145,14 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     "controller": (["cadc/controller.py"], ["tests/test_controller.py", "-m", "not slow"], []),
     "logfile": (
         ["cadc/sim/logfile.py"],
-        # (made-up logs, and the stream on short flights; not tests/test_outputs.py: with its
-        # figures, a first run checked 188 of 479 mutants in 28 minutes on the shared machine)
-        ["tests/test_logfile.py", "tests/test_log_stream.py", "-m", "not slow"],
+        # made-up logs and a stream driven by hand: the flights of tests/test_log_stream.py
+        # block in close() on a mutant that leaves the writer waiting, until mutmut's
+        # wall-clock limit (15 times the tests' time); tests/test_outputs.py draws figures
+        ["tests/test_logfile.py"],
         [],
     ),
-    "outputs": (["cadc/report/outputs.py"], ["tests/test_outputs.py", "-m", "not slow"], []),
+    # (the wiring with a spy for the figures; tests/test_outputs.py draws them, too slowly)
+    "outputs": (["cadc/report/outputs.py"], ["tests/test_outputs_wiring.py"], []),
 }
 
 #: a segfault is the tests crashing on the mutant (a compiled kernel reading a buffer the mutant

@@ -312,3 +312,54 @@ def test_a_flight_that_raised_before_its_first_row_group_writes_none(tmp_path, m
     with pytest.raises(RuntimeError, match="the flight raised, so no log was written"):
         stream.close()
     assert writes.made == [] and list(tmp_path.iterdir()) == []
+
+
+def test_a_stream_whose_write_fails_raises_that_error_at_close(tmp_path, monkeypatch):
+    # the writer removed its partial file already: close() raises the write's error
+    monkeypatch.setattr(logfile, "ROWS_PER_CHUNK", 4)
+    _failing_write(monkeypatch, after=2)
+    stream = ParquetStream(tmp_path / "log.parquet")
+    stream.open(FakeLog(10).log_blocks())
+    stream.advance(10)
+    stream.end(10)
+    _settled(stream)
+    with pytest.raises(OSError, match="No space left") as info:
+        stream.close()
+    assert info.value.errno == 28 and list(tmp_path.iterdir()) == []
+
+
+def test_a_stream_opens_once_in_a_thread_named_cadc_log(tmp_path):
+    path = tmp_path / "log.parquet"
+    stream = ParquetStream(path)
+    assert stream.every == 1
+    with pytest.raises(RuntimeError) as info:
+        stream.close()
+    assert str(info.value) == f"{path}: this log stream was never opened"
+    stream.advance(5)  # before open: nothing to wake
+    stream.open(FakeLog(10).log_blocks())
+    assert stream._thread is not None and stream._thread.name == "cadc-log"
+    assert stream._thread.daemon
+    with pytest.raises(RuntimeError) as info:
+        stream.open(FakeLog(10).log_blocks())
+    assert str(info.value) == f"{path}: this log stream is open already"
+    stream.advance(10)
+    stream.end(10)
+    assert stream.close() == path
+    assert np.array_equal(_table(path), FakeLog(10).array())
+
+
+@pytest.mark.parametrize("n", [0, 1, 4, 5])
+def test_a_streamed_log_of_few_rows_is_the_file_write_parquet_writes(tmp_path, monkeypatch, n):
+    # no rows: one empty row group, as write_parquet writes; 4 rows: one full group, no other
+    monkeypatch.setattr(logfile, "ROWS_PER_CHUNK", 4)
+    src = FakeLog(n)
+    stream = ParquetStream(tmp_path / "streamed.parquet")
+    stream.open(src.log_blocks())
+    stream.advance(n)
+    stream.end(n)
+    _settled(stream)
+    streamed = stream.close().read_bytes()
+    assert streamed == write_parquet(src, tmp_path / "batch.parquet").read_bytes()
+    assert pq.ParquetFile(tmp_path / "streamed.parquet").metadata.num_row_groups == max(
+        1, -(-n // 4)
+    )

@@ -363,3 +363,49 @@ def test_a_streamed_log_of_few_rows_is_the_file_write_parquet_writes(tmp_path, m
     assert pq.ParquetFile(tmp_path / "streamed.parquet").metadata.num_row_groups == max(
         1, -(-n // 4)
     )
+
+
+def test_the_log_columns_spelled_out():
+    states = ["x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "dphi", "dtheta", "dpsi"]
+    inputs = ["thrust", "u_phi", "u_theta", "u_psi"]
+    dist = ["d_x", "d_y", "d_z", "d_phi", "d_theta", "d_psi"]
+    want = ["time", *states, *(f"ref_{s}" for s in states), *(f"cmd_{u}" for u in inputs),
+            *(f"applied_{u}" for u in inputs), *(f"true_{d}" for d in dist),
+            *(f"est_{d}" for d in dist), "wind_n", "wind_e", "wind_d",
+            *(f"meas_{s}" for s in states),
+            *(f"rotor_speed_{i}" for i in (1, 2, 3, 4)), "flags"]  # fmt: skip
+    assert log_columns() == want and len(want) == 65 == sum(WIDTHS)
+
+
+@pytest.mark.parametrize("every", [0, -1, True, False, 2.0, "2", None])
+def test_a_bad_every_is_named(tmp_path, every):
+    with pytest.raises(ConfigError) as info:
+        logfile.log_fields(FakeLog(3), every)
+    assert str(info.value) == (
+        f"log every: expected a whole number >= 1 (1 keeps every step), got {every!r}"
+    )
+    assert len(logfile.log_fields(FakeLog(3), np.int64(2))[0][1]) == 2
+
+
+def test_blocks_and_names_of_different_counts_are_an_error():
+    blocks = FakeLog(3).log_blocks()
+    for wrong, count in ((blocks[:-1], 64), ([*blocks, blocks[-1]], 66)):
+        with pytest.raises(RuntimeError) as info:
+            logfile.log_fields(type("Src", (), {"log_blocks": lambda self, b=wrong: b})())
+        assert str(info.value) == f"log has {count} columns but 65 names"
+
+
+def test_parquet_columns_are_uncompressed_without_statistics_and_constants_use_a_dictionary(
+    tmp_path,
+):
+    src = FakeLog(50)
+    src.blocks[7][:] = 0.0  # no wind: constant columns
+    meta = pq.ParquetFile(write_parquet(src, tmp_path / "log.parquet")).metadata
+    group = meta.row_group(0)
+    names = log_columns()
+    for j in range(group.num_columns):
+        column = group.column(j)
+        assert column.compression == "UNCOMPRESSED" and not column.is_stats_set, names[j]
+    wind = group.column(names.index("wind_n"))
+    assert "RLE_DICTIONARY" in wind.encodings and wind.total_uncompressed_size < 200
+    assert meta.schema.to_arrow_schema().field("flags").type == "int64"

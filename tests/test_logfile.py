@@ -409,3 +409,12 @@ def test_parquet_columns_are_uncompressed_without_statistics_and_constants_use_a
     wind = group.column(names.index("wind_n"))
     assert "RLE_DICTIONARY" in wind.encodings and wind.total_uncompressed_size < 200
     assert meta.schema.to_arrow_schema().field("flags").type == "int64"
+
+
+def test_a_column_whose_values_do_not_repeat_falls_back_to_plain_after_its_first_batch(tmp_path):
+    # 5000 distinct floats: plain, 8 bytes each, and the first batch's small dictionary; kept in
+    # a dictionary (Parquet's default limit, 1 MB) they would cost a sixth more
+    assert logfile.DICTIONARY_PAGE_LIMIT == 256
+    meta = pq.ParquetFile(write_parquet(FakeLog(5000), tmp_path / "log.parquet")).metadata
+    x = meta.row_group(0).column(log_columns().index("x"))
+    assert 8 * 5000 < x.total_uncompressed_size < 8 * 5000 * 1.05

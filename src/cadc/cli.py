@@ -341,6 +341,10 @@ _HELP = {
     "workers": "Local worker processes (default: all cores; 1: this process).",
     "scheduler": "Dask scheduler tcp://host:port (default: $DASK_SCHEDULER_ADDRESS, else local).",
     "tout": "Output folder: record.json, FAMILY.toml, tune.db.",
+    "cval": "Flights of each validation campaign, every design on each.",
+    "rob": "Flights of robustness-square (the first N of its 1000; 0: none).",
+    "cstorage": "The search's Optuna storage URL (default: the one in record.json).",
+    "cout": "Output folder: contest.json, contest.md, figures/ (default: FOLDER).",
 }
 
 
@@ -417,6 +421,23 @@ def tune(
 
 
 @app.command()
+def contest(
+    folder: Path = typer.Argument(..., help="A finished search: cadc tune's --out folder."),
+    validate_flights: int = typer.Option(100, "--validate-flights", help=_HELP["cval"]),
+    robustness_flights: int = typer.Option(200, "--robustness-flights", help=_HELP["rob"]),
+    storage: str | None = typer.Option(None, "--storage", help=_HELP["cstorage"]),
+    workers: int | None = typer.Option(None, "--workers", help=_HELP["workers"]),
+    scheduler: str | None = typer.Option(None, "--scheduler", help=_HELP["scheduler"]),
+    out_dir: Path | None = typer.Option(None, "--out", "-o", help=_HELP["cout"]),
+) -> None:
+    """The contest of a search's chosen designs: Pareto fronts, generalisation, paired verdicts."""
+    from cadc.report.contest import run_contest
+
+    with _errors():
+        run_contest(dict(locals()) | {"out": out_dir}, echo=out.print)
+
+
+@app.command()
 def campaign(
     source: str = typer.Argument(..., help="A campaign TOML file or a built-in name."),
     flights: int | None = typer.Option(None, "--flights", help="Override the file's flights."),
@@ -443,7 +464,9 @@ def campaign(
             flight_rows(plan, flight, out_dir)
             out.print(f"flight {flight}: rows written to {out_dir / 'flights.parquet'}")
             return
-        bar = _FlightsBar(plan.flights, plan.campaign.name)
+        from cadc.report.progress import FlightsBar
+
+        bar = FlightsBar(plan.flights, plan.campaign.name, err)
         try:
             outcome = run_campaign(
                 plan,
@@ -484,37 +507,6 @@ def campaign(
         f"{outcome.where} in {outcome.wall_s:.1f} s -> {out_dir}",
         highlight=False,
     )
-
-
-class _FlightsBar:
-    """Flights done, flights per second and the time left."""
-
-    def __init__(self, total: int, name: str) -> None:
-        from rich.progress import MofNCompleteColumn
-
-        self._progress = Progress(
-            TextColumn(f"{name[:24]:<24}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[rate]} flights/s"),
-            TimeRemainingColumn(),
-            console=err,
-            transient=False,
-        )
-        self._task = self._progress.add_task(name, total=total, rate="-")
-        self._start: tuple[float, int] | None = None
-        self._progress.start()
-
-    def update(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if self._start is None:
-            self._start = (now, done)
-        t0, d0 = self._start
-        rate = f"{(done - d0) / (now - t0):.2f}" if now > t0 and done > d0 else "-"
-        self._progress.update(self._task, completed=done, total=total, rate=rate)
-
-    def close(self) -> None:
-        self._progress.stop()
 
 
 @app.command()

@@ -14,7 +14,7 @@ from cadc.campaign import CampaignPlan
 from cadc.errors import ConfigError
 from cadc.inner.synthesis import ChadcGains, IntegralHinfGains
 from cadc.params import QuadrotorParams
-from cadc.tune.flights import fly_task, for_family, load_set, rounds
+from cadc.tune.flights import expand_sets, fly_task, for_family, load_set, rounds
 from cadc.tune.pool import Pool, open_pool
 from cadc.tune.search import Trial, tune
 from cadc.tune.space import FAMILIES, Gains
@@ -85,7 +85,8 @@ def run_tune(
         raise ConfigError(f"--validate-flights: expected >= 0, got {opts['validate_flights']}")
     train = load_set(opts["campaign"], opts["seed"])
     rounds(train, opts["flights"])  # checked before anything runs
-    val = load_set(opts["validate"]) if opts["validate_flights"] > 0 else []
+    val_set = load_set(opts["validate"])  # recorded for the contest even when not flown
+    val = val_set if opts["validate_flights"] > 0 else []
     if val:
         rounds(val, opts["validate_flights"])
     _other_seeds(train, val)
@@ -96,8 +97,8 @@ def run_tune(
         "command": command,
         "storage": storage,
         "study": opts["study"],
-        "training": _describe(train, opts["flights"]),
-        "validation": _describe(val, opts["validate_flights"]),
+        "training": _describe(train, opts["flights"], opts["campaign"]),
+        "validation": _describe(val_set, opts["validate_flights"], opts["validate"]),
         "budgets": {"max_gain": opts["max_gain"], "max_noise_rad_s": opts["max_noise"]},
         "search": {k: opts[k] for k in ("trials", "batch", "sampler", "search_seed", "prune")},
         "families": {},
@@ -157,9 +158,10 @@ def _other_seeds(train: Sequence[CampaignPlan], val: Sequence[CampaignPlan]) -> 
             )
 
 
-def _describe(plans: Sequence[CampaignPlan], flights: int) -> dict[str, Any]:
+def _describe(plans: Sequence[CampaignPlan], flights: int, names: Sequence[str]) -> dict[str, Any]:
     return {
         "campaigns": [{"name": p.campaign.name, "seed": p.campaign.seed} for p in plans],
+        "sources": expand_sets(names),  # what loads each (a built-in name or a file)
         "flights_per_campaign": flights,
     }
 

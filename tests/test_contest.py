@@ -121,6 +121,10 @@ def test_paired_verdicts_match_numpy_over_the_flights(search, label, where):
             assert lo <= hi
         lo, hi = p["win_rate_ci95"]
         assert 0.0 <= lo <= hi <= 1.0
+        if where == "robustness":  # one campaign: its manoeuvre's pair is the same numbers
+            m = search["doc"]["manoeuvres"][-1]["pairs"][opp]
+            assert m["win_rate"] == p["win_rate"]
+            assert m["median_ratio_tracking_rmse"] == p["median_ratio_tracking_rmse"]
         met = search["doc"]["targets"]["verdicts"][f"{label}: chadc vs {opp}"]
         assert met["win_rate"] == (p["win_rate"] >= 0.7)
 
@@ -168,7 +172,7 @@ def test_summary_page_and_console(search):
     md = (search["out"] / "contest.md").read_text()
     for head in ("## Chosen designs", "## Per manoeuvre", "## Paired verdicts", "## Figures"):
         assert head in md
-    assert md.count("| validation | validation-") == 2
+    assert md.count("| validation | validation-") == 4  # the scores, the pairs
     assert "robustness-square" in md and "figures/pareto-chadc.png" in md
     assert "validation: chadc vs hinf-integral: win rate" in search["output"]
 

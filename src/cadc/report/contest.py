@@ -146,6 +146,11 @@ def _ci(v: list[Any], pct: bool = False) -> str:
     return f" [{100 * v[0]:.0f}, {100 * v[1]:.0f}]" if pct else f" [{v[0]:.3f}, {v[1]:.3f}]"
 
 
+def _pair_cell(p: dict[str, Any]) -> str:
+    win = "–" if p["win_rate"] is None else f"{100 * p['win_rate']:.0f}"
+    return f"{win} / {_m(p['median_ratio_tracking_rmse'], 2)}"
+
+
 def _yes(b: bool) -> str:
     return "yes" if b else "**no**"
 
@@ -209,6 +214,14 @@ def markdown(doc: dict[str, Any]) -> str:
                 f"{_m(p['median_ratio_tracking_rmse'], 3)}{_ci(p['median_ratio_ci95'])} | "
                 f"{_yes(ok['met'])} | {_yes(ok['met_by_interval'])} |"
             )
+    opps = [f for f in fams if f != "chadc"]
+    if "chadc" in fams and opps:
+        lines += ["", "Per manoeuvre, CHADC's paired win rate % and median ratio against each:",
+                  "", "| set | campaign | " + " | ".join(_label(o) for o in opps) + " |",
+                  "|---|---|" + "---|" * len(opps)]  # fmt: skip
+        for m in doc["manoeuvres"]:
+            cells = [_pair_cell(m["pairs"][o]) for o in opps]
+            lines.append(f"| {m['set']} | {m['campaign']} | " + " | ".join(cells) + " |")
     lines += ["", f"All targets met: {_yes(t['all_met'])}.", "", "## Figures", ""]
     lines += [f"![{n}](figures/{n})" for n in figures_names(doc)]
     return "\n".join(lines) + "\n"

@@ -307,6 +307,10 @@ def contest_numbers(
         doc["manoeuvres"].append(row)
     if "chadc" in families and len(families) > 1:
         order = ["chadc", *(f for f in families if f != "chadc")]
+        for f, row in zip(flown, doc["manoeuvres"], strict=True):
+            where = {"set": f.set, "campaign": f.plan.campaign.name}
+            summ = _paired(table, where, order, f.plan.campaign.seed)
+            row["pairs"] = {o: summ["pairs"][f"chadc vs {o}"] for o in order[1:]}
         for s, label in (("validation", "validation"), ("robustness", ROBUSTNESS)):
             seeds = [f.plan.campaign.seed for f in flown if f.set == s]
             if not seeds:

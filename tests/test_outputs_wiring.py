@@ -10,6 +10,7 @@ import multiprocessing
 import os
 import sys
 import threading
+import types
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +23,9 @@ from cadc.world import WindSettings
 FORKS = sys.platform.startswith("linux")
 needs_fork = pytest.mark.skipif(not FORKS, reason="no fork here (not Linux)")
 
-#: the spy's figures, in file order
-NAMES = [f"fig{i}.png" for i in range(5)]
+#: the spy's figures, in file order (not in the order of their names: the returned paths must
+#: follow ``_file_order``, not sort by name)
+NAMES = ["pitch.png", "roll.png", "position.png", "inputs.png", "wind.png"]
 
 
 class View:
@@ -56,14 +58,23 @@ class FakeResult:
 
 class Drawer:
     """A spy for ``outputs._draw``: each call (in this process or the figure process) is noted
-    in ``notes`` (a file: the child's memory is its own); ``take`` hands out figures by rank."""
+    in ``notes`` (a file: the child's memory is its own); ``take`` hands out figures by rank.
+    The figures must go into ``folder`` (an AssertionError otherwise, raised in either process);
+    ``orders`` notes the arguments of each ``outputs._file_order`` (called in this process)."""
 
     def __init__(self, folder: Path, monkeypatch) -> None:
+        self.folder = folder
         self.notes = folder / "notes.txt"
+        self.orders: list[tuple] = []
         monkeypatch.setattr(outputs, "_draw", self)
-        monkeypatch.setattr(outputs, "_file_order", lambda view, bound, wind: list(NAMES))
+        monkeypatch.setattr(outputs, "_file_order", self.file_order)
+
+    def file_order(self, view, bound_deg, wind) -> list[str]:
+        self.orders.append((view.every, bound_deg, wind))
+        return list(NAMES)
 
     def __call__(self, view, out, bound_deg, wind, take=None):
+        assert out == self.folder, f"figures into {out!r}"
         me = multiprocessing.current_process()
         ranks = iter(range(len(NAMES))) if take is None else iter(take, None)
         drawn = []
@@ -197,19 +208,24 @@ def test_the_two_processes_draw_each_figure_once_and_return_them_in_file_order(
 ):
     drawer = Drawer(tmp_path, monkeypatch)
     r = FakeResult(100)
+    wind = WindSettings()
     before = gc.get_freeze_count()
-    paths = outputs.write_run_outputs(r, tmp_path, log="csv", fork=True, bound_deg=20.0)
+    paths = outputs.write_run_outputs(
+        r, tmp_path, log="csv", log_every=3, fork=True, bound_deg=20.0, wind=wind
+    )
     assert gc.get_freeze_count() == before  # the parent's objects are not left frozen
     assert paths == [tmp_path / "metrics.json", *(tmp_path / n for n in NAMES),
                      tmp_path / "log.csv"]  # fmt: skip
+    assert ("log", tmp_path / "log.csv", "csv", 3) in r.calls
+    assert drawer.orders == [(1, 20.0, wind)]  # the file order of this flight's figures
     calls = drawer.calls()
     assert sorted(int(c[0]) == os.getpid() for c in calls) == [False, True]
-    for pid, name, daemon, frozen, every, bound, _, alone, _ in calls:
-        assert every == "1" and bound == "20.0" and alone == "False"
+    for pid, name, daemon, frozen, every, bound, no_wind, alone, _ in calls:
+        assert every == "1" and bound == "20.0" and no_wind == "False" and alone == "False"
         if int(pid) != os.getpid():  # the child: named, a daemon, forked with the gc frozen
             assert (name, daemon, frozen) == ("cadc-figures", "True", "True")
     drawn = [n for c in calls for n in c[-1].split(",") if n]
-    assert sorted(drawn) == NAMES  # each once, by one of the two
+    assert sorted(drawn) == sorted(NAMES)  # each once, by one of the two
     assert not multiprocessing.active_children()
 
 
@@ -227,15 +243,18 @@ def test_a_figure_process_that_dies_is_logged_and_its_figures_drawn_here(
 
     monkeypatch.setattr(outputs, "_draw", dies_in_the_child)
     with caplog.at_level("WARNING", logger="cadc"):
-        paths = outputs.write_run_outputs(FakeResult(), tmp_path, log=None, fork=True)
+        paths = outputs.write_run_outputs(
+            FakeResult(), tmp_path, log=None, fork=True, bound_deg=20.0, wind=WindSettings()
+        )
     assert caplog.messages == [
         "the figure process ended with exit code 3 before it had drawn the figures; "
         "drawing them in this process"
     ]
     assert paths == [tmp_path / "metrics.json", *(tmp_path / n for n in NAMES)]
     # this process drew its share with the count, then all of them alone
-    (*_, alone_first, _), (*_, alone, drawn) = drawer.calls()
+    (*_, alone_first, _), (*_, bound, no_wind, alone, drawn) = drawer.calls()
     assert (alone_first, alone, drawn) == ("False", "True", ",".join(NAMES))
+    assert (bound, no_wind) == ("20.0", "False")
 
 
 @needs_fork
@@ -277,11 +296,12 @@ def test_the_figure_process_sends_its_paths_or_its_failure(tmp_path, monkeypatch
     # _child, called here with a pipe: what the parent receives in each case
     ctx = multiprocessing.get_context()
     ranks = iter(range(100))
+    wind = WindSettings()
 
     def child(draw):
         monkeypatch.setattr(outputs, "_draw", draw)
         receive, send = ctx.Pipe(duplex=False)
-        outputs._child(send, View(1), tmp_path, 45.0, None, lambda: next(ranks))
+        outputs._child(send, View(1), tmp_path, 45.0, wind, lambda: next(ranks))
         assert send.closed
         message = receive.recv()
         receive.close()
@@ -294,7 +314,7 @@ def test_the_figure_process_sends_its_paths_or_its_failure(tmp_path, monkeypatch
         return [out / "pitch.png"]
 
     assert child(draws) == (True, [tmp_path / "pitch.png"])
-    assert seen == [(1, tmp_path, 45.0, None, 0)]
+    assert seen == [(1, tmp_path, 45.0, wind, 0)]
 
     def raises(*args):
         raise OSError(28, "No space left on device", "pitch.png")
@@ -376,3 +396,89 @@ def test_without_fork_set_can_fork_decides(tmp_path, monkeypatch):
     monkeypatch.setattr(outputs, "can_fork", lambda: True)
     outputs.write_run_outputs(FakeResult(), tmp_path, log=None)
     assert len(drawer.calls()) == 3  # one here, then one here and one in the child
+
+
+@pytest.mark.parametrize(
+    ("log", "streamed", "fork"),
+    [
+        ("csv", False, False),  # the log written in a thread while the figures are drawn
+        (None, False, False),  # no log: the figures alone
+        ("csv", True, False),  # the log streamed: the figures alone
+        pytest.param("csv", False, True, marks=needs_fork),
+        pytest.param(None, False, True, marks=needs_fork),
+    ],
+)
+def test_the_arguments_reach_the_log_and_the_figures_on_every_path(
+    tmp_path, monkeypatch, log, streamed, fork
+):
+    drawer = Drawer(tmp_path, monkeypatch)
+    wind = WindSettings()
+    stream = Stream(tmp_path / "streamed.parquet") if streamed else None
+    for figures in (False, True):
+        r = FakeResult(100)
+        paths = outputs.write_run_outputs(
+            r, tmp_path, log=log, log_every=7, figures=figures, bound_deg=30.0, wind=wind,
+            fork=fork, log_stream=stream,
+        )  # fmt: skip
+        logs = [c for c in r.calls if c[0] == "log"]
+        if log is None or streamed:
+            assert logs == []
+        else:
+            assert logs == [("log", tmp_path / "log.csv", "csv", 7)]
+            assert paths[-1] == tmp_path / "log.csv"
+    calls = drawer.calls()
+    assert len(calls) == (2 if fork else 1)
+    for *_, every, bound, no_wind, _, _ in calls:
+        assert (every, bound, no_wind) == ("1", "30.0", "False")
+    assert drawer.orders == ([(1, 30.0, wind)] if fork else [])
+
+
+@needs_fork
+def test_the_figure_process_is_forked_whatever_the_default_start_method(tmp_path, monkeypatch):
+    # a program that made "spawn" its default: the child still shares this process's memory (the
+    # spy, the flight), and is not a fresh interpreter that would have to import and pickle it
+    drawer = Drawer(tmp_path, monkeypatch)
+    before = multiprocessing.get_start_method(allow_none=True)
+    multiprocessing.set_start_method("spawn", force=True)
+    try:
+        paths = outputs.write_run_outputs(FakeResult(), tmp_path, log=None, fork=True)
+    finally:
+        multiprocessing.set_start_method(before, force=True)
+    assert paths == [tmp_path / "metrics.json", *(tmp_path / n for n in NAMES)]
+    names = sorted(c[1] for c in drawer.calls())
+    assert names == ["MainProcess", "cadc-figures"]
+
+
+class FakePlots(types.ModuleType):
+    """``cadc.report.plots`` without matplotlib: notes the arguments of its two functions."""
+
+    def __init__(self) -> None:
+        super().__init__("cadc.report.plots")
+        self.calls: list[tuple] = []
+
+    def run_figures(self, *args):
+        self.calls.append(("run_figures", *args))
+        return [args[1] / "pitch.png", args[1] / "roll.png"]
+
+    def run_figure_jobs(self, *args):
+        self.calls.append(("run_figure_jobs", *args))
+        return [("roll.png", None, 1.0), ("pitch.png", None, 2.0), ("inputs.png", None, 0.5)]
+
+
+def test_draw_and_file_order_hand_their_arguments_to_the_plots(tmp_path, monkeypatch):
+    plots = FakePlots()
+    monkeypatch.setitem(sys.modules, "cadc.report.plots", plots)
+    view, wind = View(3), WindSettings()
+
+    def take():
+        return 0
+
+    drawn = outputs._draw(view, tmp_path, 30.0, wind, take)
+    assert drawn == [tmp_path / "pitch.png", tmp_path / "roll.png"]
+    assert outputs._draw(view, tmp_path, 30.0, None) == drawn
+    assert outputs._file_order(view, 30.0, wind) == ["roll.png", "pitch.png", "inputs.png"]
+    assert plots.calls == [
+        ("run_figures", view, tmp_path, 30.0, wind, take),
+        ("run_figures", view, tmp_path, 30.0, None, None),
+        ("run_figure_jobs", view, 30.0, wind),
+    ]

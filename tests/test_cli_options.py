@@ -5,6 +5,7 @@ about the command line only."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -77,10 +78,13 @@ def test_tune_passes_its_options_and_exits_1_without_a_design(tmp_path, monkeypa
         return {}, found[0]
 
     monkeypatch.setattr(tune_command, "run_tune", fake)
-    res = runner.invoke(app, ["tune", "-c", "se3", "-c", "chadc", "--campaign", "train-hover",
-                              "--campaign", "training", "--trials", "3", "--batch", "2",
-                              "--storage", "sqlite:///x.db", "--workers", "2", "--no-prune",
-                              "--max-noise", "17.5", "--out", str(tmp_path)])  # fmt: skip
+    args = ["tune", "-c", "se3", "-c", "chadc", "--campaign", "train-hover",
+            "--campaign", "training", "--trials", "3", "--batch", "2",
+            "--storage", "sqlite:///x.db", "--workers", "2", "--no-prune",
+            "--max-noise", "17.5", "--out", str(tmp_path)]  # fmt: skip
+    # the command line is recorded as the shell gave it (sys.argv), not as pytest was started
+    monkeypatch.setattr(sys, "argv", ["/usr/bin/cadc", *args])
+    res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     opts, cmd = passed[-1]
     assert [str(c) for c in opts["controller"]] == ["se3", "chadc"]
@@ -88,7 +92,7 @@ def test_tune_passes_its_options_and_exits_1_without_a_design(tmp_path, monkeypa
     assert (opts["trials"], opts["batch"], opts["workers"], opts["prune"]) == (3, 2, 2, False)
     assert opts["storage"] == "sqlite:///x.db" and opts["max_noise"] == 17.5
     assert opts["out"] == tmp_path and opts["seed"] is None and opts["flights"] == 2
-    assert cmd.startswith("cadc ") and "searching" in res.output
+    assert cmd == " ".join(["cadc", *args]) and "searching" in res.output
     found[0] = False
     res = runner.invoke(app, ["tune", "--out", str(tmp_path)])
     assert res.exit_code == 1 and "found no design within the budgets" in res.output

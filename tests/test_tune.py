@@ -156,17 +156,20 @@ def test_tune_cli_rejects_bad_input(tmp_path):
 
 
 @pytest.mark.slow
-def test_tune_cli_writes_the_best_design(tmp_path):
+def test_tune_cli_writes_the_best_design(tmp_path, monkeypatch):
     import json
+    import sys
 
     args = ["tune", "--campaign", "train-hover", "--flights", "1", "--trials", "2",
             "--workers", "1", "--validate", "validation-hop", "--validate-flights", "1",
             "--out", str(tmp_path)]  # fmt: skip
+    # the command line is recorded as the shell gave it (sys.argv), not as pytest was started
+    monkeypatch.setattr(sys, "argv", ["/usr/bin/cadc", *args])
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     g = load_gains(tmp_path / "chadc.toml")
     assert isinstance(g, ChadcGains) and gain_budget(g) <= 154.0
-    assert load_gains_command(str(tmp_path / "chadc.toml")).startswith("cadc ")
+    assert load_gains_command(str(tmp_path / "chadc.toml")) == " ".join(["cadc", *args])
     doc = json.loads((tmp_path / "record.json").read_text())
     fam = doc["families"]["chadc"]
     assert len(fam["trials"]) == 2 and doc["training"]["campaigns"] == [

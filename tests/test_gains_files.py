@@ -3,7 +3,9 @@ the errors that name the file and the key."""
 
 from __future__ import annotations
 
+import json
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ import tomli_w
 
 from cadc.errors import ConfigError
 from cadc.inner.synthesis import IntegralHinfGains, load_gains, paper_gains, save_gains
-from cadc.inner.synthesis.files import shipped_gains
+from cadc.inner.synthesis.files import DESIGNS_DIR, shipped_gains
 
 
 def test_baseline_gains_round_trip_through_a_file(tmp_path):
@@ -32,6 +34,25 @@ def test_save_and_shipped_gains_reject_what_they_do_not_know(tmp_path):
     assert not (tmp_path / "x.toml").exists()
     with pytest.raises(ConfigError, match="controller: expected 'chadc' or 'hinf-integral'"):
         shipped_gains("pid")
+
+
+CONTEST = Path(__file__).parents[1] / "docs" / "data" / "contest"
+
+
+@pytest.mark.parametrize("family", ["chadc", "hinf-integral"])
+def test_shipped_designs_are_the_contests_chosen_ones(family):
+    """The shipped file is the contest's, byte for byte, with the search's command in it; its
+    gains are the chosen trial's (gain budget and design parameters as contest.json reports)."""
+    shipped = (DESIGNS_DIR / f"{family}.toml").read_bytes()
+    assert shipped == (CONTEST / f"{family}.toml").read_bytes()
+    contest = json.loads((CONTEST / "contest.json").read_text(encoding="utf-8"))
+    chosen = contest["families"][family]["chosen"]
+    g = shipped_gains(family)
+    assert float(np.max(np.abs(g.K))) == pytest.approx(chosen["gain_budget"], rel=1e-12)
+    assert float(np.max(np.abs(g.K))) <= contest["budgets"]["max_gain"]
+    record = json.loads((CONTEST / "record.json").read_text(encoding="utf-8"))
+    assert tomllib.loads(shipped.decode())["command"] == record["command"]
+    assert "--search-seed 24" in record["command"]
 
 
 def _edited(tmp_path, **changes):

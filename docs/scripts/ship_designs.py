@@ -1,57 +1,41 @@
-"""Write the shipped designs (inner.gains = "cadc") from the searched trials in pareto.json.
+"""Ship the design contest's chosen designs (inner.gains = "cadc") from a `cadc contest` folder.
 
-docs/guide/fairness.md's budgets, both binding:
-- the gain budget: max |K| <= 154 (square-hinf's);
-- the noise budget: the hover rotor-speed noise of the best baseline within that gain budget
-  (17.02 rad/s). The baseline cannot pass more within 154 (its noise grows with its gain), so
-  CHADC may pass no more sensor noise than the best equally budgeted baseline does.
+    python docs/scripts/ship_designs.py [FOLDER]      # default: docs/data/contest
 
-The baseline: its best design with max |K| <= 154 on the training flights, the design `cadc tune`
-picks with the arguments recorded in its file's ``command`` (for the baseline the search adds its
-equal-budget design, pole radius searched up to 154, which pareto.py scored too). CHADC: its best
-design within both budgets, from the 48-candidate search recorded in its file's ``command``.
+The contest (docs/guide/fairness.md, "The shipped designs") chose each family's design on the
+validation flights; its folder holds them as gains files (`chadc.toml`, `hinf-integral.toml`),
+with the `cadc tune` command that searched them in their `command` key, and `record.json` with
+the search's storage, study and seed. This script checks that each file loads, lies within the
+contest's budgets (`contest.json`) and is the design the contest reports, then copies it to
+`src/cadc/inner/synthesis/designs/`. SE(3)'s chosen gains (`se3.toml`) are not shipped: its
+defaults stay RotorPy's (docs/guide/extra/se3.md says why).
 """
 
+import json
 import math
+import shutil
+import sys
+from pathlib import Path
 
-from cadc.inner.synthesis import save_gains
+from cadc.inner.synthesis import load_gains
 from cadc.inner.synthesis.files import DESIGNS_DIR
 from cadc.params import QuadrotorParams
-from cadc.report.pareto import load_pareto
-from cadc.tune.space import BUDGET_RADIUS, synthesize_design
+from cadc.tune.budgets import gain_budget
 
-BUDGET = 154.0
-COMMAND = {
-    "hinf-integral": "--candidates 48 --search-seed 22 --max-gain 154",
-    "chadc": "--candidates 48 --search-seed 21 --max-gain 154 --max-noise 17",
-}
-data = load_pareto()
+folder = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/data/contest")
+contest = json.loads((folder / "contest.json").read_text(encoding="utf-8"))
+record = json.loads((folder / "record.json").read_text(encoding="utf-8"))
+budget = contest["budgets"]["max_gain"]
 params = QuadrotorParams()
-
-
-def best(fam: str, max_noise: float = math.inf) -> dict:
-    ok = [
-        t
-        for t in data["trials"][fam]
-        if t["gain_budget"] <= BUDGET
-        and t["noise_budget_rad_s"] <= max_noise
-        and t["median_tracking_rmse_m"] < 1e9
-    ]
-    return min(ok, key=lambda t: t["median_tracking_rmse_m"])
-
-
-baseline = best("hinf-integral")
-noise = baseline["noise_budget_rad_s"]
-for fam, trial in (("hinf-integral", baseline), ("chadc", best("chadc", noise))):
-    d = dict(trial["design"])
-    if "max_gain" in d:
-        g = synthesize_design(fam, BUDGET_RADIUS, params, d["max_gain"])
-    else:
-        g = synthesize_design(fam, d, params)
-    assert math.isclose(float(abs(g.K).max()), trial["gain_budget"], rel_tol=1e-6)
-    cmd = (
-        f"cadc tune --controller {fam} --campaign robustness-square-ideal --seed 1 "
-        f"--flights {data['training']['flights']} {COMMAND[fam]}"
+for family in ("chadc", "hinf-integral"):
+    src = folder / f"{family}.toml"
+    g = load_gains(src, params)
+    chosen = contest["families"][family]["chosen"]
+    assert math.isclose(gain_budget(g, params), chosen["gain_budget"], rel_tol=1e-9), family
+    assert gain_budget(g, params) <= budget, family
+    shutil.copyfile(src, DESIGNS_DIR / f"{family}.toml")
+    print(
+        f"{family}: trial {chosen['trial']}, max|K| {chosen['gain_budget']:.1f}, "
+        f"noise {chosen['noise_budget_rad_s']:.2f} rad/s; searched by {record['command']!r} "
+        f"(storage {record['storage']}, search seed {contest['search']['search']['search_seed']})"
     )
-    save_gains(DESIGNS_DIR / f"{fam}.toml", g, command=cmd)
-    print(fam, f"noise budget {noise:.2f} rad/s", trial)

@@ -122,9 +122,11 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         ["tests/test_campaign_rules.py", "tests/test_campaign_files.py"],
         [],
     ),
+    # (the runner with fakes for the flights, the gains and Dask's distributed;
+    # tests/test_campaign.py flies real campaigns, too slowly for mutmut)
     "campaign-run": (
         ["cadc/campaign/run.py", "cadc/campaign/flight.py"],
-        ["tests/test_campaign.py", "-m", "not slow"],
+        ["tests/test_campaign_wiring.py"],
         [],
     ),
     "tune": (

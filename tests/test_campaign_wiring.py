@@ -1270,6 +1270,7 @@ def test_a_batch_holds_blas_to_one_thread_whatever_it_was(tmp_path, monkeypatch)
     monkeypatch.setattr(campaign_flight, "fly_flight", fly)
     monkeypatch.setattr(campaign_flight, "warm_kernels", lambda *a: None)
     with threadpool_limits(limits=2):
-        assert all(pool["num_threads"] == 2 for pool in threadpool_info())
+        # (SCS's bundled OpenBLAS, once loaded, is built single-threaded: it stays at 1)
+        assert any(pool["num_threads"] == 2 for pool in threadpool_info())
         campaign_flight.fly_batch(plan, [0, 1], {}, None, "compiled")
     assert len(seen) == 2 and seen[0] and all(n == [1] * len(n) for n in seen), seen

@@ -150,7 +150,21 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
             "cadc.sim.setup.x_hover_rotor_speeds__mutmut_*",
         ],
     ),
-    "controller": (["cadc/controller.py"], ["tests/test_controller.py", "-m", "not slow"], []),
+    # (not the flights against simulate() of tests/test_controller.py: on a cold numba cache
+    # they take minutes; tests/test_controller_wiring.py checks every command against the
+    # blocks stepped by hand)
+    "controller": (
+        ["cadc/controller.py"],
+        [
+            "tests/test_controller_wiring.py",
+            "tests/test_controller.py",
+            "-m",
+            "not slow",
+            "-k",
+            "not flight_equals_simulate and not simulators_measurements",
+        ],
+        [],
+    ),
     "logfile": (
         ["cadc/sim/logfile.py"],
         # made-up logs and a stream driven by hand: the flights of tests/test_log_stream.py

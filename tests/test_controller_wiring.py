@@ -17,7 +17,7 @@ from cadc.errors import ConfigError, ShapeError, format_validation_error
 from cadc.flags import StepFlag
 from cadc.flat.plan import reference_at
 from cadc.inner.build import build_inner_controller
-from cadc.inner.control import CompositeController
+from cadc.inner.control import CompositeController, InnerOutput
 from cadc.inner.synthesis import load_gains, paper_gains
 from cadc.outer.mpc import FlatnessMPC
 from cadc.params import QuadrotorParams
@@ -349,6 +349,42 @@ def test_from_parts_flies_the_given_blocks_on_the_python_path_by_default():
     assert ctl.mpc is mpc and ctl.inner is inner and ctl.compiled is False
     assert type(ctl.dt) is float and ctl.dt == 1.0 and ctl.params is mpc.params
     assert Controller.from_parts(mpc, inner, 0.001, compiled=True).compiled is True
+
+
+class _WholeNumbers:
+    """A user's own inner controller (:class:`cadc.inner.control.InnerController`) that
+    answers in integers: the real law's output, rounded."""
+
+    def __init__(self, inner):
+        self.inner, self.params = inner, inner.params
+
+    def reset(self, x, x_ref):
+        self.inner.reset(x, x_ref)
+
+    def step(self, x, x_ref, u_ref):
+        out = self.inner.step(x, x_ref, u_ref)
+        arrays = (out.u_commanded, out.u_applied, out.rotor_sq_commanded, out.rotor_sq_applied)
+        whole = [np.rint(a).astype(np.int64) for a in arrays]
+        return InnerOutput(*whole, np.arange(6), out.flags)
+
+
+def test_commands_of_a_users_inner_controller_are_float_copies():
+    sc = _scenario()
+    mpc = FlatnessMPC(sc.mpc, sc.vehicle, sc.reference)
+    inner = _WholeNumbers(build_inner_controller(sc.inner, sc.vehicle, sc.dt))
+    ctl = Controller.from_parts(mpc, inner, sc.dt)
+    ctl.reset(0.0, np.zeros(12))
+    cmd = ctl.update(0.0, np.full(12, 0.01))
+    twin = Controller.from_scenario(sc, compiled=False)
+    twin.reset(0.0, np.zeros(12))
+    real = twin.update(0.0, np.full(12, 0.01))
+    for name in FIELDS:
+        value = getattr(cmd, name)
+        assert value.dtype == np.float64 and not value.flags.writeable, name
+    assert np.array_equal(cmd.u, np.rint(real.u)) and np.array_equal(cmd.d_hat, np.arange(6))
+    assert np.array_equal(cmd.rotor_speeds_sq, np.rint(real.rotor_speeds_sq))
+    assert np.array_equal(cmd.u_commanded, np.rint(real.u_commanded))
+    assert np.array_equal(cmd.x_ref, real.x_ref) and np.array_equal(cmd.u_ref, real.u_ref)
 
 
 def _controller(**kw):

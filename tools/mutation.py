@@ -127,11 +127,27 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         ["tests/test_campaign.py", "-m", "not slow"],
         [],
     ),
+    # the design search (Optuna) and its parts; the contest apart: its tests fly a real search
     "tune": (
-        ["cadc/tune/search.py", "cadc/tune/budgets.py", "cadc/tune/command.py"],
-        ["tests/test_tune_search.py", "tests/test_tune.py", "-m", "not slow"],
+        [
+            "cadc/tune/search.py",
+            "cadc/tune/budgets.py",
+            "cadc/tune/command.py",
+            "cadc/tune/flights.py",
+            "cadc/tune/pool.py",
+            "cadc/tune/space.py",
+        ],
+        [
+            "tests/test_tune_wiring.py",
+            "tests/test_tune_search.py",
+            "tests/test_tune.py",
+            "tests/test_tune_budgets.py",
+            "-m",
+            "not slow",
+        ],
         [],
     ),
+    "tune-contest": (["cadc/tune/contest.py"], ["tests/test_contest.py", "-m", "not slow"], []),
     "setup": (
         ["cadc/sim/setup.py"],
         # (not the test that runs the CLI in a fresh process: it imports the installed cadc)

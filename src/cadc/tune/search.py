@@ -266,12 +266,14 @@ def _open_study(
         "engine": engine,
     }
     settings = json.loads(json.dumps(settings, default=list))
+    from sqlalchemy.exc import SQLAlchemyError  # optuna's database layer: a URL it cannot use
+
     try:
         st = optuna.create_study(
             storage=storage, study_name=f"{name}-{family}", direction="minimize",
             load_if_exists=True, pruner=optuna.pruners.MedianPruner(PRUNE_STARTUP),
         )  # fmt: skip
-    except (ImportError, ValueError, optuna.exceptions.OptunaError) as exc:
+    except (ImportError, ValueError, SQLAlchemyError, optuna.exceptions.OptunaError) as exc:
         raise ConfigError(f"--storage {storage}: {type(exc).__name__}: {exc}") from None
     old = st.user_attrs.get("settings")
     if old is None:
@@ -401,6 +403,7 @@ def _run_batch(ctx: _Context, runs: list[_Run]) -> None:
             else:
                 _tell(ctx, run, "failed", f"a task failed {TASK_TRIES} times: {res!r}"[:300])
             continue
+        run.tries = 0  # a trial's tasks run one at a time: each is tried TASK_TRIES times
         if r < 0:
             note = _budgets(ctx, run, res)
             if note:

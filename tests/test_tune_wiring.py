@@ -1,0 +1,627 @@
+"""The design search's wiring, without a flight or an LMI: where tasks run (this process, a Dask
+cluster faked by hand), the samplers and their seeds, a task's retries, what the search hands
+its tasks, the trials' records, ``cadc tune``'s record and files, and the flights' sets."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import optuna
+import pytest
+
+from cadc.errors import ConfigError
+from cadc.inner.synthesis import paper_gains
+from cadc.params import QuadrotorParams
+from cadc.tune import command, flights, pool, search, space
+from cadc.tune.flights import load_set
+from cadc.tune.pool import DaskPool, Pool, open_pool
+from cadc.tune.search import Trial, tune
+
+
+@pytest.fixture(scope="module")
+def plans():
+    return load_set(["train-hover", "train-step"])
+
+
+# -- where tasks run ------------------------------------------------------------------------------
+
+
+def test_the_pool_in_this_process_runs_each_task_when_submitted_and_keeps_its_error():
+    p = Pool()
+    assert (p.where, p.workers) == ("this process", 1)
+    obj = object()
+    assert p.share(obj) is obj
+    ran = []
+    err = ValueError("no")
+
+    def boom():
+        ran.append("boom")
+        raise err
+
+    assert p.submit(lambda a, b: ran.append("add") or a + b, 1, 2) == 0
+    assert ran == ["add"]  # run when submitted
+    assert p.submit(boom) == 1
+    assert p.submit(int, "7") == 2
+    assert p.next() == (0, True, 3)
+    assert p.next() == (1, False, err)
+    assert p.next() == (2, True, 7)
+    assert p.close() is None
+
+
+def test_open_pool_picks_this_process_local_workers_or_a_scheduler(monkeypatch):
+    made = []
+
+    class Dask:
+        def __init__(self, n, scheduler):
+            made.append((n, scheduler))
+
+    monkeypatch.setattr(pool, "DaskPool", Dask)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    assert type(open_pool(1)) is Pool and made == []
+    with pytest.raises(ConfigError, match=r"^--workers: expected at least 1, got 0$"):
+        open_pool(0)
+    with pytest.raises(ConfigError, match=r"got -2$"):
+        open_pool(-2, "tcp://s:1")
+    assert isinstance(open_pool(2), Dask) and made.pop() == (2, None)
+    for cores in (1, None):
+        monkeypatch.setattr(pool.os, "cpu_count", lambda c=cores: c)
+        assert type(open_pool()) is Pool and made == []
+    monkeypatch.setattr(pool.os, "cpu_count", lambda: 3)
+    assert isinstance(open_pool(), Dask) and made.pop() == (3, None)  # all cores by default
+    assert isinstance(open_pool(1, "tcp://s:1"), Dask) and made.pop() == (1, "tcp://s:1")
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://env:2")
+    open_pool(1)
+    assert made.pop() == (1, "tcp://env:2")
+    open_pool(1, "tcp://s:1")  # the argument before the environment
+    assert made.pop() == (1, "tcp://s:1")
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "")
+    assert type(open_pool(1)) is Pool
+
+
+class _Future:
+    def __init__(self, value, ok=True):
+        self.value, self.ok = value, ok
+
+    def result(self):
+        if not self.ok:
+            raise self.value
+        return self.value
+
+
+class _Client:
+    """Distributed's Client, by hand: runs each task when submitted."""
+
+    def __init__(self, log, where, timeout=None):
+        if where == "tcp://down:1":
+            raise OSError("refused")
+        if where == "tcp://slow:1":
+            raise TimeoutError("timed out")
+        self.log = log
+        log.append(("client", where, timeout))
+
+    def scatter(self, obj, **kw):
+        self.log.append(("scatter", kw))
+        return ("scattered", obj)
+
+    def submit(self, fn, *args, **kw):
+        self.log.append(("submit", kw))
+        try:
+            return _Future(fn(*args))
+        except Exception as exc:
+            return _Future(exc, ok=False)
+
+    def wait_for_workers(self, n, **kw):
+        self.log.append(("wait_for_workers", n, kw))
+
+    def scheduler_info(self):
+        return {"workers": {"a": {"nthreads": 2}, "b": {"nthreads": 3}}}
+
+    def close(self):
+        self.log.append("client closed")
+
+
+def _fake_dask(monkeypatch):
+    import dask
+    import distributed
+
+    log = []
+
+    class Cluster:
+        def __init__(self, **kw):
+            env = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+            log.append(("cluster", kw, dask.config.get(env)))
+
+        def close(self):
+            log.append("cluster closed")
+
+    def wait(futures, return_when):
+        log.append(("wait", return_when))
+        return SimpleNamespace(done=set(futures))
+
+    monkeypatch.setattr(distributed, "LocalCluster", Cluster)
+    monkeypatch.setattr(distributed, "Client", lambda where, **kw: _Client(log, where, **kw))
+    monkeypatch.setattr(distributed, "wait", wait)
+    return log, Cluster
+
+
+def test_a_local_dask_pool_starts_single_threaded_workers_and_hands_back_tasks_in_id_order(
+    monkeypatch,
+):
+    log, cluster = _fake_dask(monkeypatch)
+    p = DaskPool(3, None)
+    (_, kw, trim), (_, where, timeout) = log[0], log[1]
+    assert kw == {
+        "n_workers": 3, "threads_per_worker": 1, "processes": True, "host": "127.0.0.1",
+        "dashboard_address": None, "silence_logs": logging.ERROR,
+    }  # fmt: skip
+    assert trim is None  # glibc's default malloc trim on the workers
+    assert isinstance(where, cluster) and timeout is None
+    assert p.where == "a local Dask cluster of 3 worker processes" and p.workers == 3
+    assert p.share([1]) == ("scattered", [1])
+    assert log[2] == ("scatter", {"broadcast": True, "hash": False})
+    err = RuntimeError("worker died")
+
+    def fails():
+        raise err
+
+    assert [p.submit(int, "5"), p.submit(fails), p.submit(max, 1, 4)] == [0, 1, 2]
+    keys = [e[1] for e in log if e[0] == "submit"]
+    assert keys == [{"pure": False, "key": f"cadc-tune-{i}"} for i in range(3)]
+    # every future done: the smallest id first
+    assert [p.next(), p.next(), p.next()] == [(0, True, 5), (1, False, err), (2, True, 4)]
+    assert log[-1] == ("wait", "FIRST_COMPLETED")
+    p.close()
+    assert log[-2:] == ["client closed", "cluster closed"]
+
+
+def test_a_dask_pool_on_a_scheduler_counts_its_threads_and_says_why_it_cannot_connect(monkeypatch):
+    log, _ = _fake_dask(monkeypatch)
+    p = DaskPool(1, "tcp://s:1")
+    assert log[:2] == [("client", "tcp://s:1", "20s"), ("wait_for_workers", 1, {"timeout": 60})]
+    assert p.workers == 5 and p.where == "the Dask cluster at tcp://s:1, 5 worker threads"
+    p.close()
+    assert log[-1] == "client closed"  # and no cluster of its own to close
+    for url, why in (("tcp://down:1", "refused"), ("tcp://slow:1", "timed out")):
+        with pytest.raises(ConfigError, match=rf"^--scheduler {url}: cannot connect \({why}\)$"):
+            DaskPool(1, url)
+
+
+# -- the samplers, the storage, the driver --------------------------------------------------------
+
+
+def _draws(sampler, n=3):
+    st = optuna.create_study(sampler=sampler)
+    for _ in range(n):
+        st.optimize(lambda t: t.suggest_float("x", 0.0, 1.0), n_trials=1)
+    return [t.params["x"] for t in st.trials]
+
+
+def test_each_batch_draws_from_a_sampler_seeded_by_the_search_seed_and_its_number(monkeypatch):
+    s = int(np.random.SeedSequence([3, 2]).generate_state(1)[0])
+    assert type(search._sampler("random", 3, 2)) is optuna.samplers.RandomSampler
+    got = _draws(search._sampler("random", 3, 2))
+    assert got == _draws(optuna.samplers.RandomSampler(seed=s))
+    assert got != _draws(search._sampler("random", 3, 1))
+    assert got != _draws(search._sampler("random", 4, 2))
+    tpe = optuna.samplers.TPESampler
+    assert type(search._sampler("tpe", 3, 2)) is tpe and search.TPE_STARTUP == 10
+    got = _draws(search._sampler("tpe", 3, 2), 12)
+    assert got == _draws(tpe(seed=s, n_startup_trials=10), 12)
+    assert got != _draws(tpe(seed=s, n_startup_trials=11), 12)
+    monkeypatch.setitem(sys.modules, "cmaes", None)  # not installed: import fails
+    with pytest.raises(ConfigError, match=r"^--sampler cmaes: needs the cmaes package \(pip "):
+        search._sampler("cmaes", 3, 2)
+    made = []
+
+    class Cma:
+        def __init__(self, **kw):
+            made.append(kw)
+
+    monkeypatch.setitem(sys.modules, "cmaes", SimpleNamespace())
+    monkeypatch.setattr(optuna.samplers, "CmaEsSampler", Cma)
+    assert isinstance(search._sampler("cmaes", 3, 2), Cma)
+    assert made == [{"seed": s, "warn_independent_sampling": False}]
+
+
+def test_a_process_is_alive_unless_it_is_not_found(monkeypatch):
+    assert search._alive(os.getpid())
+
+    def kill(pid, sig, exc=None):
+        assert sig == 0
+        if exc:
+            raise exc
+
+    for exc, alive in ((None, True), (PermissionError(), True), (ProcessLookupError(), False)):
+        monkeypatch.setattr(search.os, "kill", lambda p, s, e=exc: kill(p, s, e))
+        assert search._alive(123) is alive
+
+
+def _fake(monkeypatch, prepare=None, fly=None):
+    """Fake tasks that note their arguments; each design flies 0.1 per flight unless ``fly``."""
+    calls = {"prepare": [], "fly": [], "synth": [], "share": []}
+
+    def prep(*args):
+        calls["prepare"].append(args)
+        if prepare is not None:
+            return prepare(*args)
+        return {"gains": ("g", len(calls["prepare"])), "gain_budget": 10.0, "noise_budget": 1.0}
+
+    def fl(*args):
+        calls["fly"].append(args)
+        return fly(*args) if fly is not None else [(0.1, "") for _ in args[2]]
+
+    monkeypatch.setattr(search, "prepare_task", prep)
+    monkeypatch.setattr(search, "fly_task", fl)
+    monkeypatch.setattr(
+        search, "synthesize_design", lambda *a: calls["synth"].append(a) or paper_gains()
+    )
+    return calls
+
+
+class _Spy(Pool):
+    def __init__(self, calls):
+        super().__init__()
+        self.calls = calls
+        self.closed = 0
+
+    def share(self, obj):
+        self.calls["share"].append(obj)
+        return ("handle", obj)
+
+    def close(self):
+        self.closed += 1
+
+
+def test_the_search_hands_its_tasks_the_model_the_budgets_the_sensors_and_the_engine(
+    plans, monkeypatch
+):
+    calls = _fake(monkeypatch)
+    p = QuadrotorParams(mass=0.6)
+    sensors = {"position_noise": 0.01}
+    spy = _Spy(calls)
+    got = tune("se3", plans, flights=1, trials=2, batch=2, max_gain=99.0, params=p,
+               sensors=sensors, pool=spy, engine="python")  # fmt: skip
+    assert spy.closed == 0  # a pool it was given stays open
+    d0 = space.default_designs("se3")[0]
+    assert calls["prepare"][0] == ("se3", d0, p, 99.0, sensors)
+    assert [c[0] for c in calls["prepare"]] == ["se3", "se3"]
+    assert all(c[2:] == (p, 99.0, sensors) for c in calls["prepare"])
+    (shared,) = calls["share"]
+    assert [x.controllers for x in shared] == [["se3"], ["se3"]]  # flights of the family alone
+    assert [x.campaign.name for x in shared] == ["train-hover", "train-step"]
+    assert all(c[0][0] == "handle" and c[0][1] is shared for c in calls["fly"])
+    assert {c[1] for c in calls["fly"]} == {("g", 1), ("g", 2)}  # each trial's own gains
+    assert [c[2:] for c in calls["fly"]] == [([(0, 0), (1, 0)], "python")] * 2
+    best = got[0]
+    assert calls["synth"] == [("se3", best.design, p, 99.0)] and best.gains is not None
+    # the campaigns' own model when none is given; a pool of its own is closed
+    opened = []
+    monkeypatch.setattr(
+        search, "open_pool", lambda w, s: opened.append((w, s, _Spy(calls))) or opened[-1][2]
+    )
+    tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0, workers=3, scheduler="x")
+    assert opened[0][:2] == (3, "x") and opened[0][2].closed == 1
+    assert calls["prepare"][-1][2] == QuadrotorParams()
+    assert calls["prepare"][-1][4] is None and calls["fly"][-1][3] == "compiled"
+
+
+def test_a_task_that_fails_is_tried_three_times_in_all(plans, monkeypatch):
+    tries = {"n": 0}
+
+    def prepare(*args):
+        tries["n"] += 1
+        if tries["n"] <= 2:
+            raise RuntimeError(f"worker lost {tries['n']}")
+        return {"gains": "g", "gain_budget": 10.0, "noise_budget": 1.0}
+
+    def fly(handle, gains, fl, engine):
+        if len(calls["fly"]) <= 2 or tries["n"] == 6:
+            raise RuntimeError("x" * 400)
+        return [(0.2, "") for _ in fl]
+
+    calls = _fake(monkeypatch, prepare, fly)
+    seen = []
+    got = tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0, progress=seen.append)
+    assert tries["n"] == 3 and len(calls["fly"]) == 3  # twice failed, then done
+    assert got[0].state == "complete" and got[0].median_rmse == 0.2
+    assert [(t.slot, t.state) for t in seen] == [(0, "complete")]
+    tries["n"] = -10
+    calls["fly"].clear()
+    seen.clear()
+    assert tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0,
+                progress=seen.append) == []  # fmt: skip
+    assert tries["n"] == -7  # three tries: the trial failed, and is no finished trial
+    (t,) = seen
+    assert (t.state, t.median_rmse, t.slot) == ("failed", math.inf, 0)
+    assert t.note == "a task failed 3 times: RuntimeError('worker lost -7')"
+    tries["n"] = 5
+    calls["fly"].clear()
+    seen.clear()
+    tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0, progress=seen.append)
+    assert seen[0].note == ("a task failed 3 times: RuntimeError('" + "x" * 400)[:300]
+    assert search.TASK_TRIES == 3
+
+
+def test_a_trial_records_its_fields_by_name():
+    t = Trial("se3", {"kp": 1.0}, 20.0, 2.5, 0.3, [0.3, math.inf, 0.2], "n", ["why"], None, 4,
+              "complete")  # fmt: skip
+    assert t.record() == {
+        "trial": 4, "family": "se3", "state": "complete", "design": {"kp": 1.0},
+        "gain_budget": 20.0, "noise_budget_rad_s": 2.5, "median_tracking_rmse_m": 0.3,
+        "completed": 2, "flown": 3, "note": "n", "not_completed": ["why"],
+    }  # fmt: skip
+    assert t.record()["not_completed"] is not t.not_completed
+    fresh = Trial("chadc", {})
+    assert (fresh.slot, fresh.state, fresh.note, fresh.rmses, fresh.gains) == (-1, "", "", [], None)
+    assert math.isnan(fresh.gain_budget) and math.isnan(fresh.noise_budget)
+    assert fresh.median_rmse == math.inf and fresh.not_completed == []
+    assert fresh.rmses is not Trial("chadc", {}).rmses
+
+
+def test_finished_trials_are_those_below_the_count_best_first_a_missing_gain_last():
+    st = optuna.create_study()
+    recs = [(0, 0.2, 30.0, "complete"), (1, 0.2, math.nan, "pruned"), (2, 0.2, 10.0, "complete"),
+            (3, 0.1, 50.0, "complete"), (4, 0.05, 1.0, "complete")]  # fmt: skip
+    for slot, rmse, gain, state in recs:
+        t = st.ask()
+        r = Trial("se3", {"a": float(slot)}, gain, 1.0, rmse, [rmse], "", [], slot=slot,
+                  state=state).record()  # fmt: skip
+        t.set_user_attr("record", r)
+        t.set_user_attr("rmses", [rmse, 9.0])
+        if state == "complete":
+            st.tell(t, rmse)
+        else:
+            st.tell(t, state=optuna.trial.TrialState.PRUNED)
+    st.tell(st.ask(), state=optuna.trial.TrialState.FAIL)  # no record, not finished
+    st.tell(st.ask(), 1.0)  # finished, but not a trial of the search (no record)
+    got = search.finished_trials(st, "se3", 4)
+    assert [t.slot for t in got] == [3, 2, 0, 1]
+    assert got[0].rmses == [0.1, 9.0] and got[0].design == {"a": 3.0} and got[0].family == "se3"
+    assert (got[0].gain_budget, got[0].noise_budget, got[0].state) == (50.0, 1.0, "complete")
+    assert got[3].state == "pruned"
+    assert [t.slot for t in search.finished_trials(st, "se3")] == [4, 3, 2, 0, 1]
+    assert search._nan_last(math.nan) == math.inf and search._nan_last(2.0) == 2.0
+
+
+def test_a_search_in_memory_takes_no_driver_and_a_driver_elsewhere_or_this_one_is_no_bar(
+    plans, tmp_path, monkeypatch
+):
+    import socket
+
+    _fake(monkeypatch)
+    kw = {"flights": 1, "trials": 1, "batch": 1, "max_gain": 99.0}
+    url = f"sqlite:///{tmp_path / 'd'}.db"
+    tune("se3", plans, **kw, storage=url)
+    st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+    assert st.user_attrs["driver"] is None
+    for host, pid in (("elsewhere", os.getppid()), (socket.gethostname(), os.getpid())):
+        st.set_user_attr("driver", {"host": host, "pid": pid})
+        assert len(tune("se3", plans, **kw, storage=url)) == 1
+    seen = {}
+    real = search._open_study
+
+    def spy(*a):
+        seen["study"] = real(*a)
+        return seen["study"]
+
+    monkeypatch.setattr(search, "_open_study", spy)
+    tune("se3", plans, **kw)
+    assert "driver" not in seen["study"].user_attrs
+    assert seen["study"].study_name == "cadc-tune-se3"
+    assert seen["study"].user_attrs["settings"]["max_noise"] is None
+    assert isinstance(seen["study"].pruner, optuna.pruners.MedianPruner)
+    assert seen["study"].pruner._n_startup_trials == search.PRUNE_STARTUP == 5
+    with pytest.raises(ConfigError, match=r"^--storage redis://x: ValueError: RedisStorage is"):
+        tune("se3", plans, **kw, storage="redis://x")
+    # a URL the database layer cannot parse, or a database it cannot open (it raised, uncaught)
+    with pytest.raises(ConfigError, match=r"^--storage notaurl: ArgumentError: Could not parse"):
+        tune("se3", plans, **kw, storage="notaurl")
+    bad = f"sqlite:///{tmp_path / 'no' / 'such' / 'x.db'}"
+    with pytest.raises(ConfigError, match=rf"^--storage {bad}: OperationalError: "):
+        tune("se3", plans, **kw, storage=bad)
+
+
+def test_without_a_noise_budget_the_noise_constraint_is_met(plans, monkeypatch):
+    _fake(monkeypatch)
+    seen = {}
+    real = search._open_study
+    monkeypatch.setattr(search, "_open_study", lambda *a: seen.setdefault("st", real(*a)))
+    tune("se3", plans, flights=1, trials=1, batch=1, max_gain=40.0)
+    (t,) = seen["st"].trials
+    assert t.constraints == {"gain": 10.0 / 40.0 - 1.0, "noise": -1.0}
+
+
+# -- cadc tune's record and files ---------------------------------------------------------------
+
+
+def _opts(tmp_path, **over):
+    return {
+        "controller": ["chadc", "chadc"], "campaign": ["train-hover"], "flights": 1,
+        "seed": 40, "trials": 2, "batch": 2, "search_seed": 1, "sampler": "random",
+        "prune": False, "max_gain": 154.0, "max_noise": 30.0, "validate": ["validation-hop"],
+        "validate_flights": 2, "storage": None, "study": "w", "workers": 1, "scheduler": None,
+        "out": tmp_path / "out",
+    } | over  # fmt: skip
+
+
+def test_cadc_tune_records_every_family_writes_the_best_and_validates_it(tmp_path, monkeypatch):
+    def fly(handle, gains, fl, engine):  # the second trial never completes a flight
+        return [(math.inf, f"{c}/{k}: diverged") if gains[1] == 2 else (0.3, "") for c, k in fl]
+
+    calls = _fake(monkeypatch, fly=fly)
+    validated = []
+
+    def val_fly(handle, gains, fl, engine):
+        validated.append((handle, gains, list(fl), engine))
+        return [(0.5, "") for _ in fl]
+
+    monkeypatch.setattr(command, "fly_task", val_fly)
+    spies = []
+    monkeypatch.setattr(command, "open_pool",
+                        lambda w, s: spies.append((w, s, _Spy(calls))) or spies[-1][2])  # fmt: skip
+    lines = []
+    opts = _opts(tmp_path, flights=4)
+    doc, found = command.run_tune(opts, command="cadc tune (t)", echo=lines.append)
+    out = tmp_path / "out"
+    assert found and spies[0][:2] == (1, None) and spies[0][2].closed == 1
+    db = f"sqlite:///{(out / 'tune.db').resolve()}"
+    assert json.loads((out / "record.json").read_text()) == json.loads(json.dumps(doc))
+    assert doc["command"] == "cadc tune (t)" and doc["storage"] == db and doc["study"] == "w"
+    assert doc["training"] == {"campaigns": [{"name": "train-hover", "seed": 40}],
+                               "sources": ["train-hover"], "flights_per_campaign": 4}  # fmt: skip
+    assert doc["validation"]["campaigns"][0]["name"] == "validation-hop"
+    assert doc["validation"]["sources"] == ["validation-hop"]
+    assert doc["validation"]["flights_per_campaign"] == 2
+    assert doc["budgets"] == {"max_gain": 154.0, "max_noise_rad_s": 30.0}
+    assert doc["search"] == {"trials": 2, "batch": 2, "sampler": "random", "search_seed": 1,
+                             "prune": False}  # fmt: skip
+    assert list(doc["families"]) == ["chadc"]  # named twice, searched once
+    fam = doc["families"]["chadc"]
+    assert (fam["finished"], fam["complete"], fam["pruned"], fam["failed"]) == (2, 2, 0, 0)
+    assert [t["trial"] for t in fam["trials"]] == [0, 1] and fam["best"]["trial"] == 0
+    assert fam["file"] == str(out / "chadc.toml") and (out / "chadc.toml").is_file()
+    assert 'command = "cadc tune (t)"' in (out / "chadc.toml").read_text()
+    assert fam["validation"]["flown"] == 2 and fam["validation"]["median_tracking_rmse_m"] == 0.5
+    assert {v[3] for v in validated} == {"compiled"}
+    assert [v[2] for v in validated] == [[(0, 0)], [(0, 1)]]
+    assert validated[0][0][1][0].controllers == ["chadc"] and validated[0][1] is not None
+    study = optuna.load_study(study_name="w-chadc", storage=db)
+    assert len(study.trials) == 2 and study.user_attrs["settings"]["seed"] == 1
+    assert study.user_attrs["settings"]["sampler"] == "random"
+    assert study.user_attrs["settings"]["batch"] == 2 and not study.user_attrs["settings"]["prune"]
+    assert study.user_attrs["settings"]["max_noise"] == 30.0
+    assert [c[0] for c in calls["prepare"]] == ["chadc", "chadc"]
+    assert calls["prepare"][0][3:] == (154.0, None) and calls["prepare"][0][2] == QuadrotorParams()
+    t0, t1 = sorted(search.finished_trials(study, "chadc"), key=lambda t: t.slot)
+    assert t1.median_rmse == math.inf and len(t1.not_completed) == 4
+    assert lines == [
+        f"searching on this process; studies in {db}",
+        command.trial_line(t0),
+        command.trial_line(t1),
+        "  0/0: diverged", "  0/1: diverged", "  0/2: diverged",  # three of its four
+        f"chadc: best {command.trial_line(t0)}",
+        "chadc: validation median RMSE 0.5000 m",
+    ]  # fmt: skip
+
+
+def test_cadc_tune_keeps_its_options_the_storage_given_and_no_validation_when_asked(
+    tmp_path, monkeypatch
+):
+    _fake(monkeypatch)
+    monkeypatch.setattr(command, "fly_task", lambda *a: pytest.fail("validated"))
+    url = f"sqlite:///{tmp_path / 'given.db'}"
+    opts = _opts(tmp_path, controller=[], storage=url, validate_flights=0, seed=None,
+                 validate=["validation-hop", "validation-climb"])  # fmt: skip
+    doc, found = command.run_tune(opts, command="c", echo=lambda s: None)
+    assert found and doc["storage"] == url and not (tmp_path / "out" / "tune.db").exists()
+    assert list(doc["families"]) == ["chadc"]  # none named: CHADC
+    assert "validation" not in doc["families"]["chadc"]
+    assert doc["training"]["campaigns"] == [{"name": "train-hover", "seed": 101}]  # its file's
+    assert [c["name"] for c in doc["validation"]["campaigns"]] == [
+        "validation-hop",
+        "validation-climb",
+    ]
+    assert doc["validation"]["flights_per_campaign"] == 0
+    with pytest.raises(ConfigError, match=r"^--validate-flights: expected >= 0, got -1$"):
+        command.run_tune(_opts(tmp_path, validate_flights=-1), command="c")
+    with pytest.raises(ConfigError, match=r"^--controller: expected one of \['chadc', 'hinf-in"):
+        command.run_tune(_opts(tmp_path, controller=["chadc", "pid"]), command="c")
+    with pytest.raises(ConfigError, match=r"^--flights 1000000: validation-hop has \d+ flights"):
+        command.run_tune(_opts(tmp_path, validate_flights=10**6), command="c")
+    with pytest.raises(ConfigError, match=r"^--flights 1000000: train-hover has \d+ flights"):
+        command.run_tune(_opts(tmp_path / "x", flights=10**6), command="c")
+    assert not (tmp_path / "x").exists()  # checked before anything is written
+
+
+def test_a_trial_line_and_the_family_counts():
+    t = Trial("se3", {}, 12.345, 3.21, 0.123456, [], "note", slot=7, state="pruned")
+    assert command.trial_line(t) == (
+        "se3 #7   pruned   max|K|    12.3  noise   3.21 rad/s  median RMSE 0.1235 m  note"
+    )
+    t.note = ""
+    assert command.trial_line(t).endswith("median RMSE 0.1235 m")
+    trials = [Trial("se3", {}, slot=s, state=st) for s, st in
+              ((2, "complete"), (0, "pruned"), (1, "failed"), (3, "complete"))]  # fmt: skip
+    r = command._family_record("se3", trials)
+    assert (r["finished"], r["complete"], r["pruned"], r["failed"]) == (4, 2, 1, 1)
+    assert r["best"]["trial"] == 2 and [x["trial"] for x in r["trials"]] == [0, 1, 2, 3]
+    assert command._family_record("se3", [])["best"] is None
+
+
+# -- the sets and flights ------------------------------------------------------------------------
+
+
+def test_sets_seeds_rounds_and_a_shared_model(plans):
+    import dataclasses
+
+    with pytest.raises(ConfigError, match=r"^--campaign: expected at least one campaign or set$"):
+        flights.expand_sets([])
+    with pytest.raises(ConfigError, match=r"^--campaign: a is named twice; name each"):
+        flights.expand_sets(["b", "a", "b", "a"])
+    assert flights.expand_sets(["x", "validation"]) == ["x", *flights.SETS["validation"]]
+    p = flights.with_seed(plans[0], np.int64(9))
+    assert p.campaign.seed == 9 and type(p.campaign.seed) is int
+    assert p.campaign.name == plans[0].campaign.name and plans[0].campaign.seed != 9
+    assert [q.campaign.seed for q in load_set(["train-hover", "train-step"])] == [
+        q.campaign.seed for q in plans
+    ]
+    assert flights.controller_model(plans) == QuadrotorParams()
+    heavy = dataclasses.replace(
+        plans[1], base_raw=plans[1].base_raw | {"vehicle": QuadrotorParams(mass=0.7).model_dump()}
+    )
+    with pytest.raises(ConfigError, match=r"^--campaign: train-step's \[vehicle\] differs from "
+                                          r"train-hover's; the designs"):  # fmt: skip
+        flights.controller_model([plans[0], heavy])
+    assert flights.controller_model([heavy]) == QuadrotorParams(mass=0.7)
+    with pytest.raises(ConfigError, match=r"^--flights: expected a positive number per "
+                                          r"campaign, got 0$"):  # fmt: skip
+        flights.rounds(plans, 0)
+    n = plans[0].flights
+    assert flights.rounds(plans, n)[-1] == [(0, n - 1), (1, n - 1)]
+    assert flights.rounds(plans, 1) == [[(0, 0), (1, 0)]]
+    assert flights.rounds([], 2) == [[], []]
+
+
+def test_a_row_scores_its_rmse_or_inf_and_why():
+    assert flights.score({"status": "completed", "tracking_rmse_m": 0.5}, "L") == (0.5, "")
+    assert flights.score({"status": "completed", "tracking_rmse_m": None}, "L") == (
+        math.inf, "L: completed with a non-finite tracking RMSE (None)")  # fmt: skip
+    assert flights.score({"status": "completed", "tracking_rmse_m": math.inf}, "L") == (
+        math.inf, "L: completed with a non-finite tracking RMSE (inf)")  # fmt: skip
+    assert flights.score({"status": "diverged", "message": "m", "tracking_rmse_m": 1.0}, "L") == (
+        math.inf, "L: diverged: m")  # fmt: skip
+    assert flights.score({}, "L") == (math.inf, "L: None: None")
+
+
+def test_fly_designs_flies_the_family_alone_and_says_why(plans, monkeypatch):
+    seen = []
+
+    def fly(own, gains, fl, engine):
+        seen.append((own, gains, list(fl), engine))
+        return [(0.1, "") if k != 3 else (math.inf, "f3: diverged") for _, k in fl]
+
+    monkeypatch.setattr(flights, "fly_task", fly)
+    why = ["before"]
+    assert flights.fly_designs(plans[1], range(2, 5), "se3", "G", why) == [0.1, math.inf, 0.1]
+    assert why == ["before", "f3: diverged"]
+    ((own, gains, fl, engine),) = seen
+    assert [p.controllers for p in own] == [["se3"]] and own[0].campaign.name == "train-step"
+    assert (gains, fl, engine) == ("G", [(0, 2), (0, 3), (0, 4)], "compiled")
+    assert flights.fly_designs(plans[1], [3], "se3", "G") == [math.inf]
+
+
+def test_an_se3_design_must_have_positive_finite_gains():
+    d = space.default_designs("se3")[0]
+    g = space.synthesize_design("se3", d, QuadrotorParams())
+    np.testing.assert_array_equal(g.kp, [d["kp_xy"], d["kp_xy"], d["kp_z"]])
+    np.testing.assert_array_equal(g.kOmega, [d["kOmega_rp"], d["kOmega_rp"], d["kOmega_yaw"]])
+    assert g.kp.dtype == np.float64
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ConfigError, match=r"^se3 design: gains must be positive and finite"):
+            space.synthesize_design("se3", d | {"kv_z": bad}, QuadrotorParams())

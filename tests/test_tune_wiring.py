@@ -157,9 +157,13 @@ def test_a_local_dask_pool_starts_single_threaded_workers_and_hands_back_tasks_i
     p = DaskPool(3, None)
     (_, kw, trim), (_, where, timeout) = log[0], log[1]
     assert kw == {
-        "n_workers": 3, "threads_per_worker": 1, "processes": True, "host": "127.0.0.1",
-        "dashboard_address": None, "silence_logs": logging.ERROR,
-    }  # fmt: skip
+        "n_workers": 3,
+        "threads_per_worker": 1,
+        "processes": True,
+        "host": "127.0.0.1",
+        "dashboard_address": None,
+        "silence_logs": logging.ERROR,
+    }
     assert trim is None  # glibc's default malloc trim on the workers
     assert isinstance(where, cluster) and timeout is None
     assert p.where == "a local Dask cluster of 3 worker processes" and p.workers == 3
@@ -285,8 +289,18 @@ def test_the_search_hands_its_tasks_the_model_the_budgets_the_sensors_and_the_en
     p = QuadrotorParams(mass=0.6)
     sensors = {"position_noise": 0.01}
     spy = _Spy(calls)
-    got = tune("se3", plans, flights=1, trials=2, batch=2, max_gain=99.0, params=p,
-               sensors=sensors, pool=spy, engine="python")  # fmt: skip
+    got = tune(
+        "se3",
+        plans,
+        flights=1,
+        trials=2,
+        batch=2,
+        max_gain=99.0,
+        params=p,
+        sensors=sensors,
+        pool=spy,
+        engine="python",
+    )
     assert spy.closed == 0  # a pool it was given stays open
     d0 = space.default_designs("se3")[0]
     assert calls["prepare"][0] == ("se3", d0, p, 99.0, sensors)
@@ -334,8 +348,9 @@ def test_a_task_that_fails_is_tried_three_times_in_all(plans, monkeypatch):
     tries["n"] = -10
     calls["fly"].clear()
     seen.clear()
-    assert tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0,
-                progress=seen.append) == []  # fmt: skip
+    assert (
+        tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0, progress=seen.append) == []
+    )
     assert tries["n"] == -7  # three tries: the trial failed, and is no finished trial
     (t,) = seen
     assert (t.state, t.median_rmse, t.slot) == ("failed", math.inf, 0)
@@ -349,13 +364,22 @@ def test_a_task_that_fails_is_tried_three_times_in_all(plans, monkeypatch):
 
 
 def test_a_trial_records_its_fields_by_name():
-    t = Trial("se3", {"kp": 1.0}, 20.0, 2.5, 0.3, [0.3, math.inf, 0.2], "n", ["why"], None, 4,
-              "complete")  # fmt: skip
+    t = Trial(
+        "se3", {"kp": 1.0}, 20.0, 2.5, 0.3, [0.3, math.inf, 0.2], "n", ["why"], None, 4, "complete"
+    )
     assert t.record() == {
-        "trial": 4, "family": "se3", "state": "complete", "design": {"kp": 1.0},
-        "gain_budget": 20.0, "noise_budget_rad_s": 2.5, "median_tracking_rmse_m": 0.3,
-        "completed": 2, "flown": 3, "note": "n", "not_completed": ["why"],
-    }  # fmt: skip
+        "trial": 4,
+        "family": "se3",
+        "state": "complete",
+        "design": {"kp": 1.0},
+        "gain_budget": 20.0,
+        "noise_budget_rad_s": 2.5,
+        "median_tracking_rmse_m": 0.3,
+        "completed": 2,
+        "flown": 3,
+        "note": "n",
+        "not_completed": ["why"],
+    }
     assert t.record()["not_completed"] is not t.not_completed
     fresh = Trial("chadc", {})
     assert (fresh.slot, fresh.state, fresh.note, fresh.rmses, fresh.gains) == (-1, "", "", [], None)
@@ -366,12 +390,18 @@ def test_a_trial_records_its_fields_by_name():
 
 def test_finished_trials_are_those_below_the_count_best_first_a_missing_gain_last():
     st = optuna.create_study()
-    recs = [(0, 0.2, 30.0, "complete"), (1, 0.2, math.nan, "pruned"), (2, 0.2, 10.0, "complete"),
-            (3, 0.1, 50.0, "complete"), (4, 0.05, 1.0, "complete")]  # fmt: skip
+    recs = [
+        (0, 0.2, 30.0, "complete"),
+        (1, 0.2, math.nan, "pruned"),
+        (2, 0.2, 10.0, "complete"),
+        (3, 0.1, 50.0, "complete"),
+        (4, 0.05, 1.0, "complete"),
+    ]
     for slot, rmse, gain, state in recs:
         t = st.ask()
-        r = Trial("se3", {"a": float(slot)}, gain, 1.0, rmse, [rmse], "", [], slot=slot,
-                  state=state).record()  # fmt: skip
+        r = Trial(
+            "se3", {"a": float(slot)}, gain, 1.0, rmse, [rmse], "", [], slot=slot, state=state
+        ).record()
         t.set_user_attr("record", r)
         t.set_user_attr("rmses", [rmse, 9.0])
         if state == "complete":
@@ -442,12 +472,25 @@ def test_without_a_noise_budget_the_noise_constraint_is_met(plans, monkeypatch):
 
 def _opts(tmp_path, **over):
     return {
-        "controller": ["chadc", "chadc"], "campaign": ["train-hover"], "flights": 1,
-        "seed": 40, "trials": 2, "batch": 2, "search_seed": 1, "sampler": "random",
-        "prune": False, "max_gain": 154.0, "max_noise": 30.0, "validate": ["validation-hop"],
-        "validate_flights": 2, "storage": None, "study": "w", "workers": 1, "scheduler": None,
+        "controller": ["chadc", "chadc"],
+        "campaign": ["train-hover"],
+        "flights": 1,
+        "seed": 40,
+        "trials": 2,
+        "batch": 2,
+        "search_seed": 1,
+        "sampler": "random",
+        "prune": False,
+        "max_gain": 154.0,
+        "max_noise": 30.0,
+        "validate": ["validation-hop"],
+        "validate_flights": 2,
+        "storage": None,
+        "study": "w",
+        "workers": 1,
+        "scheduler": None,
         "out": tmp_path / "out",
-    } | over  # fmt: skip
+    } | over
 
 
 def test_cadc_tune_records_every_family_writes_the_best_and_validates_it(tmp_path, monkeypatch):
@@ -463,8 +506,9 @@ def test_cadc_tune_records_every_family_writes_the_best_and_validates_it(tmp_pat
 
     monkeypatch.setattr(command, "fly_task", val_fly)
     spies = []
-    monkeypatch.setattr(command, "open_pool",
-                        lambda w, s: spies.append((w, s, _Spy(calls))) or spies[-1][2])  # fmt: skip
+    monkeypatch.setattr(
+        command, "open_pool", lambda w, s: spies.append((w, s, _Spy(calls))) or spies[-1][2]
+    )
     lines = []
     opts = _opts(tmp_path, flights=4)
     doc, found = command.run_tune(opts, command="cadc tune (t)", echo=lines.append)
@@ -473,14 +517,22 @@ def test_cadc_tune_records_every_family_writes_the_best_and_validates_it(tmp_pat
     db = f"sqlite:///{(out / 'tune.db').resolve()}"
     assert json.loads((out / "record.json").read_text()) == json.loads(json.dumps(doc))
     assert doc["command"] == "cadc tune (t)" and doc["storage"] == db and doc["study"] == "w"
-    assert doc["training"] == {"campaigns": [{"name": "train-hover", "seed": 40}],
-                               "sources": ["train-hover"], "flights_per_campaign": 4}  # fmt: skip
+    assert doc["training"] == {
+        "campaigns": [{"name": "train-hover", "seed": 40}],
+        "sources": ["train-hover"],
+        "flights_per_campaign": 4,
+    }
     assert doc["validation"]["campaigns"][0]["name"] == "validation-hop"
     assert doc["validation"]["sources"] == ["validation-hop"]
     assert doc["validation"]["flights_per_campaign"] == 2
     assert doc["budgets"] == {"max_gain": 154.0, "max_noise_rad_s": 30.0}
-    assert doc["search"] == {"trials": 2, "batch": 2, "sampler": "random", "search_seed": 1,
-                             "prune": False}  # fmt: skip
+    assert doc["search"] == {
+        "trials": 2,
+        "batch": 2,
+        "sampler": "random",
+        "search_seed": 1,
+        "prune": False,
+    }
     assert list(doc["families"]) == ["chadc"]  # named twice, searched once
     fam = doc["families"]["chadc"]
     assert (fam["finished"], fam["complete"], fam["pruned"], fam["failed"]) == (2, 2, 0, 0)
@@ -504,10 +556,12 @@ def test_cadc_tune_records_every_family_writes_the_best_and_validates_it(tmp_pat
         f"searching on this process; studies in {db}",
         command.trial_line(t0),
         command.trial_line(t1),
-        "  0/0: diverged", "  0/1: diverged", "  0/2: diverged",  # three of its four
+        "  0/0: diverged",
+        "  0/1: diverged",
+        "  0/2: diverged",  # three of its four
         f"chadc: best {command.trial_line(t0)}",
         "chadc: validation median RMSE 0.5000 m",
-    ]  # fmt: skip
+    ]
 
 
 def test_cadc_tune_keeps_its_options_the_storage_given_and_no_validation_when_asked(
@@ -516,8 +570,14 @@ def test_cadc_tune_keeps_its_options_the_storage_given_and_no_validation_when_as
     _fake(monkeypatch)
     monkeypatch.setattr(command, "fly_task", lambda *a: pytest.fail("validated"))
     url = f"sqlite:///{tmp_path / 'given.db'}"
-    opts = _opts(tmp_path, controller=[], storage=url, validate_flights=0, seed=None,
-                 validate=["validation-hop", "validation-climb"])  # fmt: skip
+    opts = _opts(
+        tmp_path,
+        controller=[],
+        storage=url,
+        validate_flights=0,
+        seed=None,
+        validate=["validation-hop", "validation-climb"],
+    )
     doc, found = command.run_tune(opts, command="c", echo=lambda s: None)
     assert found and doc["storage"] == url and not (tmp_path / "out" / "tune.db").exists()
     assert list(doc["families"]) == ["chadc"]  # none named: CHADC
@@ -546,8 +606,10 @@ def test_a_trial_line_and_the_family_counts():
     )
     t.note = ""
     assert command.trial_line(t).endswith("median RMSE 0.1235 m")
-    trials = [Trial("se3", {}, slot=s, state=st) for s, st in
-              ((2, "complete"), (0, "pruned"), (1, "failed"), (3, "complete"))]  # fmt: skip
+    trials = [
+        Trial("se3", {}, slot=s, state=st)
+        for s, st in ((2, "complete"), (0, "pruned"), (1, "failed"), (3, "complete"))
+    ]
     r = command._family_record("se3", trials)
     assert (r["finished"], r["complete"], r["pruned"], r["failed"]) == (4, 2, 1, 1)
     assert r["best"]["trial"] == 2 and [x["trial"] for x in r["trials"]] == [0, 1, 2, 3]
@@ -575,12 +637,18 @@ def test_sets_seeds_rounds_and_a_shared_model(plans):
     heavy = dataclasses.replace(
         plans[1], base_raw=plans[1].base_raw | {"vehicle": QuadrotorParams(mass=0.7).model_dump()}
     )
-    with pytest.raises(ConfigError, match=r"^--campaign: train-step's \[vehicle\] differs from "
-                                          r"train-hover's; the designs"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"^--campaign: train-step's \[vehicle\] differs from "
+        r"train-hover's; the designs",
+    ):
         flights.controller_model([plans[0], heavy])
     assert flights.controller_model([heavy]) == QuadrotorParams(mass=0.7)
-    with pytest.raises(ConfigError, match=r"^--flights: expected a positive number per "
-                                          r"campaign, got 0$"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"^--flights: expected a positive number per "
+        r"campaign, got 0$",
+    ):
         flights.rounds(plans, 0)
     n = plans[0].flights
     assert flights.rounds(plans, n)[-1] == [(0, n - 1), (1, n - 1)]
@@ -591,11 +659,17 @@ def test_sets_seeds_rounds_and_a_shared_model(plans):
 def test_a_row_scores_its_rmse_or_inf_and_why():
     assert flights.score({"status": "completed", "tracking_rmse_m": 0.5}, "L") == (0.5, "")
     assert flights.score({"status": "completed", "tracking_rmse_m": None}, "L") == (
-        math.inf, "L: completed with a non-finite tracking RMSE (None)")  # fmt: skip
+        math.inf,
+        "L: completed with a non-finite tracking RMSE (None)",
+    )
     assert flights.score({"status": "completed", "tracking_rmse_m": math.inf}, "L") == (
-        math.inf, "L: completed with a non-finite tracking RMSE (inf)")  # fmt: skip
+        math.inf,
+        "L: completed with a non-finite tracking RMSE (inf)",
+    )
     assert flights.score({"status": "diverged", "message": "m", "tracking_rmse_m": 1.0}, "L") == (
-        math.inf, "L: diverged: m")  # fmt: skip
+        math.inf,
+        "L: diverged: m",
+    )
     assert flights.score({}, "L") == (math.inf, "L: None: None")
 
 

@@ -147,7 +147,8 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         ],
         [],
     ),
-    "tune-contest": (["cadc/tune/contest.py"], ["tests/test_contest.py", "-m", "not slow"], []),
+    # (its flights faked: tests/test_contest.py flies a real search in its fixture, too slowly)
+    "tune-contest": (["cadc/tune/contest.py"], ["tests/test_contest_wiring.py"], []),
     "setup": (
         ["cadc/sim/setup.py"],
         # (not the test that runs the CLI in a fresh process: it imports the installed cadc)

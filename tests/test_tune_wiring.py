@@ -399,11 +399,11 @@ def test_finished_trials_are_those_below_the_count_best_first_a_missing_gain_las
     ]
     for slot, rmse, gain, state in recs:
         t = st.ask()
-        r = Trial(
-            "se3", {"a": float(slot)}, gain, 1.0, rmse, [rmse], "", [], slot=slot, state=state
-        ).record()
+        r = Trial("se3", {"a": float(slot)}, gain, 1.0, rmse, [rmse], f"n{slot}", [f"w{slot}"],
+                  slot=slot, state=state).record()  # fmt: skip
         t.set_user_attr("record", r)
-        t.set_user_attr("rmses", [rmse, 9.0])
+        if slot != 2:
+            t.set_user_attr("rmses", [rmse, 9.0])
         if state == "complete":
             st.tell(t, rmse)
         else:
@@ -414,7 +414,8 @@ def test_finished_trials_are_those_below_the_count_best_first_a_missing_gain_las
     assert [t.slot for t in got] == [3, 2, 0, 1]
     assert got[0].rmses == [0.1, 9.0] and got[0].design == {"a": 3.0} and got[0].family == "se3"
     assert (got[0].gain_budget, got[0].noise_budget, got[0].state) == (50.0, 1.0, "complete")
-    assert got[3].state == "pruned"
+    assert got[3].state == "pruned" and got[1].rmses == []  # no rmses stored: none
+    assert (got[0].note, got[0].not_completed, got[0].median_rmse) == ("n3", ["w3"], 0.1)
     assert [t.slot for t in search.finished_trials(st, "se3")] == [4, 3, 2, 0, 1]
     assert search._nan_last(math.nan) == math.inf and search._nan_last(2.0) == 2.0
 
@@ -699,3 +700,310 @@ def test_an_se3_design_must_have_positive_finite_gains():
     for bad in (0.0, -1.0, math.inf, math.nan):
         with pytest.raises(ConfigError, match=r"^se3 design: gains must be positive and finite"):
             space.synthesize_design("se3", d | {"kv_z": bad}, QuadrotorParams())
+
+
+# -- the study: its settings, its driver, resuming ------------------------------------------------
+
+
+def _spy_study(monkeypatch):
+    seen = []
+    real = search._open_study
+    monkeypatch.setattr(search, "_open_study", lambda *a: seen.append(real(*a)) or seen[-1])
+    return seen
+
+
+def test_a_study_stores_every_setting_of_its_search_as_json(plans, tmp_path, monkeypatch):
+    _fake(monkeypatch)
+    url = f"sqlite:///{tmp_path / 'set'}.db"
+    p = QuadrotorParams(mass=0.6)
+    sensors = {"position_noise": 0.01, "faults": np.array([1.0, 2.0])}  # an array as a list
+    tune("se3", plans, flights=1, trials=1, batch=1, max_gain=50.0, max_noise=3.0, seed=4,
+         sampler="random", storage=url, study="s", prune=False, params=p, sensors=sensors,
+         engine="python")  # fmt: skip
+    st = optuna.load_study(study_name="s-se3", storage=url)
+    assert st.direction == optuna.study.StudyDirection.MINIMIZE
+    assert st.user_attrs["settings"] == {
+        "family": "se3",
+        "campaigns": [q.fingerprint() for q in plans],
+        "flights": 1,
+        "max_gain": 50.0,
+        "max_noise": 3.0,
+        "sensors": {"position_noise": 0.01, "faults": [1.0, 2.0]},
+        "params": json.loads(json.dumps(p.model_dump())),
+        "sampler": "random",
+        "seed": 4,
+        "batch": 1,
+        "prune": False,
+        "engine": "python",
+    }
+    # a study whose settings hold a key this search does not: named in the refusal
+    st.set_user_attr("settings", st.user_attrs["settings"] | {"old": 1})
+    with pytest.raises(ConfigError) as info:
+        tune("se3", plans, flights=1, trials=1, batch=1, max_gain=50.0, max_noise=3.0, seed=4,
+             sampler="tpe", storage=url, study="s", prune=False, params=p, sensors=sensors,
+             engine="python")  # fmt: skip
+    assert str(info.value) == (
+        f"--study s: {url} holds s-se3 searched with other old, sampler; give the same options "
+        "to resume it, or another --study"
+    )
+
+
+def test_a_running_search_names_its_host_and_process_and_refuses_a_second(
+    plans, tmp_path, monkeypatch
+):
+    import socket
+
+    _fake(monkeypatch)
+    url = f"sqlite:///{tmp_path / 'drv'}.db"
+    during = []
+
+    def progress(t):
+        st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+        during.append(st.user_attrs["driver"])
+
+    tune("se3", plans, flights=1, trials=1, batch=1, max_gain=50.0, storage=url, progress=progress)
+    assert during == [{"host": socket.gethostname(), "pid": os.getpid()}]
+    st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+    st.set_user_attr("driver", {"host": socket.gethostname(), "pid": os.getppid()})
+    with pytest.raises(ConfigError) as info:
+        tune("se3", plans, flights=1, trials=2, batch=1, max_gain=50.0, storage=url)
+    assert str(info.value) == (
+        f"--study cadc-tune: process {os.getppid()} on this host is searching cadc-tune-se3; "
+        "wait for it, or give another --study"
+    )
+
+
+def test_a_resumed_search_keeps_its_pruned_trials_and_returns_only_the_trials_asked_for(
+    plans, tmp_path, monkeypatch
+):
+    calls = _fake(
+        monkeypatch,
+        prepare=lambda f, d, *a: {
+            "gains": "g",
+            "gain_budget": 10.0 if d["kp_xy"] < 14 else 99.0,
+            "noise_budget": 1.0,
+        },
+    )
+    url = f"sqlite:///{tmp_path / 'r'}.db"
+    kw = {"flights": 1, "batch": 2, "max_gain": 50.0, "storage": url}
+    first = tune("se3", plans, trials=4, **kw)
+    assert "pruned" in {t.state for t in first} and "complete" in {t.state for t in first}
+    n = len(calls["prepare"])
+    again = tune("se3", plans, trials=4, **kw)
+    assert len(calls["prepare"]) == n  # nothing re-run, pruned or complete
+    assert [t.record() for t in again] == [t.record() for t in first]
+    fewer = tune("se3", plans, trials=3, **kw)
+    assert sorted(t.slot for t in fewer) == [0, 1, 2] and len(calls["prepare"]) == n
+    st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+    assert all(d.log for t in st.trials for d in t.distributions.values())  # log-uniform
+
+
+def test_a_trial_of_the_study_that_is_not_the_search_s_is_left_alone(plans, tmp_path, monkeypatch):
+    def fly(handle, gains, fl, engine):
+        return [(0.1 + k, "") for _, k in fl]
+
+    _fake(monkeypatch, fly=fly)
+    url = f"sqlite:///{tmp_path / 'o'}.db"
+    st = optuna.create_study(storage=url, study_name="cadc-tune-se3")
+    for value in (0.5, 0.6):  # someone's own trials: no slot, no batch
+        st.tell(st.ask(), value)
+    got = tune("se3", plans, flights=3, trials=7, batch=7, max_gain=50.0, storage=url)
+    assert sorted(t.slot for t in got) == list(range(7))
+    st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+    assert len(st.trials) == 9 and [t.value for t in st.trials[:2]] == [0.5, 0.6]
+
+
+def test_pruning_compares_with_earlier_batches_only_however_the_tasks_finish(plans, monkeypatch):
+    failed = []
+
+    def fly(handle, gains, fl, engine):
+        slot = gains[1] - 1
+        if slot == 6 and not failed:  # its first round is lost once, and runs last
+            failed.append(slot)
+            raise RuntimeError("worker died")
+        return [(0.1 if slot < 6 else 1.0, "") for _ in fl]
+
+    _fake(monkeypatch, fly=fly)
+    got = tune("se3", plans, flights=2, trials=7, batch=7, max_gain=50.0)
+    assert failed == [6] and [t.state for t in got] == ["complete"] * 7
+
+
+def test_a_trial_is_pruned_at_the_latest_round_s_running_median(plans, monkeypatch):
+    # the first batch: a bad first round, then good ones; the second: 0.8 every round, better
+    # than the first batch after one round, worse after two (Optuna's median rule compares a
+    # trial's best running median with the others' at its latest step)
+    def fly(handle, gains, fl, engine):
+        slot = gains[1] - 1
+        return [((1.0 if k == 0 else 0.01) if slot < 6 else 0.8, "") for _, k in fl]
+
+    _fake(monkeypatch, fly=fly)
+    seen = _spy_study(monkeypatch)
+    got = {t.slot: t for t in tune("se3", plans, flights=3, trials=12, batch=6, max_gain=50.0)}
+    for s in range(6, 12):
+        assert got[s].state == "pruned", s
+        assert got[s].note == "pruned after 4 of 6 flights (running median 0.8000 m)"
+    trials = {t.user_attrs["slot"]: t for t in seen[0].trials}
+    assert trials[0].intermediate_values == {2: 1.0, 4: 0.505}  # the last round is the score
+    assert trials[6].intermediate_values == {2: 0.8, 4: 0.8}
+    assert trials[0].value == 0.01 and trials[6].state == optuna.trial.TrialState.PRUNED
+
+
+def test_the_search_asks_for_each_batch_s_sampler_and_knows_the_equal_budget_design(
+    plans, monkeypatch
+):
+    _fake(monkeypatch)
+    asked = []
+    real = search._sampler
+    monkeypatch.setattr(search, "_sampler", lambda *a: asked.append(a) or real(*a))
+    tune("se3", plans, flights=1, trials=5, batch=2, max_gain=50.0, sampler="random", seed=9)
+    assert asked == [("random", 9, 0), ("random", 9, 1), ("random", 9, 2)]
+    b = dict(space.BUDGET_RADIUS)
+    fixed = {k: v for k, v in b.items() if k != "radius_search"} | {"radius": 12.0}
+    assert search._budget_radius(fixed)
+    assert not search._budget_radius(fixed | {"radius": 11.0})
+    assert not search._budget_radius(fixed | {"decay": 0.6})
+    assert not search._budget_radius({"radius": 12.0})
+    assert not search._budget_radius(space.default_designs("hinf-integral")[0])
+
+
+# -- the tasks, the designs, the command's pieces ------------------------------------------------
+
+
+def test_the_design_task_synthesises_and_measures_both_budgets_with_the_trial_s_settings(
+    monkeypatch,
+):
+    seen = []
+    monkeypatch.setattr(flights, "synthesize_design", lambda *a: seen.append(("s", a)) or "G")
+    monkeypatch.setattr(flights, "gain_budget", lambda *a: seen.append(("g", a)) or 12.0)
+    monkeypatch.setattr(flights, "noise_budget", lambda *a, **k: seen.append(("n", a, k)) or 3.0)
+    p, sensors = QuadrotorParams(mass=0.7), {"position_noise": 0.1}
+    got = flights.prepare_task("se3", {"kp_xy": 1.0}, p, 80.0, sensors)
+    assert got == {"gains": "G", "gain_budget": 12.0, "noise_budget": 3.0}
+    assert seen == [
+        ("s", ("se3", {"kp_xy": 1.0}, p, 80.0)),
+        ("g", ("G", p)),
+        ("n", ("G", p), {"sensors": sensors}),
+    ]
+
+
+def test_a_flight_task_flies_each_flight_through_the_campaign_engine(plans, monkeypatch):
+    from cadc.campaign.run import gain_key as key_of
+
+    seen = []
+
+    def batch(plan, ks, keys, out, engine):
+        seen.append((plan, ks, keys, out, engine))
+        return {"rows": [{"status": "completed", "tracking_rmse_m": 0.1 * ks[0]}]}
+
+    monkeypatch.setattr(flights, "fly_batch", batch)
+    own = flights.for_family(plans, "se3")
+    got = flights.fly_task(own, "G", [(1, 2), (0, 3)], "python")
+    assert got == [(pytest.approx(0.2), ""), (pytest.approx(0.3), "")]
+    for (plan, ks, keys, out, engine), (c, k) in zip(seen, [(1, 2), (0, 3)], strict=True):
+        assert plan is own[c] and ks == [k] and out is None and engine == "python"
+        assert keys == {key_of(own[c].scenario(own[c].draw(k)).with_controller("se3")): "G"}
+
+
+def test_the_default_designs_are_the_shipped_ones(monkeypatch):
+    from cadc.inner.synthesis.files import shipped_gains
+    from cadc.settings import Se3Settings
+
+    s = Se3Settings()
+    assert space.default_designs("se3") == [
+        {"kp_xy": s.kp[0], "kp_z": s.kp[2], "kv_xy": s.kv[0], "kv_z": s.kv[2],
+         "kR_rp": s.kR[0], "kR_yaw": s.kR[2], "kOmega_rp": s.kOmega[0],
+         "kOmega_yaw": s.kOmega[2]}
+    ]  # fmt: skip
+    c = shipped_gains("chadc")
+    assert space.default_designs("chadc") == [
+        {"gamma": c.gamma, "lam": c.lam,
+         "observer_translational": c.design["observer_translational_decay"],
+         "observer_rotational": c.design["observer_rotational_decay"],
+         "decay": c.design["decay"], "radius": c.design["radius"]}
+    ]  # fmt: skip
+    b = shipped_gains("hinf-integral")
+    assert space.default_designs("hinf-integral") == [
+        {"gamma_slack": b.design["gamma_slack"], "integral_weight": b.integral_weight,
+         "decay": b.design["decay"], "radius": b.design["radius"]},
+        {"gamma_slack": 0.1, "integral_weight": 0.3, "decay": 0.5, "radius_search": 12.0},
+    ]  # fmt: skip
+    with pytest.raises(ConfigError, match=r"^family: expected one of \['chadc', 'hinf-integral'"):
+        space.default_designs("pid")
+
+
+def test_a_baseline_radius_at_twice_its_decay_is_raised_and_se3_gains_are_floats():
+    d = space.draw_design(
+        "hinf-integral", lambda k, lo, hi: {"decay": 2.0, "radius": 4.0}.get(k, lo)
+    )
+    assert (d["decay"], d["radius"]) == (2.0, 5.0)
+    d = space.draw_design(
+        "hinf-integral", lambda k, lo, hi: {"decay": 2.0, "radius": 4.5}.get(k, lo)
+    )
+    assert d["radius"] == 4.5
+    d = space.draw_design("chadc", lambda k, lo, hi: {"decay": 2.0, "radius": 3.0}.get(k, lo))
+    assert d["radius"] == 3.0  # only the baseline's
+    ints = {"kp_xy": 1, "kp_z": 2, "kv_xy": 3, "kv_z": 4, "kR_rp": 5, "kR_yaw": 6,
+            "kOmega_rp": 7, "kOmega_yaw": 8}  # fmt: skip
+    g = space.se3_gains(ints)
+    for name, want in (("kp", [1, 1, 2]), ("kv", [3, 3, 4]), ("kR", [5, 5, 6]),
+                       ("kOmega", [7, 7, 8])):  # fmt: skip
+        got = getattr(g, name)
+        assert got.dtype == np.float64 and got.tolist() == want, name
+
+
+def test_the_synth_command_s_families_and_its_option_pairs_as_floats(monkeypatch):
+    from cadc.inner.synthesis import lmi
+
+    for bad in ("se3", "pid"):
+        with pytest.raises(ConfigError) as info:
+            command.synthesize_named(bad, 0.5)
+        assert str(info.value) == (
+            f"--controller: {bad} has no synthesised gains (the SE(3) controller's are the "
+            "[inner.se3] table); synth takes chadc or hinf-integral"
+        )
+    seen = []
+    monkeypatch.setattr(lmi, "synthesize_chadc", lambda *a, **k: seen.append(k) or "C")
+    command.synthesize_named("chadc", 0.5, gamma=0.5, lam=1.0, observer_translational=(1, 4),
+                             observer_rotational=[2, 8])  # fmt: skip
+    for key in ("observer_translational", "observer_rotational"):
+        assert all(type(x) is float for x in seen[0][key]), key
+    assert command._pair([1, None]) is None and command._pair([]) is None
+    assert command._pair(None) is None and command._pair(("3", 4)) == (3.0, 4.0)
+
+
+def test_validation_stops_at_a_failed_task_and_the_seeds_must_differ(plans):
+    from cadc.tune.flights import with_seed
+
+    class Failing(Pool):
+        def submit(self, fn, *args):
+            return super().submit(lambda: 1 / 0)
+
+    with pytest.raises(ZeroDivisionError):
+        command.validate("se3", plans, 1, "G", Failing())
+    with pytest.raises(ConfigError) as info:
+        command._other_seeds(plans, [with_seed(plans[0], 3), with_seed(plans[1], 102)])
+    assert str(info.value) == (
+        "--validate: train-step with seed 102 is also a training campaign; validate on other "
+        "seeds (--seed S draws training from S, S + 1, ...)"
+    )
+    command._other_seeds(plans, [with_seed(plans[0], 3), with_seed(plans[1], 101)])
+
+
+def test_cadc_tune_writes_a_deep_output_folder_again_and_an_se3_table(tmp_path, monkeypatch):
+    _fake(monkeypatch)
+    out = tmp_path / "deep" / "er"
+    opts = _opts(tmp_path, controller=["se3"], out=out, validate_flights=0)
+    doc, _ = command.run_tune(opts, command="c", echo=lambda s: None)
+    doc, found = command.run_tune(opts, command="c", echo=lambda s: None)  # the same folder
+    assert found
+    assert (out / "record.json").read_text() == json.dumps(doc, indent=1) + "\n"
+    d = space.default_designs("se3")[0]
+    path = command.write_design(tmp_path / "se3.toml", space.se3_gains(d), "cadc tune x")
+    text = path.read_text()
+    assert text.startswith("# cadc tune x\n# lay this [inner] table over a scenario's\n[inner]\n")
+    import tomllib
+
+    assert tomllib.loads(text) == {"inner": {"controller": "se3", "se3": {
+        "kp": [d["kp_xy"], d["kp_xy"], d["kp_z"]], "kv": [d["kv_xy"], d["kv_xy"], d["kv_z"]],
+        "kR": [d["kR_rp"], d["kR_rp"], d["kR_yaw"]],
+        "kOmega": [d["kOmega_rp"], d["kOmega_rp"], d["kOmega_yaw"]]}}}  # fmt: skip

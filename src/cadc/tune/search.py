@@ -111,7 +111,6 @@ class _Run:
 class _Context:
     study: optuna.Study
     family: str
-    plans: list[CampaignPlan]
     plan_handle: Any
     rounds: list[list[tuple[int, int]]]
     params: QuadrotorParams
@@ -213,7 +212,7 @@ def tune(
     own = pool is None
     pool = open_pool(workers, scheduler) if pool is None else pool
     try:
-        ctx = _Context(st, family, plans, pool.share(for_family(plans, family)), schedule,
+        ctx = _Context(st, family, pool.share(for_family(plans, family)), schedule,
                        params, max_gain, max_noise, sensors, pool, prune, engine,
                        progress)  # fmt: skip
         _search(ctx, trials, batch, sampler, seed)

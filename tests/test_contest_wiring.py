@@ -485,6 +485,8 @@ def test_the_numbers_of_a_contest_without_chadc_or_a_completed_design_or_robustn
     flown, rows, trials = _contest(("chadc", "se3"))
     doc = contest.contest_numbers(flown[:4], _table(rows), trials, {})
     assert list(doc["verdicts"]) == ["validation"]  # no robustness flights: no verdict
+    doc = contest.contest_numbers(flown[:2] + flown[4:], _table(rows), trials, {})
+    assert list(doc["verdicts"]) == ["robustness-square"]  # nor validation ones
     trials["chadc"] = []
     doc = contest.contest_numbers(flown[:4], _table(rows), trials, {})
     assert doc["families"]["chadc"]["chosen"] is None and doc["families"]["chadc"]["trials"] == 0
@@ -586,7 +588,9 @@ def test_measure_contest_flies_each_family_s_best_design_and_records_what_it_fle
             Spy.closed += 1
 
     monkeypatch.setattr(contest, "fly_contest", fly)
-    monkeypatch.setattr(contest, "open_pool", lambda w, s: pools.append((w, s)) or Spy())
+    monkeypatch.setattr(
+        contest, "open_pool", lambda w, s: pools.append((w, s, Spy())) or pools[-1][2]
+    )
     lines = []
     doc, table = contest.measure_contest(
         folder,
@@ -599,7 +603,9 @@ def test_measure_contest_flies_each_family_s_best_design_and_records_what_it_fle
     )
     assert [s[0] for s in synth] == FAMILIES  # CHADC first, then the families' order
     assert all(s[1] == {"x": 4.0} and s[2] == QuadrotorParams() and s[3] == 154.0 for s in synth)
-    (flown, designs, _, engine) = flew[0]
+    (flown, designs, pool, engine) = flew[0]
+    assert pool is pools[0][2]
+    pools[0] = pools[0][:2]
     assert designs == {f: f"G-{f}" for f in FAMILIES} and list(designs) == FAMILIES
     assert engine == "python" and pools == [(3, "tcp://s:1")] and Spy.closed == 1
     assert [(f.set, f.flights) for f in flown] == [
@@ -633,12 +639,37 @@ def test_measure_contest_flies_each_family_s_best_design_and_records_what_it_fle
     pools.clear()
     contest.measure_contest(folder, echo=lines.append)
     assert [f.flights for f in flew[0][0]] == [2, 2, 100, 200] and flew[0][3] == "compiled"
-    assert pools == [(None, None)] and lines[-1] == "flying 304 flights x 3 designs on this process"
+    assert [p[:2] for p in pools] == [(None, None)] and lines[
+        -1
+    ] == "flying 304 flights x 3 designs on this process"
     # a pool that failed is closed too
     monkeypatch.setattr(contest, "fly_contest", lambda *a: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         contest.measure_contest(folder, validate_flights=0, robustness_flights=0, echo=print)
     assert Spy.closed == 3
+
+
+def test_measure_contest_reads_the_storage_given_and_flies_chadc_first_then_the_families_order(
+    tmp_path, monkeypatch
+):
+    fams = ("hinf-integral", "chadc", "se3")
+    rec = _record("sqlite:////x/tune.db", families=fams)
+    folder = _write(tmp_path / "s", rec)
+    elsewhere = _write(tmp_path / "e", rec, {f: [_trial(f, 1, 0.3, 2.0)] for f in fams})
+    url = f"sqlite:///{elsewhere / 'tune.db'}"
+    flew = []
+    monkeypatch.setattr(contest, "synthesize_design", lambda *a: "G")
+    monkeypatch.setattr(contest, "fly_contest", lambda f, d, p, e: flew.append(list(d)) or _table(
+        [_row(x.set, x.plan.campaign.name, k, fam, 0.1, "completed") for x in f
+         for k in range(x.flights) for fam in d]))  # fmt: skip
+    doc, _ = contest.measure_contest(folder, validate_flights=0, robustness_flights=0,
+                                     storage=url, workers=1, echo=lambda s: None)  # fmt: skip
+    assert doc["search"]["trials_from"] == url and doc["families"]["se3"]["chosen"]["trial"] == 1
+    assert flew == [["chadc", "hinf-integral", "se3"]]
+    monkeypatch.setattr(contest, "FAMILIES", ("se3", "hinf-integral", "chadc"))
+    contest.measure_contest(folder, validate_flights=0, robustness_flights=0, workers=1,
+                            echo=lambda s: None)  # fmt: skip
+    assert flew[-1] == ["chadc", "se3", "hinf-integral"]  # CHADC, then FAMILIES' order
 
 
 def test_measure_contest_refuses_negative_flights_and_a_family_without_a_design(
@@ -663,3 +694,12 @@ def test_measure_contest_refuses_negative_flights_and_a_family_without_a_design(
     folder = _write(tmp_path / "t", _record("sqlite:////x/tune.db", trials=trials))
     with pytest.raises(ConfigError, match=r"se3 has no completed trial"):
         contest.measure_contest(folder, validate_flights=0, robustness_flights=0)
+
+
+def test_the_pareto_front_keeps_the_first_of_equal_points_by_increasing_budget():
+    x = [3.0, 1.0, 2.0, 2.0, 4.0, 1.0]
+    y = [1.0, 5.0, 2.0, 3.0, 0.5, 5.0]
+    assert contest.pareto_front(x, y) == [1, 2, 0, 4]
+    assert contest.pareto_front([1.0, 1.0], [2.0, 1.0]) == [1]  # the same budget: the better
+    assert contest.pareto_front([2.0], [math.inf]) == []  # nothing scored: no front
+    assert contest.pareto_front([], []) == []

@@ -152,6 +152,8 @@ def test_the_contest_flies_the_search_s_training_flights_its_validation_and_robu
         ("robustness", "robustness-square", 2026, 2),
     ]
     assert all(f.plan.controllers == FAMILIES for f in flown)
+    two = ["se3", "chadc"]  # the families given, in their order, on every campaign
+    assert all(f.plan.controllers == two for f in contest.contest_plans(rec, two, 1, 1))
     assert [f.set for f in contest.contest_plans(rec, ["se3"], 0, 0)] == ["training"] * 2
     assert [f.set for f in contest.contest_plans(rec, ["se3"], 1, 0)][-1] == "validation"
     assert [f.set for f in contest.contest_plans(rec, ["se3"], 0, 1)][-1] == "robustness"

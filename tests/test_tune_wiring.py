@@ -458,7 +458,7 @@ def test_a_search_in_memory_takes_no_driver_and_a_driver_elsewhere_or_this_one_i
         tune("se3", plans, **kw, storage=bad)
 
 
-def test_without_a_noise_budget_the_noise_constraint_is_met(plans, monkeypatch):
+def test_without_a_noise_bound_the_noise_constraint_is_met(plans, monkeypatch):
     _fake(monkeypatch)
     seen = {}
     real = search._open_study

@@ -127,11 +127,11 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         ["tests/test_campaign.py", "-m", "not slow"],
         [],
     ),
-    # the design search (Optuna) and its parts; the contest apart: its tests fly a real search
+    # the design search (Optuna) and its parts, with the tests that neither fly nor solve LMIs;
+    # the budgets (their tests fly hovers) and the contest apart
     "tune": (
         [
             "cadc/tune/search.py",
-            "cadc/tune/budgets.py",
             "cadc/tune/command.py",
             "cadc/tune/flights.py",
             "cadc/tune/pool.py",
@@ -140,14 +140,19 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         [
             "tests/test_tune_wiring.py",
             "tests/test_tune_search.py",
-            "tests/test_tune.py",
             "tests/test_tune_budgets.py",
             "-m",
             "not slow",
+            "-k",
+            "not noise_budget and not budgets_by_hand and not se3_gain_budget",
         ],
         [],
     ),
-    # (its flights faked: tests/test_contest.py flies a real search in its fixture, too slowly)
+    "tune-budgets": (
+        ["cadc/tune/budgets.py"],
+        ["tests/test_tune_budgets.py", "tests/test_tune.py", "-m", "not slow"],
+        [],
+    ),
     "tune-contest": (["cadc/tune/contest.py"], ["tests/test_contest_wiring.py"], []),
     "setup": (
         ["cadc/sim/setup.py"],

@@ -362,8 +362,8 @@ def _contest(families=("chadc", "hinf-integral", "se3")):
     flown = [
         Flown("training", hover, 2),
         Flown("training", step, 2),
-        Flown("validation", val[0], 3),
-        Flown("validation", val[1], 3),
+        Flown("validation", val[0], 20),  # enough flights for the bootstrap to see their order
+        Flown("validation", val[1], 20),
         Flown("robustness", rob, 4),
     ]
     rng = np.random.default_rng(5)
@@ -435,8 +435,8 @@ def test_the_contest_s_numbers_against_numpy_and_summarize_on_a_table_made_by_ha
         tr, val, rob = rm(fam, set="training"), rm(fam, set="validation"), rm(fam, set="robustness")
         assert e["training_reflown_median_m"] == float(np.median(tr))
         assert e["validation_median_m"] == float(np.median(val))
-        assert e["validation_completed"] == int(np.isfinite(val).sum()) < val.size == 6
-        assert e["validation_flown"] == 6 and e["robustness_median_m"] == float(np.median(rob))
+        assert e["validation_completed"] == int(np.isfinite(val).sum()) < val.size == 40
+        assert e["validation_flown"] == 40 and e["robustness_median_m"] == float(np.median(rob))
         assert e["generalisation_ratio"] == float(np.median(val)) / 0.2
     assert [(m["set"], m["campaign"], m["seed"], m["flights"]) for m in doc["manoeuvres"]] == [
         (f.set, f.plan.campaign.name, f.plan.campaign.seed, f.flights) for f in flown
@@ -467,6 +467,15 @@ def test_the_contest_s_numbers_against_numpy_and_summarize_on_a_table_made_by_ha
             o: want[f"chadc vs {o}"] for o in FAMILIES[1:]
         }
         assert v["pairs"]["se3"]["paired_flights"] == len(mine) // 3
+    # the flights in their campaigns' order, and the first campaign's seed, matter
+    mine = [r for r in rows if r["set"] == "validation"]
+    v = doc["verdicts"]["validation"]["pairs"]
+    for flight, seed in ((lambda i, k: 1_000_000 * i - k, 201), (lambda i, k: i / 1e6 + k, 201),
+                         (lambda i, k: 1_000_000 * i + k, 202)):  # fmt: skip
+        other = [r | {"flight": flight(r["campaign"] != "validation-hop", r["flight"])}
+                 for r in mine]  # fmt: skip
+        want = summarize(_table(other), FAMILIES, seed)["pairs"]
+        assert v != {o: want[f"chadc vs {o}"] for o in FAMILIES[1:]}
     assert doc["targets"] == contest.targets(doc | {"targets": None})
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
+from fractions import Fraction
 from types import SimpleNamespace
 
 import numpy as np
@@ -314,6 +316,12 @@ def test_fly_contest_cuts_tasks_to_two_minutes_of_flight_and_orders_the_rows(mon
     monkeypatch.setattr(contest, "contest_task", task)
     contest.fly_contest([Flown("robustness", long, 2)], designs, Pool())
     assert [t[2] for t in tasks] == [[0], [1]] and tasks[0][3] == "compiled"
+    # never more than two minutes a task: 9 flights of a hair over 40/3 s fly 120 s and 1e-14
+    hair = dataclasses.replace(hover, base_raw=hover.base_raw | {"duration": 120 / 9})
+    assert 9 * Fraction(120 / 9) > 120  # exactly, though 9 * (120 / 9) rounds to 120.0
+    tasks.clear()
+    contest.fly_contest([Flown("training", hair, 9)], designs, Pool())
+    assert [t[2] for t in tasks] == [list(range(8)), [8]]
 
 
 # -- the numbers ----------------------------------------------------------------------------------
@@ -352,7 +360,10 @@ def test_scores_are_the_rows_of_a_family_where_asked_inf_unless_completed():
     np.testing.assert_array_equal(contest.scores(t, "se3", {}), [0.5, np.inf, np.inf, 0.2, 0.9])
     np.testing.assert_array_equal(contest.scores(t, "chadc", {"set": "training"}), [0.1])
     assert contest.scores(t, "pid", {}).size == 0
-    assert math.isnan(contest._median(np.array([]))) and contest._median(np.array([3.0, 1])) == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no flights: nan, without numpy's empty-slice warning
+        assert math.isnan(contest._median(np.array([])))
+    assert contest._median(np.array([3.0, 1])) == 2
 
 
 def _contest(families=("chadc", "hinf-integral", "se3")):
@@ -567,6 +578,8 @@ def test_the_targets_at_their_thresholds_and_with_missing_estimates():
         assert t["verdicts"]["v: chadc vs x"]["met"] is met
         assert t["verdicts"]["v: chadc vs x"]["met_by_interval"] is by
         assert t["all_met"] is met
+    over = contest.targets({"verdicts": {}, "families": {"se3": {"generalisation_ratio": 1.3}}})
+    assert over["generalisation"] == {"se3": False}
     no = contest.targets({"verdicts": {}, "families": {"chadc": {"generalisation_ratio": 1.0}}})
     assert no["all_met"] is False and no["generalisation"] == {"chadc": True}
 

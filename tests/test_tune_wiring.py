@@ -1007,3 +1007,18 @@ def test_cadc_tune_writes_a_deep_output_folder_again_and_an_se3_table(tmp_path, 
         "kp": [d["kp_xy"], d["kp_xy"], d["kp_z"]], "kv": [d["kv_xy"], d["kv_xy"], d["kv_z"]],
         "kR": [d["kR_rp"], d["kR_rp"], d["kR_yaw"]],
         "kOmega": [d["kOmega_rp"], d["kOmega_rp"], d["kOmega_yaw"]]}}}  # fmt: skip
+
+
+def test_pruning_compares_with_the_completed_trials_of_earlier_batches_not_the_pruned(
+    plans, monkeypatch
+):
+    # batch 0 scores 0.1, batch 1 is pruned at 10, batch 2 scores 0.5: worse than every
+    # completed trial, better than the pruned ones (with them the median would be 5.05)
+    def fly(handle, gains, fl, engine):
+        slot = gains[1] - 1
+        return [(0.1 if slot < 5 else 10.0 if slot < 10 else 0.5, "") for _ in fl]
+
+    _fake(monkeypatch, fly=fly)
+    got = {t.slot: t for t in tune("se3", plans, flights=2, trials=15, batch=5, max_gain=50.0)}
+    assert [got[s].state for s in range(15)] == ["complete"] * 5 + ["pruned"] * 10
+    assert got[12].note == "pruned after 2 of 4 flights (running median 0.5000 m)"

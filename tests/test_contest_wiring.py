@@ -100,6 +100,7 @@ def test_a_search_is_read_from_its_studies_in_its_own_folder_else_from_its_recor
     assert source == f"sqlite:///{(folder / 'tune.db').resolve()}"
     assert list(trials) == ["se3", "chadc"]
     assert [t.slot for t in trials["se3"]] == [2, 3]  # from the study: slots below 4, best first
+    assert {t.family for t in trials["se3"]} == {"se3"} and trials["chadc"][0].family == "chadc"
     assert [t.slot for t in trials["chadc"]] == [1]
     # the storage gone: the record's trials, every one, best first (a missing gain last)
     (folder / "tune.db").unlink()
@@ -727,3 +728,28 @@ def test_the_pareto_front_keeps_the_first_of_equal_points_by_increasing_budget()
     assert contest.pareto_front([1.0, 1.0], [2.0, 1.0]) == [1]  # the same budget: the better
     assert contest.pareto_front([2.0], [math.inf]) == []  # nothing scored: no front
     assert contest.pareto_front([], []) == []
+
+
+def test_a_record_is_read_as_utf8_and_keeps_each_trial_s_flights_that_did_not_complete(
+    tmp_path, monkeypatch
+):
+    import pathlib
+
+    t = _trial("se3", 0, 0.2, 1.0)
+    t.note, t.not_completed = "vérifié", ["train-hover flight 3: diverged: à t = 1 s"]
+    rec = _record("sqlite:////x/tune.db", trials={"se3": [t]})
+    folder = tmp_path / "u"
+    folder.mkdir()
+    (folder / "record.json").write_bytes(json.dumps(rec, ensure_ascii=False).encode())
+    real_open = pathlib.Path.open
+
+    def locale_open(self, mode="r", buffering=-1, encoding=None, *args, **kw):
+        if "b" not in mode and encoding is None:  # a Latin-1 locale's codec
+            encoding = "latin-1"
+        return real_open(self, mode, buffering, encoding, *args, **kw)
+
+    monkeypatch.setattr(pathlib.Path, "open", locale_open)
+    _, trials, source = contest.load_search(folder)
+    (got,) = trials["se3"]
+    assert source == "record.json" and got.note == "vérifié"
+    assert got.not_completed == ["train-hover flight 3: diverged: à t = 1 s"]

@@ -744,7 +744,7 @@ def test_a_record_is_read_as_utf8_and_keeps_each_trial_s_flights_that_did_not_co
     real_open = pathlib.Path.open
 
     def locale_open(self, mode="r", buffering=-1, encoding=None, *args, **kw):
-        if "b" not in mode and encoding is None:  # a Latin-1 locale's codec
+        if "b" not in mode and encoding in (None, "locale"):  # a Latin-1 locale's codec
             encoding = "latin-1"
         return real_open(self, mode, buffering, encoding, *args, **kw)
 

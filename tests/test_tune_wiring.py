@@ -9,6 +9,7 @@ import logging
 import math
 import os
 import sys
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -802,7 +803,7 @@ def test_a_trial_of_the_study_that_is_not_the_search_s_is_left_alone(plans, tmp_
     def fly(handle, gains, fl, engine):
         return [(0.1 + k, "") for _, k in fl]
 
-    _fake(monkeypatch, fly=fly)
+    calls = _fake(monkeypatch, fly=fly)
     url = f"sqlite:///{tmp_path / 'o'}.db"
     st = optuna.create_study(storage=url, study_name="cadc-tune-se3")
     for value in (0.5, 0.6):  # someone's own trials: no slot, no batch
@@ -811,6 +812,28 @@ def test_a_trial_of_the_study_that_is_not_the_search_s_is_left_alone(plans, tmp_
     assert sorted(t.slot for t in got) == list(range(7))
     st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
     assert len(st.trials) == 9 and [t.value for t in st.trials[:2]] == [0.5, 0.6]
+    n = len(calls["prepare"])
+    again = tune("se3", plans, flights=3, trials=7, batch=7, max_gain=50.0, storage=url)
+    assert len(calls["prepare"]) == n and len(again) == 7  # found behind the others' trials
+
+
+def test_a_stopped_search_s_running_trials_are_failed_quietly_and_run_again(
+    plans, tmp_path, monkeypatch
+):
+    calls = _fake(monkeypatch)
+    url = f"sqlite:///{tmp_path / 'q'}.db"
+
+    def stop(t):
+        raise KeyboardInterrupt
+
+    kw = {"flights": 1, "trials": 2, "batch": 2, "max_gain": 50.0, "storage": url}
+    with pytest.raises(KeyboardInterrupt):
+        tune("se3", plans, **kw, progress=stop)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no complaint from Optuna about a missing value
+        assert len(tune("se3", plans, **kw)) == 2 and len(calls["prepare"]) == 3
+    st = optuna.load_study(study_name="cadc-tune-se3", storage=url)
+    assert [t.state.name for t in st.trials] == ["COMPLETE", "FAIL", "COMPLETE"]
 
 
 def test_pruning_compares_with_earlier_batches_only_however_the_tasks_finish(plans, monkeypatch):

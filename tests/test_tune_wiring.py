@@ -345,6 +345,7 @@ def test_a_task_that_fails_is_tried_three_times_in_all(plans, monkeypatch):
     got = tune("se3", plans, flights=1, trials=1, batch=1, max_gain=99.0, progress=seen.append)
     assert tries["n"] == 3 and len(calls["fly"]) == 3  # twice failed, then done
     assert got[0].state == "complete" and got[0].median_rmse == 0.2
+    assert got[0].note == ""  # every flight completed: nothing to say
     assert [(t.slot, t.state) for t in seen] == [(0, "complete")]
     tries["n"] = -10
     calls["fly"].clear()

@@ -1046,3 +1046,12 @@ def test_pruning_compares_with_the_completed_trials_of_earlier_batches_not_the_p
     got = {t.slot: t for t in tune("se3", plans, flights=2, trials=15, batch=5, max_gain=50.0)}
     assert [got[s].state for s in range(15)] == ["complete"] * 5 + ["pruned"] * 10
     assert got[12].note == "pruned after 2 of 4 flights (running median 0.5000 m)"
+
+
+def test_the_search_defaults_to_seed_0_and_batches_of_8(plans, monkeypatch):
+    _fake(monkeypatch)
+    seen = _spy_study(monkeypatch)
+    tune("se3", plans, flights=1, trials=1, max_gain=50.0)
+    settings = seen[0].user_attrs["settings"]
+    assert (settings["seed"], settings["batch"], settings["sampler"]) == (0, 8, "tpe")
+    assert settings["prune"] is True and settings["engine"] == "compiled"

@@ -146,7 +146,7 @@ def solver_calls(monkeypatch):
 
 def test_infeasible_gamma_is_refused_by_the_solve_not_a_pre_check(solver_calls):
     calls, plan = solver_calls
-    plan["SCS"] = "error"  # SCS would spend its 30 s time limit to say the same
+    plan["SCS"] = "error"  # SCS would spend its 5 000 iterations to say the same
     with pytest.raises(SynthesisError, match=r"has no solution for gamma = 0\.02") as exc:
         synthesize_chadc(QuadrotorParams(mass=0.501), gamma=0.02)
     assert "cannot hold" not in str(exc.value)  # the arithmetic pre-check is not what refused

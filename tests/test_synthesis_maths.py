@@ -426,13 +426,13 @@ def test_solve_sdp_first_solver():
 def test_solve_sdp_falls_back_to_scs_with_a_time_limit():
     prob = FakeProblem(fail={"CLARABEL"}, status="optimal_inaccurate")
     assert lmi.solve_sdp(prob, "Clarabel") == ("optimal_inaccurate", "SCS")
-    assert prob.calls == [("CLARABEL", {}), ("SCS", {"time_limit_secs": 30.0})]
+    assert prob.calls == [("CLARABEL", {}), ("SCS", {"max_iters": 5_000})]
 
 
 def test_solve_sdp_scs_is_tried_once():
     prob = FakeProblem(fail={"SCS"})
     assert lmi.solve_sdp(prob, "scs") == ("solver error", "SCS")
-    assert prob.calls == [("SCS", {"time_limit_secs": 30.0})]
+    assert prob.calls == [("SCS", {"max_iters": 5_000})]
 
 
 def test_solve_sdp_both_failing_names_both():

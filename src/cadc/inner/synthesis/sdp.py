@@ -105,6 +105,14 @@ def effort_lmi(Y: Any, X: Any) -> tuple[Any, list[Any]]:
     return cp.trace(T), [(E + E.T) / 2 >> 0]
 
 
+#: SCS stops after this many iterations (about 2 s on these LMIs on a 2-core machine), not
+#: after a time: the 30 s clock it had made the answer, and whether it passed its check, depend
+#: on the machine and its load (a search on 1 and on 2 workers then found different designs).
+#: SCS is slow on these LMIs: where Clarabel fails, its answers measured stayed "inaccurate"
+#: after 10^6 iterations (6 minutes), so a short try is enough.
+SCS_MAX_ITERS = 5_000
+
+
 def solve_sdp(problem: cp.Problem, solver: str) -> tuple[str, str]:
     """Solve with ``solver``, falling back to SCS when it errors out. -> (status, solver used).
 
@@ -115,7 +123,7 @@ def solve_sdp(problem: cp.Problem, solver: str) -> tuple[str, str]:
     tried: list[str] = []
     for name in dict.fromkeys([solver.upper(), "SCS"]):
         tried.append(name)
-        options: dict[str, Any] = {"time_limit_secs": 30.0} if name == "SCS" else {}
+        options: dict[str, Any] = {"max_iters": SCS_MAX_ITERS} if name == "SCS" else {}
         try:
             with warnings.catch_warnings():
                 # cvxpy warns on inaccurate statuses; they are reported through the status.

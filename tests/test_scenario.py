@@ -413,3 +413,24 @@ def test_initial_state_maps_body_rates_back(att, rates):
     np.testing.assert_allclose(x[6:9], np.radians(att), rtol=1e-15)
     # Omega = Psi(eta) eta_dot, eq. (3); Psi is well conditioned for |phi| <= 80 deg
     np.testing.assert_allclose(euler_rate_matrix(x[6:9]) @ x[9:12], rates, rtol=0, atol=1e-9)
+
+
+def test_the_inner_loop_tilt_stays_below_the_recovery_tilt(tmp_path):
+    """inner.max_tilt_deg (default 70) is what the law may ask for; recovery_tilt_deg (75)
+    levels the vehicle: a law that asks for the recovery's tilt is refused, naming both."""
+    assert InnerSettings().max_tilt_deg == 70.0 < InnerSettings().recovery_tilt_deg == 75.0
+    assert InnerSettings(max_tilt_deg=74.9).max_tilt_deg == 74.9
+    with pytest.raises(ConfigError, match=r"max_tilt_deg \(75 deg\) must be below recovery"):
+        InnerSettings(max_tilt_deg=75.0)
+    p = tmp_path / "tilt.toml"
+    p.write_text(
+        'name = "t"\nduration = 1.0\n[reference]\nkind = "step"\nposition = [1.0, 0.0, 0.0]\n'
+        "[inner]\nmax_tilt_deg = 80.0\nrecovery_tilt_deg = 78.0\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(ConfigError) as err:
+        load_scenario(p)
+    assert str(err.value) == (
+        f"{p}: inner: max_tilt_deg (80 deg) must be below recovery_tilt_deg (78 deg): the law "
+        "would ask for a tilt that the recovery mode levels"
+    )

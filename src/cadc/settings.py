@@ -223,11 +223,12 @@ class InnerSettings(FrozenModel):
         "scenarios pin it)",
     )
     max_tilt_deg: float = Field(
-        60.0,
+        70.0,
         gt=0.0,
         lt=90.0,
-        description="[deg] envelope scheme: the largest tilt the inner loop may ask for (the "
-        "plan's bound plus the feedback margin)",
+        description="[deg] envelope scheme: the largest tilt the inner loop may ask for, past "
+        "the plan's bound so that the feedback can hold the plan in a gust; below "
+        "recovery_tilt_deg",
     )
     recovery_tilt_deg: float = Field(
         75.0,
@@ -252,3 +253,13 @@ class InnerSettings(FrozenModel):
         if not v.strip():
             raise ValueError('expected "cadc", "paper", "synthesize" or the path of a gains file')
         return v
+
+    @model_validator(mode="after")
+    def _tilts_ordered(self) -> InnerSettings:
+        if self.max_tilt_deg >= self.recovery_tilt_deg:
+            raise ValueError(
+                f"max_tilt_deg ({self.max_tilt_deg:g} deg) must be below recovery_tilt_deg "
+                f"({self.recovery_tilt_deg:g} deg): the law would ask for a tilt that the "
+                "recovery mode levels"
+            )
+        return self

@@ -366,8 +366,11 @@ def test_the_figure_count_is_shared_and_gives_up_on_a_dead_holder(monkeypatch):
 
 
 def test_can_fork_needs_linux_fork_one_thread_and_no_daemon(monkeypatch):
-    if not FORKS or threading.active_count() != 1:
-        pytest.skip("needs Linux and no other thread")
+    if not FORKS:
+        pytest.skip("needs Linux's fork")
+    # one thread, as a command's process has: in the suite, earlier tests may leave threads
+    # running (a Dask client's, a log writer's), and each case below sets what it tests
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
     assert outputs.can_fork()
     with monkeypatch.context() as m:
         m.setattr(sys, "platform", "darwin")

@@ -59,20 +59,25 @@ def plot_family_front(family: str, entry: dict[str, Any], budgets: dict[str, Any
             p = by_slot[chosen]
             ax.scatter([p[key]], [p["median_tracking_rmse_m"]], marker="*", s=160,
                        color="k", zorder=5, label=f"chosen (trial {chosen})")  # fmt: skip
-        if budgets.get(bound) is not None:
-            ax.axvline(float(budgets[bound]), color="0.4", ls="--", lw=1, label="budget")
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("training median tracking RMSE [m]")
-        ax.set_yscale("log")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(f"against the {xlabel.split(':')[0]}")
+        _finish_axes(ax, xlabel, budgets.get(bound))
     fig.suptitle(
         f"{_label(family)}: Pareto fronts of its search ({entry['trials']} trials, "
         f"{len(pts)} feasible and flown to the end)"
     )
     fig.tight_layout()
     return fig
+
+
+def _finish_axes(ax: Any, xlabel: str, budget: float | None) -> None:
+    """A front's axes: the budget's line (where there is one), labels, log scale, legend."""
+    if budget is not None:
+        ax.axvline(float(budget), color="0.4", ls="--", lw=1, label="budget")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("training median tracking RMSE [m]")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"against the {xlabel.split(':')[0]}")
 
 
 def plot_fronts(doc: dict[str, Any]) -> Figure:
@@ -85,14 +90,7 @@ def plot_fronts(doc: dict[str, Any]) -> Figure:
             ax.step([p[key] for p in front], [p["median_tracking_rmse_m"] for p in front],
                     where="post", color=COLORS.get(fam), marker="o", ms=4,
                     label=_label(fam))  # fmt: skip
-        if doc["budgets"].get(bound) is not None:
-            ax.axvline(float(doc["budgets"][bound]), color="0.4", ls="--", lw=1, label="budget")
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("training median tracking RMSE [m]")
-        ax.set_yscale("log")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(f"against the {xlabel.split(':')[0]}")
+        _finish_axes(ax, xlabel, doc["budgets"].get(bound))
     fig.suptitle("The three families' Pareto fronts on the training set")
     fig.tight_layout()
     return fig

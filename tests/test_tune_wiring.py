@@ -94,6 +94,9 @@ class _Future:
             raise self.value
         return self.value
 
+    def cancel(self):
+        self.log.append(("cancel", self.value))
+
 
 class _Client:
     """Distributed's Client, by hand: runs each task when submitted."""
@@ -113,9 +116,11 @@ class _Client:
     def submit(self, fn, *args, **kw):
         self.log.append(("submit", kw))
         try:
-            return _Future(fn(*args))
+            fut = _Future(fn(*args))
         except Exception as exc:
-            return _Future(exc, ok=False)
+            fut = _Future(exc, ok=False)
+        fut.log = self.log
+        return fut
 
     def wait_for_workers(self, n, **kw):
         self.log.append(("wait_for_workers", n, kw))
@@ -177,10 +182,23 @@ def test_a_local_dask_pool_starts_single_threaded_workers_and_hands_back_tasks_i
 
     assert [p.submit(int, "5"), p.submit(fails), p.submit(max, 1, 4)] == [0, 1, 2]
     keys = [e[1] for e in log if e[0] == "submit"]
-    assert keys == [{"pure": False, "key": f"cadc-tune-{i}"} for i in range(3)]
+    # each task to the worker with the most free threads (a: 2, b: 3), the first such on a tie
+    pins = [{"workers": [w], "allow_other_workers": True} for w in "bab"]
+    assert keys == [{"pure": False, "key": f"cadc-tune-{i}"} | pins[i] for i in range(3)]
     # every future done: the smallest id first
     assert [p.next(), p.next(), p.next()] == [(0, True, 5), (1, False, err), (2, True, 4)]
     assert log[-1] == ("wait", "FIRST_COMPLETED")
+    # five threads in all: a sixth task in flight goes wherever the scheduler sends it
+    assert [p.submit(int, str(i)) for i in range(6)] == list(range(3, 9))
+    keys = [e[1] for e in log if e[0] == "submit"][3:]
+    assert [k.get("workers") for k in keys] == [["b"], ["a"], ["b"], ["a"], ["b"], None]
+    assert all(k["allow_other_workers"] for k in keys[:5])
+    # a task cancelled frees its thread and is not handed back
+    p.cancel(4)
+    assert log[-1] == ("cancel", 1)  # (the fake future logs its value: task 4 is int("1"))
+    p.submit(int, "9")
+    assert [e[1] for e in log if e[0] == "submit"][-1]["workers"] == ["a"]
+    assert [p.next()[0] for _ in range(6)] == [3, 5, 6, 7, 8, 9]
     p.close()
     assert log[-2:] == ["client closed", "cluster closed"]
 

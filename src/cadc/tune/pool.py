@@ -46,6 +46,10 @@ class Pool:
         """A finished task: ``(id, ok, result or the exception it raised)``."""
         return self._done.popleft()
 
+    def cancel(self, tid: int) -> None:
+        """Forget task ``tid``: it is not handed back by :meth:`next`."""
+        self._done = deque(d for d in self._done if d[0] != tid)
+
     def close(self) -> None:
         """Release the workers."""
 
@@ -83,6 +87,11 @@ class DaskPool(Pool):
             self.where = f"the Dask cluster at {scheduler}, {workers} worker threads"
         self.workers = workers
         self._futures: dict[Any, int] = {}
+        # each task goes to a worker with a free thread, so that none waits behind a long task
+        # while another worker idles (the scheduler may still move it: a loose restriction)
+        info = self._client.scheduler_info()["workers"]
+        self._threads = {a: int(w["nthreads"]) for a, w in info.items()}
+        self._on: dict[Any, str] = {}
 
     def share(self, obj: Any) -> Any:
         return self._client.scatter(obj, broadcast=True, hash=False)
@@ -90,8 +99,16 @@ class DaskPool(Pool):
     def submit(self, fn: Callable[..., Any], *args: Any) -> int:
         tid = self._next
         self._next += 1
-        fut = self._client.submit(fn, *args, pure=False, key=f"cadc-tune-{tid}")
+        busy = list(self._on.values())
+        free = {a: n - busy.count(a) for a, n in self._threads.items()}
+        where = max(free, key=free.__getitem__, default=None)
+        pin: dict[str, Any] = {}
+        if where is not None and free[where] > 0:
+            pin = {"workers": [where], "allow_other_workers": True}
+        fut = self._client.submit(fn, *args, pure=False, key=f"cadc-tune-{tid}", **pin)
         self._futures[fut] = tid
+        if pin:
+            self._on[fut] = pin["workers"][0]
         return tid
 
     def next(self) -> tuple[int, bool, Any]:
@@ -100,10 +117,18 @@ class DaskPool(Pool):
         done = wait(list(self._futures), return_when="FIRST_COMPLETED").done
         fut = min(done, key=lambda f: self._futures[f])
         tid = self._futures.pop(fut)
+        self._on.pop(fut, None)
         try:
             return tid, True, fut.result()
         except Exception as exc:  # the task raised, or its worker died
             return tid, False, exc
+
+    def cancel(self, tid: int) -> None:
+        for fut, t in list(self._futures.items()):
+            if t == tid:
+                del self._futures[fut]
+                self._on.pop(fut, None)
+                fut.cancel()
 
     def close(self) -> None:
         self._client.close()

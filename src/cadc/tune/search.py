@@ -104,7 +104,13 @@ class _Run:
     gains: Any = None
     done_rounds: int = 0
     values: dict[int, float] = field(default_factory=dict)
-    tries: int = 0
+    #: failed tries per task (round; -1: the budgets)
+    tries: dict[int, int] = field(default_factory=dict)
+    #: the rounds handed out (those done, the one flying, and any flown ahead of time)
+    submitted: int = 0
+    #: results of rounds flown ahead of time, kept until the rounds before them are counted
+    ahead: dict[int, Any] = field(default_factory=dict)
+    ended: bool = False
 
 
 @dataclass
@@ -379,59 +385,110 @@ def _budget_radius(fixed: dict[str, float]) -> bool:
 
 
 def _run_batch(ctx: _Context, runs: list[_Run]) -> None:
-    """Run a batch's trials together until each is told to the study."""
-    tasks: dict[int, tuple[_Run, int]] = {}  # task id -> (trial, round; -1: its budgets)
+    """Run a batch's trials together until each is told to the study.
+
+    The pool gets a task per worker at a time, in the order they were asked for: the designs'
+    budgets (the long tasks: a synthesis) before any round, so that the batch ends on short
+    tasks. A trial's rounds are counted in order, each deciding whether the next is flown
+    (pruning). When a worker would idle (the batch's last trials), a trial's next round flies
+    ahead of time, before the round in flight is counted; its result waits for that round, and
+    is dropped (its task cancelled) if the trial ends first. So neither changes a result: only
+    when the batch ends."""
+    waiting: list[tuple[_Run, int]] = []  # not handed out yet: (trial, round; -1: budgets)
+    tasks: dict[int, tuple[_Run, int]] = {}  # handed out: task id -> (trial, round)
 
     def submit(run: _Run, r: int) -> None:
-        if r < 0:
-            tid = ctx.pool.submit(prepare_task, ctx.family, run.rec.design, ctx.params,
-                                  ctx.max_gain, ctx.sensors)  # fmt: skip
-        else:
-            tid = ctx.pool.submit(fly_task, ctx.plan_handle, run.gains, ctx.rounds[r], ctx.engine)
-        tasks[tid] = (run, r)
+        waiting.append((run, r))
+        run.submitted = max(run.submitted, r + 1)
+
+    def end(run: _Run, state: str, note: str) -> None:
+        run.ended = True
+        waiting[:] = [w for w in waiting if w[0] is not run]
+        for tid in [t for t, (other, _) in tasks.items() if other is run]:
+            del tasks[tid]
+            ctx.pool.cancel(tid)
+        _tell(ctx, run, state, note)
+
+    def hand_out() -> None:
+        while len(tasks) < ctx.pool.workers:
+            if not waiting:
+                ahead = [u for u in runs if not u.ended and u.gains is not None
+                         and u.done_rounds < u.submitted < len(ctx.rounds)]  # fmt: skip
+                if not ahead:
+                    return
+                u = min(ahead, key=lambda u: u.submitted)
+                submit(u, u.submitted)
+            run, r = waiting.pop(0)
+            if r < 0:
+                tid = ctx.pool.submit(prepare_task, ctx.family, run.rec.design, ctx.params,
+                                      ctx.max_gain, ctx.sensors)  # fmt: skip
+            else:
+                tid = ctx.pool.submit(fly_task, ctx.plan_handle, run.gains, ctx.rounds[r],
+                                      ctx.engine)  # fmt: skip
+            tasks[tid] = (run, r)
 
     for run in runs:
         submit(run, -1)
+    hand_out()
     while tasks:
         tid, ok, res = ctx.pool.next()
         run, r = tasks.pop(tid)
         if not ok:
-            run.tries += 1
-            if run.tries < TASK_TRIES:
+            run.tries[r] = run.tries.get(r, 0) + 1
+            if run.tries[r] < TASK_TRIES:
                 submit(run, r)
-            else:
-                _tell(ctx, run, "failed", f"a task failed {TASK_TRIES} times: {res!r}"[:300])
-            continue
-        run.tries = 0  # a trial's tasks run one at a time: each is tried TASK_TRIES times
-        if r < 0:
+                hand_out()
+                continue
+            res = _Failed(f"a task failed {TASK_TRIES} times: {res!r}"[:300])
+        if r < 0 and isinstance(res, _Failed):
+            end(run, "failed", res.note)
+        elif r < 0:
             note = _budgets(ctx, run, res)
             if note:
-                _tell(ctx, run, "pruned", note)
+                end(run, "pruned", note)
             else:
                 run.gains = res["gains"]
                 submit(run, 0)
-            continue
-        run.rec.rmses += [x for x, _ in res]
-        run.rec.not_completed += [n for _, n in res if n]
-        run.done_rounds += 1
-        median = float(np.median(run.rec.rmses))
-        if run.done_rounds == len(ctx.rounds):
-            run.rec.median_rmse = median
-            n, flown = len(run.rec.not_completed), len(run.rec.rmses)
-            _tell(ctx, run, "complete", f"{n} of {flown} flights not completed" if n else "")
-            continue
-        step = len(run.rec.rmses)
-        run.trial.report(median, step)
-        run.values[step] = median
-        if ctx.prune and ctx.study.pruner.prune(
-            _EarlierBatches(ctx.study, run.batch),  # type: ignore[arg-type]
-            _Progress(run.values),  # type: ignore[arg-type]
-        ):
-            total = sum(len(x) for x in ctx.rounds)
-            _tell(ctx, run, "pruned", f"pruned after {step} of {total} flights "
-                  f"(running median {median:.4f} m)")  # fmt: skip
         else:
-            submit(run, run.done_rounds)
+            run.ahead[r] = res
+            while not run.ended and run.done_rounds in run.ahead:
+                _count(ctx, run, run.ahead.pop(run.done_rounds), end)
+            if not run.ended and run.submitted == run.done_rounds:
+                submit(run, run.done_rounds)
+        hand_out()
+
+
+@dataclass
+class _Failed:
+    """A task that failed every try (a round flown ahead fails the trial when its turn comes)."""
+
+    note: str
+
+
+def _count(ctx: _Context, run: _Run, res: Any, end: Callable[[_Run, str, str], None]) -> None:
+    """Count a trial's next round: its score when it was the last, else prune it or go on."""
+    if isinstance(res, _Failed):
+        end(run, "failed", res.note)
+        return
+    run.rec.rmses += [x for x, _ in res]
+    run.rec.not_completed += [n for _, n in res if n]
+    run.done_rounds += 1
+    median = float(np.median(run.rec.rmses))
+    if run.done_rounds == len(ctx.rounds):
+        run.rec.median_rmse = median
+        n, flown = len(run.rec.not_completed), len(run.rec.rmses)
+        end(run, "complete", f"{n} of {flown} flights not completed" if n else "")
+        return
+    step = len(run.rec.rmses)
+    run.trial.report(median, step)
+    run.values[step] = median
+    if ctx.prune and ctx.study.pruner.prune(
+        _EarlierBatches(ctx.study, run.batch),  # type: ignore[arg-type]
+        _Progress(run.values),  # type: ignore[arg-type]
+    ):
+        total = sum(len(x) for x in ctx.rounds)
+        end(run, "pruned", f"pruned after {step} of {total} flights "
+            f"(running median {median:.4f} m)")  # fmt: skip
 
 
 def _budgets(ctx: _Context, run: _Run, res: dict[str, Any]) -> str:

@@ -129,16 +129,11 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         ["tests/test_campaign_wiring.py"],
         [],
     ),
-    # the design search (Optuna) and its parts, with the tests that neither fly nor solve LMIs;
-    # the budgets (their tests fly hovers) and the contest apart
+    # the design search (Optuna) and where its tasks run, with the tests that neither fly nor
+    # solve LMIs; its commands, flights and spaces, the budgets (their tests fly hovers) and the
+    # contest apart
     "tune": (
-        [
-            "cadc/tune/search.py",
-            "cadc/tune/command.py",
-            "cadc/tune/flights.py",
-            "cadc/tune/pool.py",
-            "cadc/tune/space.py",
-        ],
+        ["cadc/tune/search.py", "cadc/tune/pool.py"],
         [
             "tests/test_tune_wiring.py",
             "tests/test_tune_search.py",
@@ -147,6 +142,23 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
             "not slow",
             "-k",
             "not noise_budget and not budgets_by_hand and not se3_gain_budget",
+        ],
+        [],
+    ),
+    # (the same tests, and those of tests/test_tune.py that neither fly nor measure a budget:
+    # its `cadc tune` refusals and shipped designs; its budget tests compile the engine)
+    "tune-command": (
+        ["cadc/tune/command.py", "cadc/tune/flights.py", "cadc/tune/space.py"],
+        [
+            "tests/test_tune_wiring.py",
+            "tests/test_tune_search.py",
+            "tests/test_tune_budgets.py",
+            "tests/test_tune.py",
+            "-m",
+            "not slow",
+            "-k",
+            "not noise_budget and not budgets_by_hand and not se3_gain_budget"
+            " and not shipped_chadc_passes_no_more_sensor_noise",
         ],
         [],
     ),

@@ -154,6 +154,7 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
             "tests/test_tune_search.py",
             "tests/test_tune_budgets.py",
             "tests/test_tune.py",
+            "tests/test_tune_command.py",
             "-m",
             "not slow",
             "-k",

@@ -161,3 +161,27 @@ def test_an_se3_design_at_its_space_s_low_corner_and_below_one_is_accepted():
     for design in (low, dict.fromkeys(low, 1e-3), high):
         g = space.synthesize_design("se3", design, QuadrotorParams())
         assert g.matrix.tolist() == space.se3_gains(design).matrix.tolist()
+
+
+def test_one_validation_flight_is_flown_and_its_seeds_checked(tmp_path, monkeypatch):
+    best = Trial("se3", {}, 1.0, 1.0, 0.25, [0.25], slot=0, state="complete")
+    best.gains = space.se3_gains(space.default_designs("se3")[0])
+    monkeypatch.setattr(command, "open_pool", lambda w, s: _Pool())
+    monkeypatch.setattr(command, "tune", lambda family, plans, **kw: [best])
+    flown = []
+    monkeypatch.setattr(
+        command, "fly_task", lambda own, g, fl, engine: flown.append(list(fl)) or [(0.5, "")]
+    )
+    opts = {
+        "controller": ["se3"], "campaign": ["train-hover"], "flights": 1, "seed": None,
+        "trials": 1, "batch": 1, "search_seed": 0, "sampler": "random", "prune": False,
+        "max_gain": 500.0, "max_noise": None, "validate": ["validation-hop"],
+        "validate_flights": 1, "storage": None, "study": "v", "workers": 1, "scheduler": None,
+        "out": tmp_path / "out",
+    }  # fmt: skip
+    doc, found = command.run_tune(opts, command="c", echo=lambda s: None)
+    assert found is True and flown == [[(0, 0)]]
+    assert doc["families"]["se3"]["validation"]["flown"] == 1
+    # one validation flight is enough to refuse validating on the training campaign's seeds
+    with pytest.raises(ConfigError, match=r"^--validate: train-hover with seed 101 is also a"):
+        command.run_tune(opts | {"validate": ["train-hover"]}, command="c")

@@ -206,16 +206,19 @@ def test_a_garbage_measurement_at_a_replan_is_given_to_the_mpc_as_nan():
     assert x.shape == (12,) and x.dtype == np.float64 and np.all(np.isnan(x))
 
 
+@pytest.mark.parametrize("rows", [False, True], ids=["rows", "shifted-rows"])
 @pytest.mark.parametrize("compiled", [False, True], ids=["python", "compiled"])
 @pytest.mark.parametrize("controller", ["chadc", "hinf-integral"])
-def test_a_reset_after_a_flight_flies_as_a_fresh_controller(controller, compiled):
-    # (paper-step20 has mpc.disturbance_rows off: with them on, the MPC keeps its rows' shift
-    # toward the estimate of the flight before across a reset)
-    sc = _scenario(controller)
+def test_a_reset_after_a_flight_flies_as_a_fresh_controller(controller, compiled, rows):
+    # with mpc.disturbance_rows on, the flight before leaves the rows shifted toward its
+    # estimate: the reset puts them back, and plans with no estimate, as a new controller
+    sc = _scenario(controller, disturbance_rows=rows)
     used = Controller.from_scenario(sc, compiled=compiled, gains=_gains(sc))
     used.reset(0.0, np.zeros(12))
     for k, y in enumerate(_measurements(25, seed=7)[1:]):
         used.update(k * sc.dt, y)
+    if rows and controller == "chadc":  # (the baseline has no estimate to shift the rows by)
+        assert np.any(used.mpc.shift != 0.0)
     fresh = Controller.from_scenario(sc, compiled=compiled, gains=_gains(sc))
     x0 = np.full(12, 0.02)
     used.reset(1.0, x0)

@@ -530,3 +530,34 @@ def test_the_compiled_shift_is_next_shift_and_shifted_bounds(shift, target, step
     assert moved == (not np.allclose(want, s0, rtol=0, atol=0))
     np.testing.assert_allclose(b6, shifted_bounds(C, b, want), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(br, b_rows + C_rows @ want, rtol=1e-12, atol=1e-12)
+
+
+def test_reset_disturbance_puts_the_rows_back_as_a_new_mpc_s():
+    from cadc.outer.mpc import FlatnessMPC
+    from cadc.references import StepReference
+    from cadc.settings import MpcSettings
+
+    ref = StepReference(position=(0, 0, 0))
+    new = FlatnessMPC(MpcSettings(), P, ref)
+    mpc = FlatnessMPC(MpcSettings(), P, ref)
+    assert mpc._shifted.reset() is False  # nothing had moved
+    mpc.set_disturbance(np.array([2.0, -1.0, 0.5, 0, 0, 0]))
+    mpc.step(0.0, np.zeros(12), P.hover_thrust)  # a plan on the shifted rows
+    assert np.any(mpc._b6 != new._b6) and np.any(mpc._shifted.b_rows != new._shifted.b_rows)
+    mpc._relaxer = "a relaxer built on the shifted rows"
+    mpc.reset_disturbance()
+    np.testing.assert_array_equal(mpc.shift, 0.0)
+    np.testing.assert_array_equal(mpc._b6, new._b6)
+    np.testing.assert_array_equal(mpc._shifted.b_rows, new._shifted.b_rows)
+    np.testing.assert_array_equal(mpc._shifted._target, 0.0)
+    assert mpc._shifted.b6 is mpc._b6  # the live arrays, refilled in place
+    assert mpc._relaxer is None
+    mpc._relaxer = "kept"
+    mpc.reset_disturbance()  # unshifted already: the relaxer still holds
+    assert mpc._relaxer == "kept"
+    # the first step after it moves the shift from zero, as a new MPC's first step does
+    d = np.array([3.0, 0.0, 0.0, 0, 0, 0])
+    mpc.set_disturbance(d)
+    new.set_disturbance(d)
+    np.testing.assert_array_equal(mpc.shift, new.shift)
+    np.testing.assert_array_equal(mpc._b6, new._b6)

@@ -287,6 +287,8 @@ class Controller:
         """Plan from the measurement ``x`` at ``t`` and start the law there; as the simulator
         does, a non-finite ``x`` gets the MPC's hold plan and the law starts on the plan."""
         self.mpc.plan = None
+        self.mpc.reset_disturbance()  # a new flight: no estimate yet, the rows unshifted
+        self._plan = None
         self._thrust = self.params.hover_thrust
         self._replan(t, x)
         assert self._plan is not None

@@ -497,6 +497,11 @@ class FlatnessMPC:
         if self._shifted.update(d_hat, self.settings.disturbance_step, HOVER_SLACK):
             self._relaxer = None  # its grid rows hold the old bounds
 
+    def reset_disturbance(self) -> None:
+        """The rows of set (20) unshifted, as a new MPC's (a new flight's start)."""
+        if self._shifted.reset():
+            self._relaxer = None  # its grid rows hold the shifted bounds
+
     def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
         """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N] (on
         the rows :meth:`set_disturbance` shifted last).

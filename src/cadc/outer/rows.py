@@ -126,6 +126,15 @@ class ShiftedRows:
         self.shift: FloatArray = np.zeros(3)
         self._target = np.zeros(3)
 
+    def reset(self) -> bool:
+        """The bounds unshifted again, as new ones (a new flight); whether they had moved."""
+        moved = bool(np.any(self.shift != 0.0))
+        self.shift[:] = 0.0
+        self._target[:] = 0.0
+        self.b6[:] = self.b6_base
+        self.b_rows[:] = self.b_rows_base
+        return moved
+
     def update(self, d_hat: FloatArray | None, step: float, hover_slack: float) -> bool:
         """Move the shift toward ``d_hat`` (6,); whether it moved."""
         if d_hat is None:

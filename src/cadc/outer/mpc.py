@@ -454,7 +454,6 @@ class FlatnessMPC:
         el = relaxed.solve_time_s + time.perf_counter() - start
         return res._replace(status=MpcStatus.RELAXED, solve_time_s=el, detail=detail, eased=True)
 
-    # ------------------------------------------------------------------ receding horizon
     def initial_condition(self, t: float, x: FloatArray, thrust: float) -> FloatArray:
         """The initial condition (4, c) of the plan starting at ``t``
         (:func:`cadc.outer.start.initial_condition` after the current plan)."""
@@ -499,8 +498,7 @@ class FlatnessMPC:
 
     def reset_disturbance(self) -> None:
         """The rows of set (20) unshifted, as a new MPC's (a new flight's start)."""
-        if self._shifted.reset():
-            self._relaxer = None  # its grid rows hold the shifted bounds
+        self._relaxer = None if self._shifted.reset() else self._relaxer  # (held the shift)
 
     def step(self, t: float, x: FloatArray, thrust: float) -> MpcResult:
         """Re-plan at ``t`` from the measured state ``x`` (12,) and the applied thrust [N] (on

@@ -206,3 +206,161 @@ def test_the_compiled_rows_are_the_python_rows():
     np.testing.assert_array_equal(nb.high, py.high)
     np.testing.assert_array_equal(nb.infeasible, py.infeasible)
     assert py.high[0].sum() > py.high[-1].sum()  # the fault is in the bounds
+
+
+# -- the verdict's wiring, word for word ----------------------------------------------------------
+
+
+def _message(log, k_end, dt, plans, world, beyond):
+    """The verdict's message rebuilt from its parts: the window of the last second (at least one
+    step, at most the flight), the required rows of those steps, the saturation flags, the last
+    row's error and attitude."""
+    from cadc.sim.setup import AUTHORITY_WINDOW_S
+
+    k0 = max(k_end - max(round(AUTHORITY_WINDOW_S / dt), 1), 0)
+    steps = np.arange(k0, k_end)
+    req = required_rotor_thrusts(log, steps, dt, plans, P, P, world)
+    sat = np.count_nonzero(log.flags[k0:k_end] & FLAG_SATURATED) / len(steps)
+    x = log.x[k_end - 1]
+    err = x[POS] - log.x_ref[k_end - 1, POS]
+    axis = "xyz"[int(np.argmax(np.abs(err)))] if np.isfinite(err).all() else "?"
+    window = (k_end - k0) * dt
+    did = (
+        f"tracking error {np.linalg.norm(err):.1f} m, mostly along {axis}; roll "
+        f"{np.degrees(x[6]):.0f} deg, pitch {np.degrees(x[7]):.0f} deg; rotors saturated in "
+        f"{100 * sat:.0f}% of the last {window:.1f} s"
+    )
+    bad = np.flatnonzero(req.infeasible)
+    infeasible = len(bad) * dt
+    if not beyond:
+        where = (
+            "the required rotor thrusts stayed within the rotors' range"
+            if not len(bad)
+            else f"the required rotor thrusts left the rotors' range for only {infeasible:.3f} s"
+        )
+        return (
+            f"diverged at t = {k_end * dt:.3f} s although the rotors could have followed the "
+            f"plan ({where} in the last {window:.1f} s): {did}"
+        )
+    i = bad[-1]
+    r, lo, hi = req.required[i], req.low[i], req.high[i]
+    rotor = int(np.argmax(np.maximum(lo - r, r - hi)))
+    full = P.max_rotor_speed**2
+    return (
+        f"beyond authority at t = {k_end * dt:.3f} s: following the plan against the disturbance "
+        f"that acted needed rotor thrusts outside what the rotors can give for {infeasible:.2f} s "
+        f"of the last {window:.1f} s (at t = {steps[i] * dt:.3f} s rotor {rotor + 1} had to give "
+        f"{100 * r[rotor] / full:.1f}% of a full rotor's maximum thrust, it could give "
+        f"{100 * lo[rotor] / full:.1f}-{100 * hi[rotor] / full:.1f}%); {did}"
+    )
+
+
+def _tilted_log(n, last=None):
+    """A hover log of ``n`` rows whose row ``last`` (default the last) is off along y by 2.5 m,
+    rolled 10 and pitched -20 deg, and the row before it off along x; a third of the steps
+    saturated."""
+    last = n - 1 if last is None else last
+    log = _hover_log(n, saturated=False)
+    log.flags[::3] = FLAG_SATURATED
+    log.x[last - 1, 0] = 9.0
+    log.x[last, 1], log.x[last, 6], log.x[last, 7] = -2.5, np.radians(10), np.radians(-20)
+    return log
+
+
+def test_a_diverged_verdict_word_for_word_and_its_window():
+    n = 1500
+    log = _tilted_log(n + 5, last=n - 1)  # rows past k_end are never read
+    log.x[n:, 0] = 50.0
+    log.d_true[n - 50 : n, 0] = 40.0  # 50 steps beyond the rotors: 0.050 s, too short
+    got = divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n + 5))
+    assert got == (SimStatus.DIVERGED, _message(log, n, DT, _hold(), empty_world(n), False))
+    assert "for only 0.050 s in the last 1.0 s" in got[1]
+    assert "tracking error 2.5 m, mostly along y; roll 10 deg, pitch -20 deg" in got[1]
+    assert "saturated in 33% of the last 1.0 s" in got[1]
+    assert got[1].startswith("diverged at t = 1.500 s although")
+    log.d_true[:] = 0.0
+    clean = divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n))[1]
+    assert "(the required rotor thrusts stayed within the rotors' range in the last 1.0 s)" in (
+        clean
+    )
+    # a flight shorter than the window: all of it (from step 0, which is saturated)
+    short = divergence_verdict(log, 7, 0.1, _hold(), P, P, empty_world(7))[1]
+    assert short == _message(log, 7, 0.1, _hold(), empty_world(7), False)
+    assert "saturated in 43% of the last 0.7 s" in short  # steps 0, 3, 6 of 0-6
+    # a step as long as the window: one step
+    one = divergence_verdict(log, 4, 1.0, _hold(), P, P, empty_world(4))[1]
+    assert one.endswith("saturated in 100% of the last 1.0 s") and "t = 4.000 s" in one  # step 3
+    # a NaN error: no axis
+    log.x[n - 1, 1] = np.nan
+    assert "mostly along ?" in divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n))[1]
+
+
+def test_a_beyond_authority_verdict_word_for_word_and_its_threshold():
+    n = 1500
+    log = _tilted_log(n)
+    steps_needed = round(AUTHORITY_MIN_INFEASIBLE_S / DT)  # 100 steps of 1 ms: 0.1 s
+    log.d_true[n - 400 : n - 400 + steps_needed, 0] = 40.0
+    got = divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n))
+    assert got == (SimStatus.BEYOND_AUTHORITY, _message(log, n, DT, _hold(), empty_world(n), True))
+    assert "for 0.10 s of the last 1.0 s (at t = 1.199 s rotor " in got[1]
+    assert "it could give 0.0-100.0%); tracking error 2.5 m, mostly along y" in got[1]
+    log.d_true[n - 400, 0] = 0.0  # one step short of 0.1 s
+    status, message = divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n))
+    assert status is SimStatus.DIVERGED and "for only 0.099 s" in message
+    # the largest excess names the rotor: the lateral force needs rotors 1 and 2 beyond their top
+    log.d_true[n - 400, 0] = 40.0
+    log.d_true[n - 400 : n - 400 + steps_needed, 3] = -300.0  # and a roll torque: one rotor more
+    got = divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n))
+    assert got == (SimStatus.BEYOND_AUTHORITY, _message(log, n, DT, _hold(), empty_world(n), True))
+
+
+def test_a_coarse_step_with_no_row_beyond_the_rotors_is_diverged():
+    # a step longer than twice the 0.1 s threshold: no infeasible step must stay "diverged"
+    log = _tilted_log(12)
+    status, message = divergence_verdict(log, 12, 0.25, _hold(), P, P, empty_world(12))
+    assert status is SimStatus.DIVERGED and "stayed within the rotors' range" in message
+    log.d_true[11, 0] = 40.0  # one step of 0.25 s beyond them is enough
+    assert divergence_verdict(log, 12, 0.25, _hold(), P, P, empty_world(12))[0] is (
+        SimStatus.BEYOND_AUTHORITY
+    )
+
+
+@pytest.mark.parametrize("compiled", [None, False, True])
+def test_the_verdict_takes_its_rows_compiled_or_not_as_asked(monkeypatch, compiled):
+    import cadc.sim.setup as setup
+
+    seen = []
+    real = setup.required_rotor_thrusts
+
+    def spy(log, steps, dt, plans, model, plant, world, compiled=False):
+        seen.append((steps.copy(), compiled))
+        return real(log, steps, dt, plans, model, plant, world, compiled)
+
+    monkeypatch.setattr(setup, "required_rotor_thrusts", spy)
+    log = _hover_log(1500)
+    kw = {} if compiled is None else {"compiled": compiled}
+    divergence_verdict(log, 1500, DT, _hold(), P, P, empty_world(1500), **kw)
+    ((steps, used),) = seen
+    assert used is bool(compiled) and type(used) is bool
+    np.testing.assert_array_equal(steps, np.arange(500, 1500))
+
+
+def test_with_motors_the_message_counts_in_the_motors_full_speed():
+    # motors between 200 and 1000 rad/s, below the model's 1200: what a rotor could give is
+    # 4.0-100.0 % of a full motor's thrust, and what it had to give is counted in it too
+    raw = load_scenario("windy-square").model_dump()
+    raw["plant"]["motors"] = {"time_constant": 0.03, "min_speed": 200.0, "max_speed": 1000.0}
+    world = build_world(Scenario.model_validate(raw))
+    assert world.motors and world.max_speed == 1000.0 != P.max_rotor_speed
+    n = 1500
+    log = _hover_log(n, d_true=np.array([40.0, 0, 0, 0, 0, 0]))
+    status, message = divergence_verdict(log, n, DT, _hold(), P, P, world)
+    req = required_rotor_thrusts(log, np.arange(500, n), DT, _hold(), P, P, world)
+    r = req.required[-1]
+    rotor = int(np.argmax(np.maximum(req.low[-1] - r, r - req.high[-1])))
+    assert status is SimStatus.BEYOND_AUTHORITY
+    assert (
+        f"for 1.00 s of the last 1.0 s (at t = 1.499 s rotor {rotor + 1} had to give "
+        f"{100 * r[rotor] / 1000.0**2:.1f}% of a full rotor's maximum thrust, it could give "
+        "4.0-100.0%)"
+    ) in message

@@ -187,6 +187,21 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
             "cadc.sim.setup.x_hover_rotor_speeds__mutmut_*",
         ],
     ),
+    # the verdict's half of setup.py: the required rotor thrusts and the divergence verdict
+    # (their compiled rows, required_row_nb, are checked against them in the tests)
+    "setup-verdict": (
+        ["cadc/sim/setup.py"],
+        ["tests/test_verdicts.py"],
+        [
+            "cadc.sim.setup.xǁPlanHistoryǁ*",
+            "cadc.sim.setup.x_required_rotor_thrusts__mutmut_*",
+            "cadc.sim.setup.x__rotor_range__mutmut_*",
+            "cadc.sim.setup.x__checked__mutmut_*",
+            "cadc.sim.setup.x__bounds__mutmut_*",
+            "cadc.sim.setup.x__required_compiled__mutmut_*",
+            "cadc.sim.setup.x_divergence_verdict__mutmut_*",
+        ],
+    ),
     # (not the flights against simulate() of tests/test_controller.py: on a cold numba cache
     # they take minutes; tests/test_controller_wiring.py checks every command against the
     # blocks stepped by hand)

@@ -442,7 +442,8 @@ def divergence_verdict(
         f"{np.degrees(x[PHI]):.0f} deg, pitch {np.degrees(x[THETA]):.0f} deg; rotors saturated "
         f"in {100.0 * saturated:.0f}% of the last {window_s:.1f} s"
     )
-    if infeasible_s >= AUTHORITY_MIN_INFEASIBLE_S - 0.5 * dt:
+    # (at least one step: with a step over twice the threshold, none would pass it)
+    if req.infeasible.any() and infeasible_s >= AUTHORITY_MIN_INFEASIBLE_S - 0.5 * dt:
         i = int(np.flatnonzero(req.infeasible)[-1])
         r, lo, hi = req.required[i], req.low[i], req.high[i]
         rotor = int(np.argmax(np.maximum(lo - r, r - hi)))

@@ -364,3 +364,51 @@ def test_with_motors_the_message_counts_in_the_motors_full_speed():
         f"{100 * r[rotor] / 1000.0**2:.1f}% of a full rotor's maximum thrust, it could give "
         "4.0-100.0%)"
     ) in message
+
+
+def test_the_plan_history_holds_the_latest_64_plans_each_from_its_step():
+    made = [Plan.hold(0.0, 6.0, np.array([0.0, 0.0, -float(k)]), 0.0) for k in range(65)]
+    plans = PlanHistory()
+    assert plans.at(0) is None
+    for k, p in enumerate(made[:64]):
+        plans.add(10 * k + 10, p)
+    assert plans.at(9) is None  # before the first plan's step: none (not the latest)
+    assert plans.at(10) is made[0] and plans.at(19) is made[0] and plans.at(20) is made[1]
+    assert plans.at(10**6) is made[63]
+    plans.add(660, made[64])  # the 65th: the first is dropped, the others stay with their steps
+    assert plans.at(10) is None and plans.at(655) is made[63] and plans.at(660) is made[64]
+    assert all(plans.at(10 * k + 15) is made[k] for k in range(1, 64))
+    two = PlanHistory(keep=2)
+    for k in range(3):
+        two.add(k, made[k])
+    assert two.at(0) is None and two.at(1) is made[1] and two.at(2) is made[2]
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_steps_before_the_first_plan_have_no_row_and_the_range_is_the_full_rotor_s(compiled):
+    n = 10
+    log = _hover_log(n)
+    plans = PlanHistory()
+    plans.add(5, Plan.hold(0.0, 6.0, np.array([0.0, 0.0, -5.0]), 0.0))
+    req = required_rotor_thrusts(
+        log, np.arange(n, dtype=float), DT, plans, P, P, empty_world(n), compiled
+    )  # (whole steps as floats: the same steps)
+    assert np.isnan(req.required[:5]).all() and not req.infeasible.any()
+    hover = rotor_speeds_squared(np.array([P.hover_thrust, 0.0, 0.0, 0.0]), P)
+    np.testing.assert_allclose(req.required[5:], np.tile(hover, (5, 1)), rtol=1e-12)
+    np.testing.assert_array_equal(req.low, 0.0)  # no motors: from standstill to full speed
+    np.testing.assert_array_equal(req.high, P.max_rotor_speed**2)
+
+
+def test_the_rows_are_python_unless_compiled_is_asked_for(monkeypatch):
+    import cadc.sim.setup as setup
+
+    def compiled_rows(*args):
+        raise AssertionError("the compiled rows were not asked for")
+
+    monkeypatch.setattr(setup, "_required_compiled", compiled_rows)
+    log = _hover_log(10)
+    req = required_rotor_thrusts(log, np.arange(10), DT, _hold(), P, P, empty_world(10))
+    assert np.isfinite(req.required).all()
+    with pytest.raises(AssertionError, match="were not asked for"):
+        required_rotor_thrusts(log, np.arange(10), DT, _hold(), P, P, empty_world(10), True)

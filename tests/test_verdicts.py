@@ -412,3 +412,22 @@ def test_the_rows_are_python_unless_compiled_is_asked_for(monkeypatch):
     assert np.isfinite(req.required).all()
     with pytest.raises(AssertionError, match="were not asked for"):
         required_rotor_thrusts(log, np.arange(10), DT, _hold(), P, P, empty_world(10), True)
+
+
+def test_a_row_is_outside_the_range_only_beyond_a_slack_of_1e_9_of_the_top():
+    from cadc.sim.setup import _BOUND_SLACK, _checked
+
+    top = P.max_rotor_speed**2
+    slack = _BOUND_SLACK * top
+    assert _BOUND_SLACK == 1e-9 and slack == pytest.approx(1.44e-3)
+    low, high = np.full((6, 4), 100.0), np.full((6, 4), top)
+    required = np.full((6, 4), 5000.0)
+    required[1, 0] = 100.0 - slack  # at the slack below the floor: inside
+    required[2, 1] = 100.0 - 2 * slack  # beyond it: outside
+    required[3, 2] = 100.0 + 0.5 * slack  # just above the floor: inside
+    required[4, 3] = top + slack  # at the slack above the top: inside
+    required[5, 0] = top + 2 * slack  # beyond it: outside
+    required[0, 1] = np.nan  # a row with a NaN is never outside
+    got = _checked(required, low, high, top)
+    assert got.infeasible.tolist() == [False, False, True, False, False, True]
+    assert got.required is required and got.low is low and got.high is high

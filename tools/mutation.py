@@ -137,6 +137,7 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
         [
             "tests/test_tune_wiring.py",
             "tests/test_tune_search.py",
+            "tests/test_tune_parallel.py",
             "tests/test_tune_budgets.py",
             "-m",
             "not slow",

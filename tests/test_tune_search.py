@@ -326,14 +326,22 @@ def test_the_cli_writes_its_record_even_when_no_design_completes(tmp_path, monke
 
 def test_the_search_arguments_are_checked(plans):
     for kw, match in [
-        ({"trials": 0}, "flights and trials: expected positive numbers"),
-        ({"max_gain": 0.0}, r"max_gain: expected > 0, got 0\.0"),
-        ({"batch": 0}, "--batch: expected at least 1, got 0"),
-        ({"sampler": "grid"}, r"--sampler: expected one of \['tpe', 'random', 'cmaes'\]"),
-        ({"flights": 201}, "--flights 201: train-hover has 200 flights; ask for fewer"),
+        ({"trials": 0}, "^flights and trials: expected positive numbers$"),
+        ({"flights": 0}, "^flights and trials: expected positive numbers$"),
+        ({"max_gain": 0.0}, r"^max_gain: expected > 0, got 0\.0$"),
+        ({"max_gain": math.nan}, r"^max_gain: expected > 0, got nan$"),
+        ({"batch": 0}, "^--batch: expected at least 1, got 0$"),
+        (
+            {"sampler": "grid"},
+            r"^--sampler: expected one of \['tpe', 'random', 'cmaes'\], got 'grid'$",
+        ),
+        ({"flights": 201}, "^--flights 201: train-hover has 200 flights; ask for fewer$"),
     ]:
         with pytest.raises(ConfigError, match=match):
             tune("chadc", plans, **_kw(**kw))
+    # the least of each that is accepted: one flight, one trial, a batch of one, any gain > 0
+    for max_gain in (0.5, 1e-300):
+        assert search._check("chadc", 1, 1, max_gain, 1, "random") is None
     with pytest.raises(ConfigError, match="family: expected one of"):
         tune("pid", plans, **_kw())
     with pytest.raises(ConfigError, match="train-step is named twice"):

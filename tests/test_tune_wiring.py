@@ -203,6 +203,42 @@ def test_a_local_dask_pool_starts_single_threaded_workers_and_hands_back_tasks_i
     assert log[-2:] == ["client closed", "cluster closed"]
 
 
+def test_the_pool_in_this_process_cancels_a_task_by_its_id_alone():
+    p = Pool()
+    err = ValueError("no")
+
+    def boom():
+        raise err
+
+    # ids 0 to 3; task 1 succeeded (its ok flag True, which equals 1) and task 2 failed
+    ids = [p.submit(str, "a"), p.submit(str, "b"), p.submit(boom), p.submit(str, "d")]
+    assert ids == [0, 1, 2, 3]
+    p.cancel(1)
+    p.cancel(7)  # an id it never gave: nothing to forget
+    assert p.next() == (0, True, "a")
+    p.cancel(3)
+    assert p.next() == (2, False, err)
+    with pytest.raises(IndexError):  # nothing left: task 3 was cancelled
+        p.next()
+
+
+def test_a_dask_pool_that_knows_no_worker_yet_sends_tasks_unpinned_and_cancels_them(
+    monkeypatch,
+):
+    log, _ = _fake_dask(monkeypatch)
+    monkeypatch.setattr(_Client, "scheduler_info", lambda self: {"workers": {}})
+    p = DaskPool(2, None)
+    assert p.workers == 2
+    assert [p.submit(str, "x"), p.submit(str, "y")] == [0, 1]
+    assert [e[1] for e in log if e[0] == "submit"] == [
+        {"pure": False, "key": "cadc-tune-0"},
+        {"pure": False, "key": "cadc-tune-1"},
+    ]
+    p.cancel(0)  # a task on no worker of its own
+    assert log[-1] == ("cancel", "x")
+    assert p.next() == (1, True, "y")
+
+
 def test_a_dask_pool_on_a_scheduler_counts_its_threads_and_says_why_it_cannot_connect(monkeypatch):
     log, _ = _fake_dask(monkeypatch)
     p = DaskPool(1, "tcp://s:1")

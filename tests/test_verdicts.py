@@ -290,6 +290,15 @@ def test_a_diverged_verdict_word_for_word_and_its_window():
     # a step as long as the window: one step
     one = divergence_verdict(log, 4, 1.0, _hold(), P, P, empty_world(4))[1]
     assert one.endswith("saturated in 100% of the last 1.0 s") and "t = 4.000 s" in one  # step 3
+    # one step flown: its row, not the next
+    assert (
+        "tracking error 0.0 m, mostly along x; roll 0 deg"
+        in (divergence_verdict(log, 1, DT, _hold(), P, P, empty_world(n))[1])
+    )
+    log.x[1, 2] = 7.0
+    assert (
+        "tracking error 0.0 m" in divergence_verdict(log, 1, DT, _hold(), P, P, empty_world(n))[1]
+    )
     # a NaN error: no axis
     log.x[n - 1, 1] = np.nan
     assert "mostly along ?" in divergence_verdict(log, n, DT, _hold(), P, P, empty_world(n))[1]
@@ -346,10 +355,10 @@ def test_the_verdict_takes_its_rows_compiled_or_not_as_asked(monkeypatch, compil
 
 
 def test_with_motors_the_message_counts_in_the_motors_full_speed():
-    # motors between 200 and 1000 rad/s, below the model's 1200: what a rotor could give is
-    # 4.0-100.0 % of a full motor's thrust, and what it had to give is counted in it too
+    # motors between 400 and 1000 rad/s, below the model's 1200: what a rotor could give is
+    # 16.0-100.0 % of a full motor's thrust, and what it had to give is counted in it too
     raw = load_scenario("windy-square").model_dump()
-    raw["plant"]["motors"] = {"time_constant": 0.03, "min_speed": 200.0, "max_speed": 1000.0}
+    raw["plant"]["motors"] = {"time_constant": 0.03, "min_speed": 400.0, "max_speed": 1000.0}
     world = build_world(Scenario.model_validate(raw))
     assert world.motors and world.max_speed == 1000.0 != P.max_rotor_speed
     n = 1500
@@ -362,7 +371,7 @@ def test_with_motors_the_message_counts_in_the_motors_full_speed():
     assert (
         f"for 1.00 s of the last 1.0 s (at t = 1.499 s rotor {rotor + 1} had to give "
         f"{100 * r[rotor] / 1000.0**2:.1f}% of a full rotor's maximum thrust, it could give "
-        "4.0-100.0%)"
+        "16.0-100.0%)"
     ) in message
 
 
@@ -431,3 +440,15 @@ def test_a_row_is_outside_the_range_only_beyond_a_slack_of_1e_9_of_the_top():
     got = _checked(required, low, high, top)
     assert got.infeasible.tolist() == [False, False, True, False, False, True]
     assert got.required is required and got.low is low and got.high is high
+
+
+def test_the_threshold_is_the_nearest_whole_number_of_steps_to_a_tenth_of_a_second():
+    # steps of 0.04 s: 0.1 s is 2.5 steps; 2 steps (0.08 s, half a step short) are enough
+    dt, n = 0.04, 30
+    log = _hover_log(n)
+    log.d_true[20:22, 0] = 40.0
+    status, message = divergence_verdict(log, n, dt, _hold(), P, P, empty_world(n))
+    assert status is SimStatus.BEYOND_AUTHORITY and "for 0.08 s of the last 1.0 s" in message
+    log.d_true[21, 0] = 0.0
+    status, message = divergence_verdict(log, n, dt, _hold(), P, P, empty_world(n))
+    assert status is SimStatus.DIVERGED and "for only 0.040 s" in message

@@ -814,6 +814,20 @@ def test_a_part_is_named_by_its_lowest_and_highest_flight(tmp_path):
 # -- the driver, serial --------------------------------------------------------------------------
 
 
+def _spy_batchers(monkeypatch: Any) -> list[tuple[list[int], int, float]]:
+    """The (pending flights, workers, target batch seconds) of every ``_Batcher`` made."""
+    batchers: list[tuple[list[int], int, float]] = []
+    real = campaign_run._Batcher
+
+    class Spy(real):  # type: ignore[misc, valid-type]
+        def __init__(self, pending, workers, target_s):
+            batchers.append((list(pending), workers, target_s))
+            super().__init__(pending, workers, target_s)
+
+    monkeypatch.setattr(campaign_run, "_Batcher", Spy)
+    return batchers
+
+
 def _expected_table(plan: Any, flights: list[int]) -> dict[str, list[Any]]:
     rows = [_expected_row(plan, k, n) for k in flights for n in plan.controllers]
     names = ["flight", "controller", "seed", *plan.vary_columns(), "status", "message"]
@@ -825,15 +839,7 @@ def test_a_serial_campaign_flies_every_flight_and_writes_its_tables(tmp_path, fa
     plan = _plan(tmp_path)
     out = tmp_path / "out"
     seen: list[tuple[int, int]] = []
-    batchers: list[tuple[list[int], int, float]] = []
-    real = campaign_run._Batcher
-
-    class Spy(real):  # type: ignore[misc, valid-type]
-        def __init__(self, pending, workers, target_s):
-            batchers.append((list(pending), workers, target_s))
-            super().__init__(pending, workers, target_s)
-
-    monkeypatch.setattr(campaign_run, "_Batcher", Spy)
+    batchers = _spy_batchers(monkeypatch)
     monkeypatch.setattr(campaign_run, "time", _Clock(start=100.0, step=0.5))
     outcome = campaign_run.run_campaign(
         plan, out, workers=1, progress=lambda d, n: seen.append((d, n)), target_batch_s=1e-9
@@ -1111,15 +1117,7 @@ def test_a_local_dask_cluster_is_forked_and_fed_two_batches_per_worker(
 def test_a_local_dask_cluster_sizes_its_batches_from_the_workers(tmp_path, fakes, monkeypatch):
     plan = _plan(tmp_path, flights=6)
     _FakeDistributed().install(monkeypatch)
-    batchers: list[tuple[list[int], int, float]] = []
-    real = campaign_run._Batcher
-
-    class Spy(real):  # type: ignore[misc, valid-type]
-        def __init__(self, pending, workers, target_s):
-            batchers.append((list(pending), workers, target_s))
-            super().__init__(pending, workers, target_s)
-
-    monkeypatch.setattr(campaign_run, "_Batcher", Spy)
+    batchers = _spy_batchers(monkeypatch)
     campaign_run.run_campaign(plan, tmp_path / "out", workers=3, target_batch_s=0.25)
     assert batchers == [(list(range(6)), 3, 0.25)]
 

@@ -26,11 +26,15 @@ from __future__ import annotations
 
 import argparse
 import collections
+import math
+from typing import Any
 
 import numpy as np
 
 from cadc.campaign import load_campaign
+from cadc.flat.flatness import attitude_for_acceleration
 from cadc.models.actuators import rotor_speeds_squared
+from cadc.models.drag import drag_wrench, rotor_positions
 from cadc.scenario import load_scenario
 from cadc.sim import simulate
 
@@ -39,11 +43,32 @@ BOUND_DEG = 45.0
 
 def roll_pitch(u: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """[deg] the ZYX roll and pitch whose body axis ``R e3`` is along ``u`` (n, 3), at yaw
-    ``psi`` (n,) [rad]."""
+    ``psi`` (n,) [rad]: eqs. (17a)-(17b) over whole arrays, checked against cadc's own
+    :func:`~cadc.flat.flatness.attitude_for_acceleration` in :func:`_check`."""
     u = u / np.linalg.norm(u, axis=1)[:, None]
     c, s = np.cos(psi), np.sin(psi)
     ux, uy = c * u[:, 0] + s * u[:, 1], -s * u[:, 0] + c * u[:, 1]
     return np.degrees(np.arcsin(np.clip(-uy, -1.0, 1.0))), np.degrees(np.arctan2(ux, u[:, 2]))
+
+
+def _check(u: np.ndarray, psi: np.ndarray, va: np.ndarray, f: np.ndarray, sc: Any) -> None:
+    """The vectorised maps against cadc's per-step functions on a few rows: the attitude
+    (``attitude_for_acceleration``, untrimmed, in the yaw frame) and, on a level vehicle with
+    its rotors at hover speed, the drag (``drag_wrench``)."""
+    g, m = sc.vehicle.gravity, sc.plant.mass or sc.vehicle.mass
+    kf = sc.plant.thrust_coefficient or sc.vehicle.thrust_coefficient
+    phi, theta = roll_pitch(u[:5], psi[:5])
+    hover = np.full(4, np.sqrt(m * g / (4.0 * kf)))
+    d = sc.plant.drag
+    for i in range(5):
+        c, s_ = np.cos(psi[i]), np.sin(psi[i])
+        a = -u[i] / np.linalg.norm(u[i]) * g  # a specific force along -u, yaw frame below
+        a_yaw = np.array([c * a[0] + s_ * a[1], -s_ * a[0] + c * a[1], a[2] + g])
+        want = attitude_for_acceleration(a_yaw, g, math.inf, -math.inf)
+        assert np.allclose(np.radians([phi[i], theta[i]]), want[:2], atol=1e-9)
+        w = drag_wrench(va[i], np.zeros(3), hover, np.array(d.parasitic), np.array(d.rotor),
+                        rotor_positions(sc.vehicle.arm_length))  # fmt: skip
+        assert np.allclose(w[:3], f[i], rtol=1e-9, atol=1e-12)
 
 
 def outside(phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -71,6 +96,8 @@ def wind_demand(every: int, controllers: list[str]) -> None:
             drag = sc.plant.drag
             f = -np.linalg.norm(va, axis=1)[:, None] * np.array(drag.parasitic) * va
             f -= 4.0 * np.sqrt(m * g / (4.0 * kf)) * np.array(drag.rotor) * va
+            if k == 0:
+                _check(u[ok], psi[ok], va, f, sc)
             wind = outside(*roll_pitch(m * np.array([0.0, 0.0, g]) + f, psi[ok]))
             acc[(c, turbulence)] += [ok.sum(), flown.sum(), need.sum(), wind.sum()]
     print(f"robustness-square, every {every}th flight: steps with roll or pitch beyond 45 deg")

@@ -42,6 +42,8 @@ def test_scenarios_lists_the_builtins():
     }
     names = [line.split()[0] for line in scenarios.strip().splitlines()]
     assert names == [
+        "crane-gusts",
+        "crane-transfer",
         "gusty-hover",
         "paper-square",
         "paper-step20",

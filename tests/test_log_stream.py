@@ -192,13 +192,13 @@ def test_cadc_run_whose_log_cannot_be_written_exits_2_and_leaves_nothing(
 def test_cadc_run_interrupted_in_flight_leaves_nothing(tmp_path, small_groups, monkeypatch):
     from typer.testing import CliRunner
 
-    from cadc import cli
+    from cadc import cli, cli_support
 
     def interrupt(self, key, fraction):
         if fraction > 0.5:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli._LazyProgress, "update", interrupt)
+    monkeypatch.setattr(cli_support.LazyProgress, "update", interrupt)
     res = CliRunner().invoke(cli.app, ["run", str(_toml(tmp_path)), "--out", str(tmp_path / "o")])
     assert res.exit_code == 130, res.output  # as a ^C ends cadc
     assert sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]

@@ -31,6 +31,7 @@ BUILTINS = [
     "windy-square",
     "gusty-hover",
 ]
+CRANE_BUILTINS = ["crane-transfer", "crane-gusts"]  # tests/test_crane_scenario.py
 
 MINIMAL = """\
 name = "t"
@@ -53,7 +54,7 @@ def _write(tmp_path: Path, text: str, name: str = "my.toml") -> Path:
 
 def test_builtin_names_are_the_contract():
     listed = builtin_scenarios()
-    assert sorted(listed) == sorted(BUILTINS)
+    assert sorted(listed) == sorted(BUILTINS + CRANE_BUILTINS)
     assert all(desc.strip() for desc in listed.values())
 
 

@@ -7,23 +7,24 @@ that went wrong at run time (diverged, non-finite state) exits 1 after writing w
 from __future__ import annotations
 
 import os
-import shutil
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 import cadc
+from cadc.cli_support import LazyProgress, staging
 from cadc.errors import CadcError
+
+if TYPE_CHECKING:
+    from cadc.crane_scenario import CraneScenario
 
 # Arrow's default allocator, mimalloc, commits its arenas up front: ~16 MB resident in `cadc run`
 # for the few hundred kB the Parquet writer asks of it; malloc holds what is used
@@ -46,6 +47,7 @@ class Controller(StrEnum):
     chadc = "chadc"
     hinf_integral = "hinf-integral"
     se3 = "se3"  # flies (cadc run); its gains are a table, not synthesised (synth, tune: exit 2)
+    integral_lqr = "integral-lqr"  # the crane's baseline (a quadrotor scenario: exit 2)
 
 
 class LogFormat(StrEnum):
@@ -81,59 +83,6 @@ def _errors() -> Iterator[None]:
         if exc.strerror is None:  # not a file's error (a closed connection, say): its own words
             raise _fail(f"{type(exc).__name__}: {exc}") from None
         raise _fail(f"{exc.filename or ''}: {exc.strerror}".strip(": ")) from None
-
-
-class _LazyProgress:
-    """A progress bar that appears only when a job takes longer than a second."""
-
-    def __init__(self) -> None:
-        self._progress: Progress | None = None
-        self._tasks: dict[str, Any] = {}
-        self._start = time.perf_counter()
-
-    def update(self, key: str, fraction: float) -> None:
-        if self._progress is None:
-            if time.perf_counter() - self._start < 1.0:
-                return
-            self._progress = Progress(
-                TextColumn("{task.description:<16}"),
-                BarColumn(),
-                TextColumn("{task.percentage:>3.0f}%"),
-                TimeRemainingColumn(),
-                console=err,
-                transient=False,
-            )
-            self._progress.start()
-        if key not in self._tasks:
-            self._tasks[key] = self._progress.add_task(key, total=1.0)
-        self._progress.update(self._tasks[key], completed=fraction)
-
-    def callback(self, key: str) -> Callable[[float], None]:
-        return lambda f: self.update(key, f)
-
-    def close(self) -> None:
-        if self._progress is not None:
-            self._progress.stop()
-
-
-@contextmanager
-def _staging(target: Path) -> Iterator[Path]:
-    """Write into a fresh folder beside ``target`` and move it into place only when done."""
-    target = target.resolve()
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if target.exists() and not target.is_dir():
-        raise CadcError(f"--out {target}: exists and is not a folder")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=target.parent))
-    try:
-        yield tmp
-        clash = [p.name for p in tmp.iterdir() if (target / p.name).is_dir()]
-        if clash:  # checked before anything moves, so the folder is never left half-written
-            raise CadcError(f"--out {target}: {', '.join(clash)} is a folder there; remove it")
-        target.mkdir(exist_ok=True)
-        for item in tmp.iterdir():
-            os.replace(item, target / item.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _version(value: bool) -> None:
@@ -199,16 +148,31 @@ def run(
     animate_fps: float = typer.Option(20.0, "--animate-fps", min=1.0, help="Frames per second."),
 ) -> None:
     """Run a scenario: write metrics.json, the log, figures (a report, an animation) to --out."""
-    from cadc.scenario import load_scenario
+    from cadc.crane_scenario import CraneScenario
+    from cadc.scenario import load_any_scenario
     from cadc.sim.simulator import simulate
 
-    bar = _LazyProgress()
+    bar = LazyProgress(err)
     with _errors():
-        sc = load_scenario(scenario)
+        sc = load_any_scenario(scenario)
+        if isinstance(sc, CraneScenario):
+            log_format = None if log is LogFormat.none or no_csv else log.value
+            name = None if controller is None else controller.value
+            if report or animate:
+                raise CadcError(
+                    f"{sc.name}: --report and --animate draw quadrotor flights; a crane run "
+                    "writes metrics.json, its log and crane.png"
+                )
+            return _run_crane(sc, name, out_dir, engine, figures, log_format, log_every)
+        if controller is Controller.integral_lqr:
+            raise CadcError(
+                f"{sc.name}: --controller integral-lqr is the crane's baseline; a quadrotor "
+                "flies chadc, hinf-integral or se3"
+            )
         if figures:  # imported now, its pages are shared with the process that draws them
             import cadc.report.plots  # noqa: F401
         log_format = None if log is LogFormat.none or no_csv else log.value
-        with _staging(out_dir) as stage:
+        with staging(out_dir) as stage:
             from cadc.report.outputs import write_run_outputs
             from cadc.sim.logfile import ParquetStream
 
@@ -271,6 +235,35 @@ def run(
         raise _fail(result.message, code=1)
 
 
+def _run_crane(
+    sc: CraneScenario,
+    controller: str | None,
+    out_dir: Path,
+    engine: Engine,
+    figures: bool,
+    log_format: str | None,
+    log_every: int,
+) -> None:
+    """``cadc run`` of a crane scenario (:mod:`cadc.sim.crane`, :mod:`cadc.report.crane`)."""
+    from cadc.report.crane import write_crane_outputs
+    from cadc.sim.crane import fly_crane
+
+    flight = fly_crane(sc, controller, "numpy" if engine is Engine.python else engine.value)
+    with staging(out_dir) as stage:
+        write_crane_outputs(flight, stage, log=log_format, log_every=log_every, figures=figures)
+    m = flight.metrics
+    out.print(
+        f"{m['scenario']} ({m['controller']}): {m['status']}; tracking RMSE "
+        f"{m['tracking_rmse_m']:.3f} m, to the plan {m['plan_rmse_m']:.3f} m, largest swing "
+        f"{m['max_swing_deg']:.2f}° (limit {m['swing_limit_deg']:g}°), MPC {m['mpc']['solves']} "
+        f"solves / {m['mpc']['failures']} failures, {m['realtime_factor']:.0f}x real time "
+        f"-> {out_dir}",
+        highlight=False,
+    )
+    if not flight.ok:
+        raise _fail(flight.message, code=1)
+
+
 @app.command()
 def reproduce(
     out_dir: Path = typer.Option(Path("results"), "--out", "-o", help="Output folder."),
@@ -283,7 +276,7 @@ def reproduce(
     from cadc.report import plots
     from cadc.report.reproduce import reproduce_figures, run_studies, square_event_times, summary
 
-    bar = _LazyProgress()
+    bar = LazyProgress(err)
     start = time.perf_counter()
     with _errors():
         try:
@@ -291,7 +284,7 @@ def reproduce(
         finally:
             bar.close()
         events = square_event_times()
-        with _staging(out_dir) as stage:
+        with staging(out_dir) as stage:
             figs = reproduce_figures(res, events)
             for name, draw, _ in figs:
                 plots.save(draw(), stage / name)

@@ -30,6 +30,7 @@ from pydantic import (
 
 from cadc._config import FrozenModel
 from cadc._typing import FloatArray
+from cadc.crane_scenario import CraneScenario
 from cadc.disturbances import DISTURBANCE_KINDS, Disturbance
 from cadc.errors import ConfigError, format_validation_error
 from cadc.models.rotation import body_rates_to_euler_rates
@@ -50,8 +51,14 @@ __all__ = [
     "PlantSettings",
     "Scenario",
     "builtin_scenarios",
+    "load_any_scenario",
     "load_scenario",
 ]
+
+#: the systems a scenario file may name (``system = "..."``; "quadrotor" when omitted)
+SYSTEMS = ("quadrotor", "crane")
+#: the kinds of a crane scenario's ``[[wind]]`` entries
+WIND_KINDS = ("step", "gust")
 
 MAX_STEPS = 10_000_000
 """Most inner steps (duration / dt) a scenario may ask for."""
@@ -179,6 +186,8 @@ def _clean_loc(loc: tuple[int | str, ...]) -> tuple[str, ...]:
                 continue
             if loc[0] == "disturbances" and i == 2 and part in DISTURBANCE_KINDS:
                 continue
+            if loc[0] == "wind" and i == 2 and part in WIND_KINDS:
+                continue
         if isinstance(part, int) and out:
             out[-1] = f"{out[-1]}[{part}]"
         else:
@@ -212,7 +221,9 @@ def _format_errors(exc: ValidationError) -> str:
         ctx = err.get("ctx") or {}
         kind = err.get("type")
         if kind == "union_tag_not_found":
-            tags = REFERENCE_KINDS if loc[:1] == ("reference",) else DISTURBANCE_KINDS
+            tags = {"reference": REFERENCE_KINDS, "wind": WIND_KINDS}.get(
+                loc[0] if loc else "", DISTURBANCE_KINDS
+            )
             lines.append(f"{path}.kind: missing: give kind = one of {', '.join(map(repr, tags))}")
         elif kind == "union_tag_invalid":
             lines.append(
@@ -408,8 +419,24 @@ def _read_source(name_or_path: str | os.PathLike[str]) -> tuple[str, str]:
         raise ConfigError(f"{label}: cannot read the file ({exc.strerror})") from None
 
 
+def _read_raw(name_or_path: str | os.PathLike[str]) -> tuple[str, str, dict[str, Any]]:
+    """(label, system, the TOML's tables without ``system``) of a scenario file."""
+    label, text = _read_source(name_or_path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{label}: invalid TOML: {exc}") from None
+    system = raw.pop("system", "quadrotor")
+    if system not in SYSTEMS:
+        raise ConfigError(
+            f"{label}: system: unknown system {system!r}: expected one of "
+            f"{', '.join(map(repr, SYSTEMS))}"
+        )
+    return label, str(system), raw
+
+
 def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
-    """Read and validate a scenario.
+    """Read and validate a quadrotor scenario.
 
     Parameters
     ----------
@@ -427,14 +454,38 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     ConfigError
         One line that starts with the file name (or the built-in name) and names the culprit:
         a missing file, a directory, TOML syntax (with the line), unknown keys, wrong types or
-        vector lengths, non-finite numbers, impossible values.
+        vector lengths, non-finite numbers, impossible values, a scenario of another system
+        (``system = "crane"``: :func:`load_any_scenario` reads it).
     """
-    label, text = _read_source(name_or_path)
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{label}: invalid TOML: {exc}") from None
+    return _quadrotor(*_read_raw(name_or_path))
+
+
+def _quadrotor(label: str, system: str, raw: dict[str, Any]) -> Scenario:
+    if system != "quadrotor":
+        raise ConfigError(
+            f"{label}: system = {system!r}: a {system} scenario, not a quadrotor's "
+            "(`cadc run` flies it; campaigns and the design search fly quadrotors)"
+        )
     try:
         return Scenario.validate_raw(raw)
+    except ValidationError as exc:
+        raise ConfigError(f"{label}: {_format_errors(exc)}") from None
+
+
+def load_any_scenario(name_or_path: str | os.PathLike[str]) -> Scenario | CraneScenario:
+    """Read and validate a scenario of any system: a :class:`Scenario` (``system =
+    "quadrotor"``, or no ``system`` key) or a :class:`~cadc.crane_scenario.CraneScenario`
+    (``system = "crane"``). Errors as :func:`load_scenario`'s.
+
+    Parameters
+    ----------
+    name_or_path : str or path-like
+        A built-in scenario name or the path of a TOML file.
+    """
+    label, system, raw = _read_raw(name_or_path)
+    if system == "quadrotor":
+        return _quadrotor(label, system, raw)
+    try:
+        return CraneScenario.validate_raw(raw)
     except ValidationError as exc:
         raise ConfigError(f"{label}: {_format_errors(exc)}") from None

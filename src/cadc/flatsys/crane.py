@@ -77,11 +77,11 @@ class GantryCrane:
     params : CraneParams, optional
     """
 
-    output_names = ("x_load", "y_load")
-    state_names = ("x_trolley", "rope", "swing", "dx_trolley", "drope", "dswing")
-    input_names = ("a_trolley", "a_rope")
-    disturbance_names = ("wind_accel",)
-    flat_order = 4
+    output_names: tuple[str, ...] = ("x_load", "y_load")
+    state_names: tuple[str, ...] = ("x_trolley", "rope", "swing", "dx_trolley", "drope", "dswing")
+    input_names: tuple[str, ...] = ("a_trolley", "a_rope")
+    disturbance_names: tuple[str, ...] = ("wind_accel",)
+    flat_order: int = 4
 
     def __init__(self, params: CraneParams | None = None) -> None:
         self.params = params or CraneParams()

@@ -33,10 +33,17 @@ REGION_TOL = 1e-3
 
 
 class LinearModelLike(Protocol):
-    A: FloatArray
-    B: FloatArray
-    Bd: FloatArray
-    C: FloatArray
+    @property
+    def A(self) -> FloatArray: ...
+
+    @property
+    def B(self) -> FloatArray: ...
+
+    @property
+    def Bd(self) -> FloatArray: ...
+
+    @property
+    def C(self) -> FloatArray: ...
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,9 +12,9 @@ from importlib import resources
 
 import pytest
 
-from cadc.schema import campaign_tables, scenario_tables, split_unit
+from cadc.schema import campaign_tables, crane_scenario_tables, scenario_tables, split_unit
 
-TABLES = scenario_tables() + campaign_tables()
+TABLES = scenario_tables() + campaign_tables() + crane_scenario_tables()
 KEYS = [k for t in TABLES for k in t.keys]
 
 
@@ -66,6 +66,17 @@ def test_the_reference_lists_every_key_a_builtin_scenario_uses(name):
     documented = {k.path for t in scenario_tables() for k in t.keys}
     used = _leaf_paths(raw)
     assert used <= documented, sorted(used - documented)
+
+
+def test_the_crane_tables_list_every_key_its_built_ins_use():
+    headers = {t.header for t in crane_scenario_tables()}
+    assert {"", "[crane]", "[initial]", "[reference]", "[mpc]", "[inner]"} <= headers
+    assert {'[[wind]] (kind = "step")', '[[wind]] (kind = "gust")'} <= headers
+    documented = {k.path for t in crane_scenario_tables() for k in t.keys}
+    for name in ("crane-transfer", "crane-gusts"):
+        raw = tomllib.loads((resources.files("cadc.scenarios") / f"{name}.toml").read_text())
+        used = _leaf_paths(raw)
+        assert used <= documented, sorted(used - documented)
 
 
 def test_split_unit():

@@ -72,15 +72,22 @@ class KeysDirective(Directive):
     has_content = False
 
     def run(self) -> list[nodes.Node]:
-        from cadc.schema import campaign_tables, scenario_tables
+        from cadc.schema import campaign_tables, crane_scenario_tables, scenario_tables
 
         which = self.arguments[0]
-        if which not in ("scenario", "campaign"):
-            raise self.error(f"cadc-keys: expected 'scenario' or 'campaign', got {which!r}")
-        tables = scenario_tables() if which == "scenario" else campaign_tables()
+        makers = {
+            "scenario": scenario_tables,
+            "crane": crane_scenario_tables,
+            "campaign": campaign_tables,
+        }
+        if which not in makers:
+            raise self.error(f"cadc-keys: expected one of {sorted(makers)}, got {which!r}")
+        tables = makers[which]()
         out: list[nodes.Node] = []
         for t in tables:
-            title = t.header or f"top level of a {which} file"
+            title = t.header or f"top level of a {which} file".replace(
+                "crane file", "crane scenario file"
+            )
             section_id = nodes.make_id(f"{which}-keys-{t.title}")
             rubric = nodes.rubric(text=title, ids=[section_id])
             out.append(rubric)

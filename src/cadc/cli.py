@@ -47,7 +47,13 @@ class Controller(StrEnum):
     chadc = "chadc"
     hinf_integral = "hinf-integral"
     se3 = "se3"  # flies (cadc run); its gains are a table, not synthesised (synth, tune: exit 2)
-    integral_lqr = "integral-lqr"  # the crane's baseline (a quadrotor scenario: exit 2)
+
+
+class RunController(StrEnum):  # cadc run: the quadrotor's, and the crane's baseline
+    chadc = "chadc"
+    hinf_integral = "hinf-integral"
+    se3 = "se3"
+    integral_lqr = "integral-lqr"  # a quadrotor scenario: exit 2
 
 
 class LogFormat(StrEnum):
@@ -120,8 +126,11 @@ def scenarios() -> None:
 @app.command()
 def run(
     scenario: str = typer.Argument(..., help="A built-in scenario name or a TOML file."),
-    controller: Controller | None = typer.Option(
-        None, "--controller", "-c", help="Override the scenario's inner.controller."
+    controller: RunController | None = typer.Option(
+        None,
+        "--controller",
+        "-c",
+        help="Override the scenario's inner.controller (a crane: chadc or integral-lqr).",
     ),
     out_dir: Path = typer.Option(Path("cadc-out"), "--out", "-o", help="Output folder."),
     engine: Engine = typer.Option(Engine.compiled, "--engine", help="Simulation engine."),
@@ -147,7 +156,10 @@ def run(
     ),
     animate_fps: float = typer.Option(20.0, "--animate-fps", min=1.0, help="Frames per second."),
 ) -> None:
-    """Run a scenario: write metrics.json, the log, figures (a report, an animation) to --out."""
+    """Run a scenario: write metrics.json, the log, figures (a report, an animation) to --out.
+
+    A crane scenario (system = "crane") writes metrics.json, its log and crane.png.
+    """
     from cadc.crane_scenario import CraneScenario
     from cadc.scenario import load_any_scenario
     from cadc.sim.simulator import simulate
@@ -164,7 +176,7 @@ def run(
                     "writes metrics.json, its log and crane.png"
                 )
             return _run_crane(sc, name, out_dir, engine, figures, log_format, log_every)
-        if controller is Controller.integral_lqr:
+        if controller is RunController.integral_lqr:
             raise CadcError(
                 f"{sc.name}: --controller integral-lqr is the crane's baseline; a quadrotor "
                 "flies chadc, hinf-integral or se3"

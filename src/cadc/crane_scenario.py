@@ -120,7 +120,7 @@ class CraneReference(FrozenModel):
 class StepWind(FrozenModel):
     """A constant force on the load per unit load mass over ``[start, stop)``."""
 
-    kind: Literal["step"] = "step"
+    kind: Literal["step"] = Field("step", description="[-] a constant force over a window")
     start: float = Field(0.0, ge=0.0, description="[s] when it starts")
     stop: float | None = Field(None, description="[s] when it stops (omitted: never)")
     accel: float = Field(description="[m/s^2] force / load mass, along +x")
@@ -142,7 +142,7 @@ class GustWind(FrozenModel):
     correlation time ``time_constant``, sampled exactly on the inner grid from ``seed``
     (numpy's default generator), starting from a draw of its stationary distribution."""
 
-    kind: Literal["gust"] = "gust"
+    kind: Literal["gust"] = Field("gust", description="[-] first-order random gusts")
     sigma: float = Field(ge=0.0, description="[m/s^2] standard deviation")
     time_constant: PositiveFloat = Field(description="[s] correlation time")
     seed: int = Field(0, ge=0, strict=True, description="[-] the gusts' random stream")

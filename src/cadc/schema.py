@@ -290,6 +290,19 @@ def scenario_tables() -> list[TableDoc]:
     return _tables(Scenario, "", "", "top level")
 
 
+def crane_scenario_tables() -> list[TableDoc]:
+    """Every table of a crane scenario file (``system = "crane"``), the top level first.
+
+    Returns
+    -------
+    list of TableDoc
+        One per table; ``[[wind]]`` gives one per kind.
+    """
+    from cadc.crane_scenario import CraneScenario
+
+    return _tables(CraneScenario, "", "", "top level")
+
+
 def campaign_tables() -> list[TableDoc]:
     """Every table of a campaign file, the top level first (the inline ``[scenario]`` table is
     a scenario, see :func:`scenario_tables`).

@@ -1,11 +1,13 @@
-"""Differentially flat systems beyond the quadrotor: the interface and the layers on it.
+"""Differentially flat systems, the quadrotor among them: the interface and the layers on it.
 
 - :mod:`~cadc.flatsys.system`: the :class:`FlatSystem` protocol, constraint rows
   (:class:`FlatRow`), the inner loop's :class:`LinearModel` with its matched/mismatched split;
 - :mod:`~cadc.flatsys.jet`: truncated Taylor series to write a flat map once;
 - :mod:`~cadc.flatsys.mpc`: the B-spline MPC for any flat system (:class:`FlatMpc`);
 - :mod:`~cadc.flatsys.control`: CHADC (:class:`CompositeController`) and an integral baseline;
-- :mod:`~cadc.flatsys.crane`: a gantry crane with a hoist (:class:`GantryCrane`).
+- :mod:`~cadc.flatsys.crane`: a gantry crane with a hoist (:class:`GantryCrane`);
+- :mod:`~cadc.flatsys.quadrotor`: the quadrotor itself (:class:`FlatQuadrotor`), every member
+  delegated to the quadrotor's own code, and :func:`flat_mpc_settings` of its ``[mpc]``.
 
 The closed loop is :func:`cadc.sim.flatsys.simulate_flat`; the LMI synthesis for any
 linearisation :func:`cadc.inner.synthesis.synthesize_linear_chadc`.
@@ -20,6 +22,7 @@ from cadc.flatsys.control import (
 )
 from cadc.flatsys.crane import CraneParams, GantryCrane
 from cadc.flatsys.mpc import FlatMpc, FlatMpcSettings, FlatPlan, PlanResult, PlanStatus
+from cadc.flatsys.quadrotor import FlatQuadrotor, flat_mpc_settings
 from cadc.flatsys.system import FlatRow, FlatSystem, LinearModel, check_system, disturbance_split
 
 __all__ = [
@@ -28,6 +31,7 @@ __all__ = [
     "FlatMpc",
     "FlatMpcSettings",
     "FlatPlan",
+    "FlatQuadrotor",
     "FlatRow",
     "FlatSystem",
     "GantryCrane",
@@ -38,6 +42,7 @@ __all__ = [
     "check_system",
     "compensation_gain",
     "disturbance_split",
+    "flat_mpc_settings",
     "integral_lqr",
     "lqr",
 ]

@@ -6,8 +6,9 @@ others are the QP's variables. The cost (21)/(33), the initial condition and the
 cadc's per-output pieces (:mod:`cadc.outer.spline`, which the quadrotor's MPC builds from too);
 what is generic here is only their assembly over ``q`` outputs and over the system's
 :class:`~cadc.flatsys.system.FlatRow` s, each imposed on the refined control polygon of the
-derivative it reads, so that it holds at every instant of the plan (convex-hull property). The QP
-is solved by DAQP, warm-started, through :class:`cadc.outer.qp.DaqpBackend` (or any backend of
+derivative it reads (its own control polygon for a row marked not ``refined``), so that it
+holds at every instant of the plan (convex-hull property). The QP is solved by DAQP,
+warm-started, through :class:`cadc.outer.qp.DaqpBackend` (or any backend of
 :func:`cadc.outer.qp.make_backend`).
 """
 
@@ -182,18 +183,19 @@ class FlatMpc:
         fixed_rows: list[FloatArray] = []
         bounds: list[float] = []
         self.rows: tuple[FlatRow, ...] = system.constraint_rows()
-        hulls: dict[int, FloatArray] = {}
+        hulls: dict[tuple[int, bool], FloatArray] = {}
         for row in self.rows:
-            if row.order not in hulls:
-                hulls[row.order] = derivative_hull(
+            key = (row.order, row.refined)
+            if key not in hulls:  # a row that is not refined: no knot inserted
+                hulls[key] = derivative_hull(
                     basis,
                     T,
                     row.order,
-                    s.hull_refinement,
-                    s.hull_refinement_tail,
+                    s.hull_refinement if row.refined else 0,
+                    s.hull_refinement_tail if row.refined else 0,
                     split=s.replan_interval / T,
                 )
-            M = hulls[row.order]
+            M = hulls[key]
             a = np.asarray(row.coeffs, dtype=float)
             rows.append(np.hstack([a[j] * M[:, free] for j in range(self.q)]))
             # the same rows' part fixed by sigma0: (m, q c) acting on sigma0.ravel()
@@ -205,6 +207,7 @@ class FlatMpc:
         self.reaches = np.linalg.norm(A, axis=1) > 1e-12
         self.A = np.ascontiguousarray(A[self.reaches])
         self.lower = np.full(self.A.shape[0], -INFINITY)
+        self.H = H  # (q nv, q nv) the QP's Hessian, one block per output
         self.backend = make_backend(s.solver, H, self.A)
         taylor = basis.taylor_matrix(T)  # (s, p + 1, n)
         self.T_fixed = taylor[:, :, fixed] @ self.E_inv

@@ -42,12 +42,16 @@ class FlatRow:
         per s^r]
     bound : float — b
     name : str — what the row limits (reports, errors)
+    refined : bool — imposed on the refined control polygon of ``sigma^(order)`` (True, tight
+        where the row binds) or on its own control points (False: a conservative hull with fewer
+        QP rows, for a row that rarely binds, as the quadrotor's thrust rows)
     """
 
     order: int
     coeffs: tuple[float, ...]
     bound: float
     name: str = ""
+    refined: bool = True
 
     def __post_init__(self) -> None:
         if self.order < 0:

@@ -19,7 +19,7 @@ import numpy as np
 from cadc._typing import FloatArray
 from cadc.flat.bspline import BSplineBasis
 from cadc.outer.qp import INFINITY
-from cadc.outer.rows import constraint_rows
+from cadc.outer.rows import THRUST_ROWS, TILT_ROWS, constraint_rows
 from cadc.outer.spline import derivative_hull, initial_condition_map, output_cost
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
@@ -112,8 +112,8 @@ def build_qp(settings: MpcSettings, params: QuadrotorParams) -> QpMatrices:
         )
         Ca: FloatArray = np.vstack([refined, D2])
         m_t = refined.shape[0]
-        pairs = [(q, r) for q in range(m_t) for r in range(4)]
-        pairs += [(m_t + q, r) for q in range(D2.shape[0]) for r in (4, 5)]
+        pairs = [(q, r) for q in range(m_t) for r in TILT_ROWS]
+        pairs += [(m_t + q, r) for q in range(D2.shape[0]) for r in THRUST_ROWS]
     else:
         Ca = basis.evaluate(np.linspace(0.0, 1.0, settings.samples), 2) / T**2
         pairs = [(q, r) for q in range(Ca.shape[0]) for r in range(6)]

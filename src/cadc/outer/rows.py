@@ -17,6 +17,10 @@ from cadc.settings import MpcSettings
 
 # Constraint row types on the accelerations [a_x, a_y, a_z, a_psi] of one point.
 ROW_NAMES = ("x+z tilt", "-x+z tilt", "y+z tilt", "-y+z tilt", "thrust floor", "thrust ceiling")
+#: the tilt rows (imposed on the refined hull of the acceleration: tight where a manoeuvre
+#: saturates) and the vertical rows, thrust floor and ceiling (on the coarse hull, which bounds
+#: the curve as well: they rarely bind, and each refined point costs QP rows)
+TILT_ROWS, THRUST_ROWS = (0, 1, 2, 3), (4, 5)
 
 
 def constraint_rows(

@@ -7,6 +7,7 @@ import ast
 import math
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 import sympy as sp
@@ -80,11 +81,19 @@ def test_output_cost_is_the_integral_it_claims():
 
 
 # ------------------------------------------------------------------ double integrator
+@numba.njit(cache=True)
+def double_integrator_nb(t, x, u, d, p, out):
+    """The compiled twin of DoubleIntegrator.dynamics (CompiledPlant.compiled_dynamics)."""
+    out[0] = x[1]
+    out[1] = u[0] + d[0]
+
+
 class DoubleIntegrator:
-    """p'' = u + d, |p''| <= 1: the test system (nothing of the quadrotor)."""
+    """p'' = u + d, |p''| <= 1: the test system (nothing of the quadrotor), compiled plant too."""
 
     output_names, state_names, input_names = ("p",), ("p", "v"), ("a",)
     disturbance_names, flat_order = ("d",), 2
+    compiled_dynamics, plant_parameters = staticmethod(double_integrator_nb), np.zeros(0)
 
     def flat_to_state_input(self, sigma):
         return np.array([sigma[0, 0], sigma[0, 1]]), np.array([sigma[0, 2]])

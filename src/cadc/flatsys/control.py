@@ -11,13 +11,22 @@ feed-forward ``u_ref``.
   ``-B^+ Bd``).
 - :class:`IntegralController` (the baseline): ``u = u_ref + K e + Ki int(C e) dt``, an LQR design
   on the error model augmented with the output integrals (:func:`integral_lqr`), no observer.
+
+Both are one linear law (:class:`LinearLaw`), ``du = K e + Kd d_hat + Ki z`` with
+``d_hat = xi + L e``, ``xi+ = Phi xi + Gamma [e; du]``, ``z+ = z + h C e``: CHADC has no
+integrals (``p = 0``), the baseline no observer (zero ``L``, ``Phi``, ``Gamma``, ``Kd``). The
+compiled engine (:mod:`cadc.sim.flatsys_numba`) steps either through :func:`linear_law_step_nb`,
+the compiled twin of their ``step``.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
 from cadc.flatsys.system import LinearModel
@@ -81,6 +90,96 @@ def integral_lqr(
     return Ka[:, :n], Ka[:, n:]
 
 
+class LinearLaw(NamedTuple):
+    """A controller as one linear law on the error ``e = x - x_ref``, stepped every ``dt``:
+    ``du = K e + Kd d_hat + Ki z``, ``d_hat = xi + L e``, ``xi+ = Phi xi + Gamma [e; du]``,
+    ``z+ = z + h (C e)``; the input is ``u_ref + du``. Arrays C-contiguous float64.
+
+    Attributes
+    ----------
+    K : (m, n) ndarray — state feedback
+    Kd : (m, l) ndarray — disturbance compensation
+    Ki : (m, p) ndarray — integral gain
+    L : (l, n) ndarray — observer gain
+    Phi : (l, l) ndarray — observer's discrete transition
+    Gamma : (l, n + m) ndarray — observer's discrete input matrix, on ``[e; du]``
+    C : (p, n) ndarray — integrated outputs
+    h : float — [s] the integrals' Euler step
+    """
+
+    K: FloatArray
+    Kd: FloatArray
+    Ki: FloatArray
+    L: FloatArray
+    Phi: FloatArray
+    Gamma: FloatArray
+    C: FloatArray
+    h: float
+
+
+def _c(a: FloatArray) -> FloatArray:
+    return np.array(a, dtype=np.float64, order="C")  # a writeable C-contiguous copy
+
+
+@twin
+def linear_law_step_nb(
+    law: LinearLaw,
+    x: FloatArray,
+    x_ref: FloatArray,
+    u_ref: FloatArray,
+    xi: FloatArray,
+    z: FloatArray,
+    u: FloatArray,
+    d_hat: FloatArray,
+    work: FloatArray,
+) -> None:
+    """Twin of :meth:`CompositeController.step` and :meth:`IntegralController.step` through
+    :class:`LinearLaw`: writes the input ``u`` (m,) and the estimate ``d_hat`` (l,), advances
+    ``xi`` (l,) and ``z`` (p,) in place.
+
+    Parameters
+    ----------
+    law : LinearLaw
+    x, x_ref : (n,) ndarray — state and its reference
+    u_ref : (m,) ndarray — feed-forward
+    xi, z : (l,), (p,) ndarray — the observer's and the integrals' states (advanced)
+    u, d_hat : (m,), (l,) ndarray — outputs
+    work : (n + m + l,) ndarray — scratch: ``[e; du; xi+]``
+    """
+    n, m, l_obs, p = x.size, u.size, xi.size, z.size
+    for i in range(n):
+        work[i] = x[i] - x_ref[i]  # e
+    for r in range(l_obs):
+        acc = 0.0
+        for c in range(n):
+            acc += law.L[r, c] * work[c]
+        d_hat[r] = xi[r] + acc
+    for r in range(m):
+        fb, comp, integ = 0.0, 0.0, 0.0
+        for c in range(n):
+            fb += law.K[r, c] * work[c]
+        for c in range(l_obs):
+            comp += law.Kd[r, c] * d_hat[c]
+        for c in range(p):
+            integ += law.Ki[r, c] * z[c]
+        work[n + r] = fb + comp + integ  # du
+        u[r] = u_ref[r] + work[n + r]
+    for r in range(l_obs):  # xi+ = Phi xi + Gamma [e; du], into the scratch's tail first
+        acc, acc2 = 0.0, 0.0
+        for c in range(l_obs):
+            acc += law.Phi[r, c] * xi[c]
+        for c in range(n + m):
+            acc2 += law.Gamma[r, c] * work[c]
+        work[n + m + r] = acc + acc2
+    for r in range(l_obs):
+        xi[r] = work[n + m + r]
+    for r in range(p):  # z+ = z + h (C e)
+        acc = 0.0
+        for c in range(n):
+            acc += law.C[r, c] * work[c]
+        z[r] = z[r] + law.h * acc
+
+
 class CompositeController:
     """CHADC on a linear model, stepped every ``dt``: observer (38) and law
     ``u = u_ref + K e + Kd d_hat``.
@@ -127,6 +226,29 @@ class CompositeController:
         self.xi = self.Phi @ self.xi + self.Gamma @ np.concatenate([e, du])
         return np.asarray(u_ref + du)
 
+    def linear_law(self) -> LinearLaw:
+        """This controller as a :class:`LinearLaw` (no integrals: ``p = 0``)."""
+        m, n = self.K.shape
+        none = np.zeros((m, 0)), np.zeros((0, n))
+        return LinearLaw(
+            _c(self.K), _c(self.Kd), none[0], _c(self.L), _c(self.Phi), _c(self.Gamma), none[1], 0.0
+        )
+
+    def law_state(self) -> tuple[FloatArray, FloatArray]:
+        """``(xi (l,), z (0,))``: copies of the state :class:`LinearLaw` advances."""
+        return _c(self.xi), np.zeros(0)
+
+    def load_law_state(self, xi: FloatArray, z: FloatArray, d_hat: FloatArray) -> None:
+        """Take the state a compiled flight left, as :meth:`step` would have left it.
+
+        Parameters
+        ----------
+        xi : (l,) ndarray — the observer's state
+        z : (0,) ndarray — no integrals (unused)
+        d_hat : (l,) ndarray — the last estimate
+        """
+        self.xi, self.d_hat = np.array(xi, dtype=float), np.array(d_hat, dtype=float)
+
 
 class IntegralController:
     """The baseline: ``u = u_ref + K e + Ki z``, ``z' = C e`` (Euler over ``dt``), no observer.
@@ -167,3 +289,33 @@ class IntegralController:
         u = u_ref + self.K @ e + self.Ki @ self.z
         self.z = self.z + self.dt * (self.model.C @ e)
         return np.asarray(u)
+
+    def linear_law(self) -> LinearLaw:
+        """This controller as a :class:`LinearLaw` (no observer: zero ``Kd``, ``L``, ``Phi``,
+        ``Gamma``, so ``d_hat`` stays zero)."""
+        (m, n), l_dist = self.K.shape, self.d_hat.size
+        return LinearLaw(
+            _c(self.K),
+            np.zeros((m, l_dist)),
+            _c(self.Ki),
+            np.zeros((l_dist, n)),
+            np.zeros((l_dist, l_dist)),
+            np.zeros((l_dist, n + m)),
+            _c(self.model.C),
+            float(self.dt),
+        )
+
+    def law_state(self) -> tuple[FloatArray, FloatArray]:
+        """``(xi (l,) zeros, z (p,))``: copies of the state :class:`LinearLaw` advances."""
+        return np.zeros(self.d_hat.size), _c(self.z)
+
+    def load_law_state(self, xi: FloatArray, z: FloatArray, d_hat: FloatArray) -> None:
+        """Take the state a compiled flight left, as :meth:`step` would have left it.
+
+        Parameters
+        ----------
+        xi : (l,) ndarray — zeros, no observer (unused)
+        z : (p,) ndarray — the output integrals
+        d_hat : (l,) ndarray — zeros (unused: the estimate stays zero)
+        """
+        self.z = np.array(z, dtype=float)

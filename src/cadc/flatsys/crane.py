@@ -23,6 +23,10 @@ and the inputs need the 4th derivatives (flat order 4), computed with jets
 (:mod:`cadc.flatsys.jet`). The swing limit ``|theta| <= theta_max`` is, with a taut rope
 (``y_L'' + g > 0``), exactly the pair of rows ``+-x_L'' - tan(theta_max) y_L'' <=
 tan(theta_max) g``, linear in the load's acceleration as the quadrotor's tilt rows are (set 20).
+
+The plant has a compiled twin, :func:`crane_dynamics_nb` (the optional
+:class:`~cadc.flatsys.system.CompiledPlant` members ``compiled_dynamics`` and
+``plant_parameters``), for the compiled engine of :func:`cadc.sim.flatsys.simulate_flat`.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cadc._numba import twin
 from cadc._typing import FloatArray
 from cadc.errors import ConfigError
 from cadc.flatsys.jet import Jet, atan2
@@ -69,6 +74,32 @@ class CraneParams:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
+#: index of the gravity in :attr:`GantryCrane.plant_parameters`
+P_GRAVITY = 0
+
+
+@twin
+def crane_dynamics_nb(
+    t: float, x: FloatArray, u: FloatArray, d: FloatArray, p: FloatArray, out: FloatArray
+) -> None:
+    """Twin of :meth:`GantryCrane.dynamics`: writes ``x'`` (6,) into ``out``.
+
+    Parameters
+    ----------
+    t : float — [s] time (unused)
+    x : (6,) ndarray — state
+    u : (2,) ndarray — ``[a_c, a_l]`` [m/s^2]
+    d : (1,) ndarray — wind ``[w]`` [m/s^2]
+    p : (1,) ndarray — :attr:`GantryCrane.plant_parameters`, ``[g]`` [m/s^2]
+    out : (6,) ndarray — ``x'``
+    """
+    rope, th, drope, dth = x[ROPE], x[THETA], x[DROPE], x[DTHETA]
+    s, c = math.sin(th), math.cos(th)
+    out[XC], out[ROPE], out[THETA] = x[DXC], drope, dth
+    out[DXC], out[DROPE] = u[0], u[1]
+    out[DTHETA] = (-u[0] * c - p[P_GRAVITY] * s - 2.0 * drope * dth + d[0] * c) / rope
+
+
 class GantryCrane:
     """The crane of this module (:class:`~cadc.flatsys.system.FlatSystem`).
 
@@ -82,9 +113,16 @@ class GantryCrane:
     input_names = ("a_trolley", "a_rope")
     disturbance_names = ("wind_accel",)
     flat_order = 4
+    #: the plant's compiled twin (:class:`~cadc.flatsys.system.CompiledPlant`)
+    compiled_dynamics = staticmethod(crane_dynamics_nb)
 
     def __init__(self, params: CraneParams | None = None) -> None:
         self.params = params or CraneParams()
+
+    @property
+    def plant_parameters(self) -> FloatArray:
+        """(1,) ``[g]`` [m/s^2]: the parameter vector :func:`crane_dynamics_nb` reads."""
+        return np.array([self.params.gravity])
 
     # ------------------------------------------------------------------ flat maps
     def flat_jets(self, sigma: FloatArray) -> tuple[Jet, Jet, Jet]:
@@ -92,7 +130,8 @@ class GantryCrane:
 
         Parameters
         ----------
-        sigma : (2, 5) ndarray — load position and its derivatives up to the 4th [m .. m/s^4]
+        sigma : (2, 5) or (2, 5, N) ndarray — load position and its derivatives up to the 4th
+            [m .. m/s^4] (of ``N`` instants with a trailing axis)
         """
         s = np.asarray(sigma, dtype=float)
         xL, yL = Jet.from_derivatives(s[0]), Jet.from_derivatives(s[1])
@@ -107,6 +146,8 @@ class GantryCrane:
     def flat_to_state_input(self, sigma: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Flat outputs -> state (6,) [m, m, rad, m/s, m/s, rad/s], input (2,) [m/s^2].
 
+        With a trailing time axis, ``sigma`` (2, 5, N) gives (6, N) and (2, N).
+
         Parameters
         ----------
         sigma : (2, 5) ndarray — load position and its derivatives up to the 4th [m .. m/s^4]
@@ -117,14 +158,14 @@ class GantryCrane:
         return x, np.array([dxc[2], drope[2]])
 
     def state_to_flat(self, x: FloatArray) -> FloatArray:
-        """(2, 2) load position and velocity [m, m/s] of a state.
+        """(2, 2) load position and velocity [m, m/s] of a state ((2, 2, N) of ``N`` states).
 
         Parameters
         ----------
-        x : (6,) ndarray — state
+        x : (6,) or (6, N) ndarray — state
         """
         xc, rope, th, dxc, drope, dth = np.asarray(x, dtype=float)
-        s, c = math.sin(th), math.cos(th)
+        s, c = (math.sin(th), math.cos(th)) if np.ndim(th) == 0 else (np.sin(th), np.cos(th))
         return np.array(
             [
                 [xc + rope * s, dxc + drope * s + rope * c * dth],
@@ -133,11 +174,11 @@ class GantryCrane:
         )
 
     def outputs(self, x: FloatArray) -> FloatArray:
-        """(2,) load position [m] of a state.
+        """(2,) load position [m] of a state ((2, N) of ``N`` states).
 
         Parameters
         ----------
-        x : (6,) ndarray — state
+        x : (6,) or (6, N) ndarray — state
         """
         return self.state_to_flat(x)[:, 0]
 

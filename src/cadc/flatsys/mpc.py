@@ -132,6 +132,31 @@ class FlatPlan:
             out[:, 1:] = 0.0
         return out
 
+    def evaluate_many(self, times: FloatArray, order: int) -> FloatArray:
+        """(q, order + 1, N) :meth:`evaluate` at ``N`` instants at once, the time axis last (the
+        layout a :class:`~cadc.flatsys.jet.Jet` with a trailing axis takes).
+
+        Parameters
+        ----------
+        times : (N,) ndarray — [s]
+        order : int — highest derivative
+        """
+        t = np.asarray(times, dtype=float)
+        b, C = self.breaks, self.coeffs
+        p = C.shape[1] - 1
+        hold = t >= b[-1]
+        span = np.clip(np.searchsorted(b, t, "right") - 1, 0, None)
+        k = np.where(hold, C.shape[0] - 1, np.minimum(span, C.shape[0] - 1))
+        tau = np.where(hold, b[-1] - b[-2], np.maximum(t - b[k], 0.0))
+        out = np.zeros((C.shape[2], order + 1, t.size))
+        for r in range(min(order, p) + 1):
+            i = np.arange(r, p + 1)
+            fact = np.array([factorial(j) / factorial(j - r) for j in i])
+            w = fact[:, None] * tau[None, :] ** (i - r)[:, None]  # (p + 1 - r, N)
+            out[:, r, :] = np.einsum("iN,Niq->qN", w, C[k, r:, :])
+        out[:, 1:, hold] = 0.0
+        return out
+
 
 @dataclass(frozen=True)
 class PlanResult:

@@ -15,6 +15,16 @@ quadrotor: four outputs, ``k = 4``). The scheme needs five things from it:
    input) or mismatched (compensated through the states they reach) (:class:`LinearModel`);
 5. its plant for the simulator: ``x' = f(t, x, u, d)`` (:meth:`FlatSystem.dynamics`).
 
+Optionally, for the simulator's compiled engine (``simulate_flat(..., engine="compiled")``), the
+plant in compiled form (:class:`CompiledPlant`, a protocol of its own so that a system without it
+is still a :class:`FlatSystem`): ``compiled_dynamics``, a numba-jitted twin of ``dynamics`` with
+the signature ``f(t, x, u, d, p, out) -> None`` writing ``x'`` into ``out`` (float64, 1-D
+C-contiguous arrays; it may not allocate), and ``plant_parameters``, the vector ``p`` it reads.
+That engine also evaluates :meth:`FlatSystem.flat_to_state_input` for many instants at once,
+``sigma`` (q, k + 1, N) -> (n, N), (m, N), and :meth:`FlatSystem.outputs`, ``x`` (n, N) ->
+(q, N): a map written with :class:`~cadc.flatsys.jet.Jet` and numpy operations on the leading
+axes does this as written.
+
 The generic planner (:class:`cadc.flatsys.mpc.FlatMpc`), composite controller
 (:mod:`cadc.flatsys.control`) and closed loop (:func:`cadc.sim.flatsys.simulate_flat`) take any
 object with these members; they import nothing of the quadrotor.
@@ -22,6 +32,7 @@ object with these members; they import nothing of the quadrotor.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -151,7 +162,8 @@ class FlatSystem(Protocol):
 
         Parameters
         ----------
-        sigma : (q, k + 1) ndarray — flat outputs and derivatives ``0 .. k``
+        sigma : (q, k + 1) ndarray — flat outputs and derivatives ``0 .. k``; the compiled
+            engine passes (q, k + 1, N), ``N`` instants, and reads (n, N), (m, N) back
         """
         ...
 
@@ -190,9 +202,26 @@ class FlatSystem(Protocol):
 
         Parameters
         ----------
-        x : (n,) ndarray — state
+        x : (n,) ndarray — state; the compiled engine passes (n, N) and reads (q, N) back
         """
         ...
+
+
+@runtime_checkable
+class CompiledPlant(Protocol):
+    """The optional members of a :class:`FlatSystem` the compiled engine flies: its plant as a
+    numba twin of :meth:`FlatSystem.dynamics`.
+
+    Attributes
+    ----------
+    compiled_dynamics : numba-jitted function ``f(t, x, u, d, p, out) -> None`` — writes
+        ``x'`` (n,) into ``out`` for ``t`` [s], ``x`` (n,), ``u`` (m,), ``d`` (l,) and the
+        parameters ``p``; float64 1-D C-contiguous arrays, no allocation (``@cadc._numba.twin``)
+    plant_parameters : (r,) ndarray — ``p``
+    """
+
+    compiled_dynamics: Callable[..., None]
+    plant_parameters: FloatArray
 
 
 def check_system(system: FlatSystem) -> None:

@@ -1,10 +1,17 @@
-"""The closed loop of any :class:`~cadc.flatsys.system.FlatSystem` (numpy engine).
+"""The closed loop of any :class:`~cadc.flatsys.system.FlatSystem`: the numpy engine, and the
+entry to the compiled one.
 
 Outer loop: :class:`~cadc.flatsys.mpc.FlatMpc` re-plans every ``replan_interval`` from the
 previous plan at the re-plan instant (the first plan from the initial state). Inner loop, every
 ``dt``: the plan's flat outputs and derivatives, the system's flat maps to ``x_ref, u_ref``, the
 controller's input, held over the step while the plant's ``dynamics`` are integrated by RK4 with
-the disturbance held too. The quadrotor's compiled engine is not used here.
+the disturbance held too.
+
+``engine="numpy"`` (this module) runs that loop step by step in Python; ``engine="compiled"``
+(:mod:`cadc.sim.flatsys_numba`, imported only then) evaluates the plan and the flat maps for a
+whole re-plan segment at once and flies its steps in one numba call, on the system's compiled
+plant (:class:`~cadc.flatsys.system.CompiledPlant`). The two agree to rounding
+(``tests/test_flatsys_engine.py``); this module imports nothing compiled, so each checks the other.
 """
 
 from __future__ import annotations
@@ -16,8 +23,12 @@ from typing import Protocol
 import numpy as np
 
 from cadc._typing import FloatArray
+from cadc.errors import ConfigError
 from cadc.flatsys.mpc import FlatMpc, PlanStatus, Reference
 from cadc.flatsys.system import FlatSystem
+
+#: the engines of :func:`simulate_flat`
+ENGINES = ("numpy", "compiled")
 
 
 class InnerLoop(Protocol):
@@ -84,8 +95,14 @@ def simulate_flat(
     x0: FloatArray,
     disturbance: Callable[[float], FloatArray] | None = None,
     dt: float = 1e-3,
+    engine: str = "numpy",
 ) -> FlatRun:
     """Fly ``system`` for ``duration`` [s] from ``x0`` (n,) under ``disturbance(t)`` (l,).
+
+    The compiled engine needs the system's :class:`~cadc.flatsys.system.CompiledPlant` members,
+    flat maps and ``outputs`` that take a trailing time axis, and a controller with a
+    :class:`~cadc.flatsys.control.LinearLaw` (both of :mod:`cadc.flatsys.control` have one);
+    it samples ``disturbance`` on the inner grid once, before the flight.
 
     Parameters
     ----------
@@ -97,7 +114,31 @@ def simulate_flat(
     x0 : (n,) ndarray — initial state
     disturbance : callable, t -> (l,), optional — zero when omitted
     dt : float — [s] inner-loop and integration step
+    engine : str — ``"numpy"`` (step by step in Python) or ``"compiled"`` (numba, per segment)
+
+    Raises
+    ------
+    ConfigError
+        for an unknown engine, or a system or controller the compiled engine cannot fly
     """
+    if engine not in ENGINES:
+        raise ConfigError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    if engine == "compiled":
+        from cadc.sim.flatsys_numba import fly_compiled
+
+        c = fly_compiled(system, mpc, controller, reference, duration, x0, disturbance, dt)  # type: ignore[arg-type]
+        return FlatRun(
+            t=c.t,
+            x=c.x,
+            x_ref=c.x_ref,
+            u=c.u,
+            sigma=c.sigma,
+            outputs=c.outputs,
+            reference=np.asarray(reference(c.t), dtype=float).reshape(c.t.size, -1),
+            d=c.d,
+            d_hat=c.d_hat,
+            statuses=c.statuses,
+        )
     k = system.flat_order
     l_dist = len(system.disturbance_names)
     steps = round(duration / dt)

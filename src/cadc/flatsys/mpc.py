@@ -149,11 +149,11 @@ class FlatPlan:
         k = np.where(hold, C.shape[0] - 1, np.minimum(span, C.shape[0] - 1))
         tau = np.where(hold, b[-1] - b[-2], np.maximum(t - b[k], 0.0))
         out = np.zeros((C.shape[2], order + 1, t.size))
+        Ck = C[k]  # (N, p + 1, q): each instant's span
+        powers = tau[:, None] ** np.arange(p + 1)  # (N, p + 1)
         for r in range(min(order, p) + 1):
-            i = np.arange(r, p + 1)
-            fact = np.array([factorial(j) / factorial(j - r) for j in i])
-            w = fact[:, None] * tau[None, :] ** (i - r)[:, None]  # (p + 1 - r, N)
-            out[:, r, :] = np.einsum("iN,Niq->qN", w, C[k, r:, :])
+            fact = np.array([factorial(j) / factorial(j - r) for j in range(r, p + 1)])
+            out[:, r, :] = np.einsum("Ni,Niq->qN", fact * powers[:, : p + 1 - r], Ck[:, r:, :])
         out[:, 1:, hold] = 0.0
         return out
 

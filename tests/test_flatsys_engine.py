@@ -3,6 +3,7 @@ integrator), its twins against their Python originals, and its configuration err
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
@@ -128,6 +129,12 @@ def test_crane_dynamics_twin_agrees_with_dynamics_on_random_states():
         np.testing.assert_allclose(out, crane.dynamics(0.3, x, u, d), rtol=1e-12, atol=1e-15)
 
 
+@numba.njit(cache=True)
+def _rk4_crane_nb(p, t, x, u, d, dt, work):
+    # the plant as a global (inlined): cached, unlike a call from Python with a function argument
+    rk4_nb(crane_dynamics_nb, p, t, x, u, d, dt, work)
+
+
 def test_rk4_twin_agrees_with_rk4_on_the_crane():
     crane = GantryCrane()
     rng = np.random.default_rng(6)
@@ -138,7 +145,7 @@ def test_rk4_twin_agrees_with_rk4_on_the_crane():
         u, d = rng.normal(size=2), rng.normal(size=1)
         want = rk4(crane.dynamics, 0.1, x, u, d, 1e-2)
         got = x.copy()
-        rk4_nb(crane_dynamics_nb, crane.plant_parameters, 0.1, got, u, d, 1e-2, work)
+        _rk4_crane_nb(crane.plant_parameters, 0.1, got, u, d, 1e-2, work)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
 
 

@@ -181,8 +181,9 @@ def test_every_table_reaches_its_block(monkeypatch):
     )
     seen = {}
 
-    def spy(system, mpc, controller, reference, duration, x0, disturbance, dt):
+    def spy(system, mpc, controller, reference, duration, x0, disturbance, dt, engine):
         seen.update(system=system, mpc=mpc, ctl=controller, x0=x0, dt=dt, duration=duration)
+        seen["engine"] = engine
         seen["d"] = [disturbance(t)[0] for t in (0.0, 0.5, 1.998, 5.0)]
         seen["ref"] = reference(np.array([0.5]))
         raise KeyboardInterrupt
@@ -199,7 +200,8 @@ def test_every_table_reaches_its_block(monkeypatch):
     monkeypatch.setattr(sim_crane, "simulate_flat", spy)
     monkeypatch.setattr(sim_crane, "synthesize_linear_chadc", fake_synth)
     with pytest.raises(KeyboardInterrupt):
-        fly_crane(sc)
+        fly_crane(sc, engine="compiled")
+    assert seen["engine"] == "compiled"
     crane = seen["system"]
     assert crane.params.max_swing_deg == 5.0 and crane.params.gravity == 9.7
     assert crane.params.design_rope == 2.0 and synth["model"].A[5, 2] == -9.7 / 2.0
@@ -329,6 +331,20 @@ def test_cadc_run_flies_a_crane_and_writes_its_files(tmp_path):
     trolley, rope, swing = (log.column(k).to_numpy() for k in ("x_trolley", "rope", "swing"))
     np.testing.assert_allclose(x, trolley + rope * np.sin(swing), rtol=0, atol=1e-12)
     assert m["tracking_rmse_m"] > 0 and x[-1] - plan[-1] > 0.05  # the wind pushes it ahead
+
+
+@pytest.mark.parametrize("controller", ["chadc", "integral-lqr"])
+def test_cadc_run_s_engines_fly_a_crane_alike(tmp_path, controller):
+    out = {}
+    for engine in ("numpy", "compiled"):
+        args = ["run", str(_short(tmp_path, controller=controller)), "--engine", engine]
+        res = runner.invoke(app, [*args, "--out", str(tmp_path / engine), "--no-figures"])
+        assert res.exit_code == 0, res.output
+        out[engine] = json.loads((tmp_path / engine / "metrics.json").read_text())
+    for key in ("tracking_rmse_m", "plan_rmse_m", "max_swing_deg", "min_rope_tension"):
+        assert out["compiled"][key] == pytest.approx(out["numpy"][key], rel=1e-10), key
+    a, b = (pq.read_table(tmp_path / e / "log.parquet").to_pandas().to_numpy() for e in out)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-11)
 
 
 def test_cadc_run_of_a_crane_takes_controller_and_log_options(tmp_path):

@@ -202,7 +202,15 @@ def fly_crane(
     start = time.perf_counter()
     with np.errstate(all="ignore"):  # a diverging flight is judged by crane_verdict
         run = simulate_flat(
-            crane, mpc, inner, sc.reference, sc.duration, sc.initial.state(), disturbance, dt
+            crane,
+            mpc,
+            inner,
+            sc.reference,
+            sc.duration,
+            sc.initial.state(),
+            disturbance,
+            dt,
+            engine=engine,
         )
     wall = time.perf_counter() - start
     if progress is not None:

@@ -52,6 +52,7 @@ def _short(tmp_path: Path, duration=1.0, controller="integral-lqr", wind=0.5, na
 
 def _raw(**changes):
     raw = {
+        "system": "crane",
         "name": "t",
         "duration": 2.0,
         "reference": {"times": [0.0, 1.0], "points": [[0.0, -3.0], [1.0, -3.0]]},
@@ -112,13 +113,14 @@ def test_an_unknown_system_is_named(tmp_path):
         ({"reference": {"times": [1.0, 0.5], "points": [[0, -3], [0, -3]]}}, "times must incr"),
         ({"reference": {"times": [0.0], "points": [[0, -3], [0, -3]]}}, "same length"),
         ({"seed": 3}, "seed"),
+        ({"reference": {"times": [0.0], "points": [[0, -0.5]]}}, "reference.points[0]: y = -0.5"),
     ],
 )
 def test_a_bad_crane_file_names_its_culprit(tmp_path, changes, culprit):
     import tomli_w
 
     path = tmp_path / "bad.toml"
-    path.write_text(tomli_w.dumps({"system": "crane", **_raw(**changes)}))
+    path.write_text(tomli_w.dumps(_raw(**changes)))
     with pytest.raises(ConfigError) as exc:
         load_any_scenario(path)
     assert str(exc.value).startswith(f"{path}: ") and culprit in str(exc.value)
@@ -174,7 +176,15 @@ def test_every_table_reaches_its_block(monkeypatch):
             dt=0.002,
             crane={"max_swing_deg": 5.0, "design_rope": 2.0, "gravity": 9.7},
             mpc={"horizon": 4.0, "replan_interval": 0.4, "hull_refinement": 3},
-            inner={"controller": "chadc", "gamma": 0.9, "lam": 0.3, "decay": 0.6, "radius": 5},
+            inner={
+                "controller": "chadc",
+                "gamma": 0.9,
+                "lam": 0.3,
+                "decay": 0.6,
+                "radius": 5,
+                "observer_decay": 0.7,
+                "observer_radius": 7.0,
+            },
             initial={"trolley": 0.25, "rope": 2.5, "swing_deg": 2.0, "swing_rate_deg": 3.0},
             wind=[{"kind": "step", "accel": 0.4}],
         )
@@ -205,11 +215,14 @@ def test_every_table_reaches_its_block(monkeypatch):
     crane = seen["system"]
     assert crane.params.max_swing_deg == 5.0 and crane.params.gravity == 9.7
     assert crane.params.design_rope == 2.0 and synth["model"].A[5, 2] == -9.7 / 2.0
-    assert {k: synth[k] for k in ("gamma", "lam", "decay", "radius")} == {
+    names = ("gamma", "lam", "decay", "radius", "observer_decay", "observer_radius")
+    assert {k: synth[k] for k in names} == {
         "gamma": 0.9,
         "lam": 0.3,
         "decay": 0.6,
         "radius": 5.0,
+        "observer_decay": 0.7,
+        "observer_radius": 7.0,
     }
     s = seen["mpc"].settings
     assert (s.horizon, s.replan_interval, s.hull_refinement) == (4.0, 0.4, 3)
@@ -361,7 +374,8 @@ def test_cadc_run_of_a_crane_takes_controller_and_log_options(tmp_path):
 @pytest.mark.parametrize(
     ("args", "msg"),
     [
-        (["-c", "se3"], "inner.controller: Input should be 'chadc' or 'integral-lqr'"),
+        (["-c", "se3"], "short: --controller se3: a crane flies chadc or integral-lqr"),
+        (["-c", "hinf-integral"], "short: --controller hinf-integral: a crane flies chadc or"),
         (["--report"], "short: --report and --animate draw quadrotor flights"),
         (["--animate"], "short: --report and --animate draw quadrotor flights"),
     ],
@@ -386,3 +400,60 @@ def test_a_crane_that_loses_its_load_exits_1_with_a_true_verdict(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "diverged" and m["message"].startswith("diverged at t = 0.")
     assert m["message"] in res.output
+
+
+def test_a_crane_file_without_its_system_is_told_to_say_it(tmp_path):
+    import tomli_w
+
+    raw = {k: v for k, v in _raw(crane={"max_swing_deg": 5.0}).items() if k != "system"}
+    path = tmp_path / "nosys.toml"
+    path.write_text(tomli_w.dumps(raw))
+    with pytest.raises(ConfigError) as exc:
+        load_any_scenario(path)
+    assert str(exc.value).endswith(' (a crane scenario? add system = "crane" at the top)')
+    quadrotor = tmp_path / "q.toml"
+    quadrotor.write_text('name = "q"\nduration = 1.0\n[mpc]\nhorizn = 3.0\n')
+    with pytest.raises(ConfigError) as exc:
+        load_any_scenario(quadrotor)
+    assert "add system" not in str(exc.value)
+
+
+def test_simulate_refuses_a_crane_scenario_naming_what_flies_it():
+    import cadc
+
+    with pytest.raises(ConfigError, match=r"^simulate flies quadrotor scenarios, got a Crane"):
+        cadc.simulate(load_any_scenario("crane-transfer"))
+
+
+def test_an_infeasible_design_names_the_scenario_and_its_table():
+    from cadc.errors import SynthesisError
+
+    sc = CraneScenario.model_validate(_raw(inner={"gamma": 1e-4, "radius": 1.0}))
+    with pytest.raises(SynthesisError, match=r"^t: inner \(chadc\): \S"):
+        build_controller(sc, GantryCrane())
+
+
+def test_the_metrics_are_the_run_s_recomputed_by_hand():
+    crane, run = GantryCrane(), _run(n=6)
+    run.x[:, 2] = np.radians([0.0, 2.0, 9.0, -8.0, 8.5, 1.0])  # the limit is 8 deg
+    run.outputs[:] = [[0.0, -3.0]] * 6
+    run.reference[:] = [[0.3, -3.0]] * 6
+    run.sigma[:, 0, 0], run.sigma[:, 1, 0] = 0.1, -3.0
+    run.sigma[3, 0, 2] = -crane.params.gravity * math.tan(math.radians(5.0))  # a 5 deg plan
+    sc = CraneScenario.model_validate(_raw())
+    m = sim_crane.crane_metrics(sc, crane, run, 0.5)
+    assert m["tracking_rmse_m"] == pytest.approx(0.3) and m["plan_rmse_m"] == pytest.approx(0.1)
+    assert m["max_swing_deg"] == pytest.approx(9.0)
+    assert m["swing_within_limit_fraction"] == pytest.approx(4 / 6)
+    assert m["plan_max_swing_deg"] == pytest.approx(5.0)
+    assert m["realtime_factor"] == 4.0 and m["wall_time_s"] == 0.5
+    g, th = crane.params.gravity, run.x[:, 2]
+    assert m["min_rope_tension"] == pytest.approx(np.min(g * np.cos(th)))
+
+
+def test_the_least_tension_counts_the_step_the_rope_went_slack():
+    run = _run()
+    run.u[3, 1] = 12.0  # l'' beyond g: slack at step 3
+    m = sim_crane.crane_metrics(CraneScenario.model_validate(_raw()), GantryCrane(), run, 1.0)
+    assert m["status"] == "diverged" and m["min_rope_tension"] == pytest.approx(9.81 - 12.0)
+    assert m["max_swing_deg"] == 0.0  # the steps before it

@@ -98,20 +98,26 @@ def _leaf_paths(raw: dict, prefix: str = "") -> set[str]:
     return out
 
 
-def _sections(dom: str) -> dict[str, str]:
-    """The scenario reference's tables: rubric text -> the HTML up to the next rubric."""
-    scenario_part = dom.split('id="keys-of-a-campaign-file"', 1)[0]
+def _sections(dom: str, crane: bool = False) -> dict[str, str]:
+    """The scenario reference's tables (a quadrotor's, or with ``crane`` a crane's): rubric text
+    -> the HTML up to the next rubric."""
+    quadrotor, rest = dom.split('id="keys-of-a-crane-scenario-file"', 1)
+    scenario_part = rest.split('id="keys-of-a-campaign-file"', 1)[0] if crane else quadrotor
     parts = re.split(r'<p class="rubric"[^>]*>(.*?)</p>', scenario_part)
     return {html.unescape(re.sub("<[^>]+>", "", parts[i])).strip(): parts[i + 1]
             for i in range(1, len(parts) - 1, 2)}  # fmt: skip
 
 
-def test_the_scenario_reference_lists_every_key_of_windy_square(served, tmp_path):
+@pytest.mark.parametrize(
+    ("name", "crane"), [("windy-square", False), ("crane-gusts", True), ("crane-transfer", True)]
+)
+def test_the_scenario_reference_lists_every_key_of_a_builtin(served, tmp_path, name, crane):
     browser, base = served
     dom = _dom(browser, f"{base}/reference/scenarios.html", tmp_path)
-    sections = _sections(dom)
-    assert "[mpc]" in sections and "[wind]" in sections, sorted(sections)
-    raw = tomllib.loads((resources.files("cadc.scenarios") / "windy-square.toml").read_text())
+    sections = _sections(dom, crane)
+    want = ("[crane]", '[[wind]] (kind = "gust")') if crane else ("[mpc]", "[wind]")
+    assert set(want) <= set(sections), sorted(sections)
+    raw = tomllib.loads((resources.files("cadc.scenarios") / f"{name}.toml").read_text())
     missing = []
     for path in sorted(_leaf_paths(raw)):
         table, _, key = path.rpartition(".")
@@ -126,4 +132,4 @@ def test_the_scenario_reference_lists_every_key_of_windy_square(served, tmp_path
         cell = f'<span class="pre">{key}</span>'
         if not any(cell in s for s in candidates):
             missing.append(path)
-    assert not missing, f"keys of windy-square missing from the reference: {missing}"
+    assert not missing, f"keys of {name} missing from the reference: {missing}"

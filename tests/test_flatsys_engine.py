@@ -23,7 +23,7 @@ from cadc.flatsys.jet import Jet, atan2, sin_cos
 from cadc.flatsys.system import CompiledPlant
 from cadc.sim.flatsys import rk4, simulate_flat
 from cadc.sim.flatsys_numba import rk4_nb
-from test_flatsys import DoubleIntegrator, crane_reference
+from test_flatsys import DoubleIntegrator, crane_reference, double_integrator_nb
 
 TOL = {"rtol": 1e-9, "atol": 1e-9}  # per field: relative to the value, absolute near zero
 FIELDS = ("x", "u", "x_ref", "sigma", "d_hat", "outputs", "d", "t", "reference")
@@ -271,3 +271,67 @@ def test_flat_maps_without_a_trailing_time_axis_are_a_config_error():
             np.zeros(2),
             engine="compiled",
         )
+
+
+@numba.njit(cache=True)
+def _five_argument_plant_nb(t, x, u, d, out):  # no parameter vector p
+    out[0] = x[1]
+    out[1] = u[0] + d[0]
+
+
+def _compiled_flight(system, controller=None, dt=1e-3):
+    ctl = controller if controller is not None else _di_controllers()[0]()
+    return simulate_flat(
+        system, FlatMpc(system), ctl, _step_reference, 0.1, np.zeros(2), dt=dt, engine="compiled"
+    )
+
+
+def test_a_plant_of_the_wrong_signature_is_a_config_error_naming_the_member():
+    class FiveArguments(DoubleIntegrator):
+        compiled_dynamics = staticmethod(_five_argument_plant_nb)
+
+    with pytest.raises(ConfigError) as exc:
+        _compiled_flight(FiveArguments())
+    assert str(exc.value).startswith(
+        "FiveArguments.compiled_dynamics: does not compile as f(t, x, u, d, p, out) with t a "
+        "float64 and five float64 1-D arrays, returning nothing: "
+    )
+
+
+def test_a_plant_bound_as_a_method_is_told_to_be_a_staticmethod():
+    class Bound(DoubleIntegrator):
+        compiled_dynamics = double_integrator_nb  # a method once looked up on an instance
+
+    with pytest.raises(ConfigError) as exc:
+        _compiled_flight(Bound())
+    assert str(exc.value) == (
+        "Bound.compiled_dynamics: expected a numba-jitted function f(t, x, u, d, p, out), got "
+        "method: in a class body write compiled_dynamics = staticmethod(f)"
+    )
+
+
+def test_flat_maps_that_fail_on_a_time_axis_are_a_config_error_naming_them():
+    class Floats(DoubleIntegrator):
+        def flat_to_state_input(self, sigma):
+            return np.array([float(sigma[0, 0]), float(sigma[0, 1])]), np.zeros(1)
+
+    with pytest.raises(ConfigError) as exc:
+        _compiled_flight(Floats())
+    assert str(exc.value).startswith(
+        'engine="compiled": Floats.flat_to_state_input must take sigma with a trailing time '
+        "axis, (1, 3, 100), and failed on it: "
+    )
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_a_controller_built_for_another_step_is_a_config_error(engine):
+    system = DoubleIntegrator()
+    ctl = _di_controllers()[0]()  # built for 1 ms
+    with pytest.raises(ConfigError) as exc:
+        simulate_flat(
+            system, FlatMpc(system), ctl, _step_reference, 0.1, np.zeros(2), dt=2e-3, engine=engine
+        )
+    assert str(exc.value) == (
+        f"{type(ctl).__name__} was built for steps of 0.001 s, the loop's dt is 0.002 s: "
+        "build it with the loop's dt"
+    )

@@ -170,6 +170,10 @@ def run(
         if isinstance(sc, CraneScenario):
             log_format = None if log is LogFormat.none or no_csv else log.value
             name = None if controller is None else controller.value
+            if name not in (None, "chadc", "integral-lqr"):
+                raise CadcError(
+                    f"{sc.name}: --controller {name}: a crane flies chadc or integral-lqr"
+                )
             if report or animate:
                 raise CadcError(
                     f"{sc.name}: --report and --animate draw quadrotor flights; a crane run "

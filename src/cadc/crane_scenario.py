@@ -93,7 +93,7 @@ class CraneReference(FrozenModel):
     rail at 0: a load below the rail has y < 0). Before ``times[0]`` the first point is held.
     """
 
-    kind: Literal["waypoints"] = Field("waypoints", description='"waypoints" (the only kind)')
+    kind: Literal["waypoints"] = Field("waypoints", description='[-] "waypoints" (the only kind)')
     times: tuple[float, ...] = Field(description="[s] increasing, one per point")
     points: tuple[tuple[float, float], ...] = Field(description="[m] load positions [x, y]")
 
@@ -192,6 +192,12 @@ class CraneInner(FrozenModel):
     lam: PositiveFloat = Field(0.2, description="[-] CHADC: lambda of Theorem 5.1")
     decay: PositiveFloat = Field(0.5, description="[1/s] CHADC: controller poles' Re <= -decay")
     radius: PositiveFloat = Field(4.0, description="[1/s] CHADC: controller poles' |s| <= radius")
+    observer_decay: PositiveFloat = Field(
+        0.5, description="[1/s] CHADC: observer poles' Re <= -observer_decay"
+    )
+    observer_radius: PositiveFloat = Field(
+        6.0, description="[1/s] CHADC: observer poles' |s| <= observer_radius"
+    )
     state_weight: tuple[float, float, float, float, float, float] = Field(
         (10.0, 10.0, 10.0, 1.0, 1.0, 1.0), description="[-] baseline: diagonal of Q"
     )
@@ -218,7 +224,9 @@ class CraneInner(FrozenModel):
 class CraneScenario(FrozenModel):
     """A closed-loop run of the gantry crane (``system = "crane"``)."""
 
-    system: Literal["crane"] = Field("crane", description='[-] "crane"')
+    system: Literal["crane"] = Field(
+        description='[-] "crane" (required: a file without it is a quadrotor scenario)'
+    )
     name: str = Field(description="[-] scenario name (required)")
     description: str = Field("", description="[-] one line shown by `cadc scenarios`")
     duration: PositiveFloat = Field(description="[s] simulated time (required)")
@@ -264,6 +272,14 @@ class CraneScenario(FrozenModel):
             raise ValueError(
                 f"initial: the load starts {depth:.3g} m below the rail, above crane.min_rope "
                 f"({self.crane.min_rope} m): lengthen initial.rope"
+            )
+        high = [i for i, (_, y) in enumerate(self.reference.points) if y > -self.crane.min_rope]
+        if high:
+            i = high[0]
+            raise ValueError(
+                f"reference.points[{i}]: y = {self.reference.points[i][1]} m is above the "
+                f"lowest the rope allows, -crane.min_rope = {-self.crane.min_rope} m (y is up, "
+                "the rail at 0)"
             )
         if abs(self.initial.swing_deg) > self.crane.max_swing_deg:
             raise ValueError(

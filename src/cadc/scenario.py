@@ -469,7 +469,9 @@ def _quadrotor(label: str, system: str, raw: dict[str, Any]) -> Scenario:
     try:
         return Scenario.validate_raw(raw)
     except ValidationError as exc:
-        raise ConfigError(f"{label}: {_format_errors(exc)}") from None
+        crane = "crane" in raw or isinstance(raw.get("wind"), list)
+        hint = ' (a crane scenario? add system = "crane" at the top)' if crane else ""
+        raise ConfigError(f"{label}: {_format_errors(exc)}{hint}") from None
 
 
 def load_any_scenario(name_or_path: str | os.PathLike[str]) -> Scenario | CraneScenario:
@@ -486,6 +488,6 @@ def load_any_scenario(name_or_path: str | os.PathLike[str]) -> Scenario | CraneS
     if system == "quadrotor":
         return _quadrotor(label, system, raw)
     try:
-        return CraneScenario.validate_raw(raw)
+        return CraneScenario.validate_raw({"system": system, **raw})
     except ValidationError as exc:
         raise ConfigError(f"{label}: {_format_errors(exc)}") from None

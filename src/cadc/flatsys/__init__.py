@@ -23,9 +23,17 @@ from cadc.flatsys.control import (
 from cadc.flatsys.crane import CraneParams, GantryCrane
 from cadc.flatsys.mpc import FlatMpc, FlatMpcSettings, FlatPlan, PlanResult, PlanStatus
 from cadc.flatsys.quadrotor import FlatQuadrotor, flat_mpc_settings
-from cadc.flatsys.system import FlatRow, FlatSystem, LinearModel, check_system, disturbance_split
+from cadc.flatsys.system import (
+    CompiledPlant,
+    FlatRow,
+    FlatSystem,
+    LinearModel,
+    check_system,
+    disturbance_split,
+)
 
 __all__ = [
+    "CompiledPlant",
     "CompositeController",
     "CraneParams",
     "FlatMpc",

@@ -193,7 +193,7 @@ class CompositeController:
     """
 
     def __init__(self, model: LinearModel, K: FloatArray, L: FloatArray, dt: float) -> None:
-        self.model = model
+        self.model, self.dt = model, dt
         self.K = np.asarray(K, dtype=float)
         self.L = np.asarray(L, dtype=float)
         self.Kd = compensation_gain(model, self.K)

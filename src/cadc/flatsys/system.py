@@ -220,7 +220,9 @@ class CompiledPlant(Protocol):
     ----------
     compiled_dynamics : numba-jitted function ``f(t, x, u, d, p, out) -> None`` — writes
         ``x'`` (n,) into ``out`` for ``t`` [s], ``x`` (n,), ``u`` (m,), ``d`` (l,) and the
-        parameters ``p``; float64 1-D C-contiguous arrays, no allocation (``@cadc._numba.twin``)
+        parameters ``p``; float64 1-D C-contiguous arrays (``numba.njit(cache=True)``; it should
+        not allocate: it runs four times per step). In a class body, ``compiled_dynamics =
+        staticmethod(f)``
     plant_parameters : (r,) ndarray — ``p``
     """
 

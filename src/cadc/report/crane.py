@@ -66,6 +66,7 @@ def plot_crane(flight: CraneFlight) -> Figure:
     ax.plot(r.t, r.reference[:, 0], color="0.35", ls="--", label="reference x")
     ax.plot(r.t, r.sigma[:, 0, 0], color="tab:green", label="plan x")
     ax.plot(r.t, r.outputs[:, 0], color="tab:blue", label="load x")
+    ax.plot(r.t, r.sigma[:, 1, 0], color="tab:olive", label="plan y")
     ax.plot(r.t, r.outputs[:, 1], color="tab:orange", label="load y")
     ax.plot(r.t, r.reference[:, 1], color="0.35", ls=":", label="reference y")
     ax.set_ylabel("load position [m]")

@@ -23,6 +23,7 @@ import numpy as np
 
 from cadc._typing import FloatArray
 from cadc.crane_scenario import CraneScenario
+from cadc.errors import SynthesisError
 from cadc.flatsys import (
     CompositeController,
     FlatMpc,
@@ -75,9 +76,18 @@ def build_controller(sc: CraneScenario, crane: GantryCrane) -> InnerLoop:
     """
     model, inner = crane.linearisation(), sc.inner
     if inner.controller == "chadc":
-        gains = synthesize_linear_chadc(
-            model, gamma=inner.gamma, lam=inner.lam, decay=inner.decay, radius=inner.radius
-        )
+        try:
+            gains = synthesize_linear_chadc(
+                model,
+                gamma=inner.gamma,
+                lam=inner.lam,
+                decay=inner.decay,
+                radius=inner.radius,
+                observer_decay=inner.observer_decay,
+                observer_radius=inner.observer_radius,
+            )
+        except SynthesisError as exc:
+            raise SynthesisError(f"{sc.name}: inner (chadc): {exc}") from None
         return CompositeController(model, gains.K, gains.L, sc.dt)
     K, Ki = integral_lqr(
         model,
@@ -146,6 +156,10 @@ def crane_metrics(
     """
     status, message, good = crane_verdict(crane, run)
     ok = slice(0, max(good, 1))
+    upto = slice(0, min(good + 1, run.t.size))  # with the step that went wrong
+    with np.errstate(invalid="ignore"):
+        tension = rope_tension(crane, run.x[upto], run.u[upto], run.d[upto])
+        swing = np.abs(np.degrees(run.x[ok, 2]))
     to_plan = run.outputs[ok] - run.sigma[ok, :, 0]
     to_ref = run.outputs[ok] - run.reference[ok]
     planned = np.arctan2(-run.sigma[:, 0, 2], run.sigma[:, 1, 2] + crane.params.gravity)
@@ -159,10 +173,11 @@ def crane_metrics(
         "duration_s": sc.duration,
         "tracking_rmse_m": float(np.sqrt(np.mean(np.sum(to_ref**2, axis=1)))),
         "plan_rmse_m": float(np.sqrt(np.mean(np.sum(to_plan**2, axis=1)))),
-        "max_swing_deg": float(np.degrees(np.max(np.abs(run.x[ok, 2])))),
+        "max_swing_deg": float(np.max(swing)),
+        "swing_within_limit_fraction": float(np.mean(swing <= crane.params.max_swing_deg)),
         "plan_max_swing_deg": float(np.degrees(np.max(np.abs(planned)))),
         "swing_limit_deg": crane.params.max_swing_deg,
-        "min_rope_tension": float(np.min(rope_tension(crane, run.x[ok], run.u[ok], run.d[ok]))),
+        "min_rope_tension": float(np.nanmin(tension)) if np.isfinite(tension).any() else None,
         "mpc": {
             "solves": len(statuses),
             "failures": sum(s != PlanStatus.SOLVED.value for s in statuses),
@@ -198,6 +213,9 @@ def fly_crane(
 
     def disturbance(t: float) -> FloatArray:
         return np.asarray(wind[min(round(t / dt), wind.shape[0] - 1)])
+
+    if engine == "compiled":  # its loading is not the flight's
+        import cadc.sim.flatsys_numba  # noqa: F401
 
     start = time.perf_counter()
     with np.errstate(all="ignore"):  # a diverging flight is judged by crane_verdict

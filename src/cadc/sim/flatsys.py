@@ -119,10 +119,17 @@ def simulate_flat(
     Raises
     ------
     ConfigError
-        for an unknown engine, or a system or controller the compiled engine cannot fly
+        for an unknown engine, a controller built for another ``dt``, or a system or
+        controller the compiled engine cannot fly
     """
     if engine not in ENGINES:
         raise ConfigError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    ctl_dt = getattr(controller, "dt", dt)
+    if abs(ctl_dt - dt) > 1e-12 * dt:
+        raise ConfigError(
+            f"{type(controller).__name__} was built for steps of {ctl_dt} s, the loop's dt is "
+            f"{dt} s: build it with the loop's dt"
+        )
     if engine == "compiled":
         from cadc.sim.flatsys_numba import fly_compiled
 

@@ -206,11 +206,22 @@ def compiled_parts(system: FlatSystem, controller: object) -> tuple[Any, FloatAr
         )
     plant = cast(CompiledPlant, system)
     f = plant.compiled_dynamics
+    name = f"{type(system).__name__}.compiled_dynamics"
     if not isinstance(f, numba.core.dispatcher.Dispatcher):
+        bound = isinstance(getattr(f, "__func__", None), numba.core.dispatcher.Dispatcher)
+        hint = ": in a class body write compiled_dynamics = staticmethod(f)" if bound else ""
         raise ConfigError(
-            f"{type(system).__name__}.compiled_dynamics: expected a numba-jitted function "
-            f"f(t, x, u, d, p, out), got {type(f).__name__}"
+            f"{name}: expected a numba-jitted function f(t, x, u, d, p, out), "
+            f"got {type(f).__name__}{hint}"
         )
+    try:
+        f.compile(PLANT_SIGNATURE.args)
+    except Exception as exc:  # numba's typing errors: many classes, all say why
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(
+            f"{name}: does not compile as f(t, x, u, d, p, out) with t a float64 and five "
+            f"float64 1-D arrays, returning nothing: {why}"
+        ) from None
     need = ("linear_law", "law_state", "load_law_state", "reset")
     lacking = [m for m in need if not hasattr(controller, m)]
     if lacking:
@@ -240,7 +251,13 @@ def _segment_maps(
     """The plan (N, q, k + 1) and the flat maps' ``x_ref`` (N, n), ``u_ref`` (N, m) at
     ``times`` (N,), all at once."""
     sig = plan.evaluate_many(times, k)
-    xr, ur = (np.asarray(a, dtype=float) for a in system.flat_to_state_input(sig))
+    try:
+        xr, ur = (np.asarray(a, dtype=float) for a in system.flat_to_state_input(sig))
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ConfigError(
+            f'engine="compiled": {type(system).__name__}.flat_to_state_input must take sigma '
+            f"with a trailing time axis, {sig.shape}, and failed on it: {exc}"
+        ) from None
     if xr.shape != (n, times.size) or ur.shape != (m, times.size):
         raise ConfigError(
             f'engine="compiled": {type(system).__name__}.flat_to_state_input given sigma '

@@ -80,6 +80,11 @@ def simulate(
     state; never raises for a run-time failure (a failed solve, a bad measurement), only for
     bad configuration.
     """
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(
+            f"simulate flies quadrotor scenarios, got a {type(scenario).__name__}: a crane "
+            "scenario flies with cadc.sim.crane.fly_crane (or cadc run)"
+        )
     if controller is not None:
         scenario = scenario.with_controller(controller)
     if engine not in ENGINES:

@@ -457,3 +457,16 @@ def test_the_least_tension_counts_the_step_the_rope_went_slack():
     m = sim_crane.crane_metrics(CraneScenario.model_validate(_raw()), GantryCrane(), run, 1.0)
     assert m["status"] == "diverged" and m["min_rope_tension"] == pytest.approx(9.81 - 12.0)
     assert m["max_swing_deg"] == 0.0  # the steps before it
+
+
+def test_the_metrics_are_a_frozen_object_whose_dict_is_the_file():
+    import dataclasses
+
+    m = sim_crane.crane_metrics(CraneScenario.model_validate(_raw()), GantryCrane(), _run(), 0.0)
+    d = m.to_dict()
+    assert list(d)[:4] == ["system", "scenario", "controller", "status"] and d["system"] == "crane"
+    assert d["mpc"] == {"solves": 0, "failures": 0, "statuses": {}}
+    assert d["realtime_factor"] is None and m["wall_time_s"] == 0.0
+    assert json.loads(json.dumps(d, allow_nan=False)) == d  # strict JSON
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.status = "completed"  # type: ignore[misc]

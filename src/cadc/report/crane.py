@@ -119,7 +119,7 @@ def write_crane_outputs(
     if log_every < 1:
         raise ConfigError(f"log_every must be >= 1, got {log_every}")
     paths = [out / "metrics.json"]
-    paths[0].write_text(json.dumps(flight.metrics, indent=2) + "\n", encoding="utf-8")
+    paths[0].write_text(json.dumps(flight.metrics.to_dict(), indent=2) + "\n", encoding="utf-8")
     if log is not None:
         path = out / f"log.{log}"
         table = _table(flight, log_every)

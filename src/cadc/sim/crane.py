@@ -13,9 +13,9 @@ state is not finite, whose rope went slack (the tension the radial equation need
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,7 +35,57 @@ from cadc.flatsys import (
 from cadc.inner.synthesis import synthesize_linear_chadc
 from cadc.sim.flatsys import FlatRun, InnerLoop, simulate_flat
 
-__all__ = ["CraneFlight", "build_controller", "crane_verdict", "fly_crane"]
+__all__ = [
+    "CraneFlight",
+    "CraneMetrics",
+    "PlanCounts",
+    "build_controller",
+    "crane_metrics",
+    "crane_verdict",
+    "fly_crane",
+    "rope_tension",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class PlanCounts:
+    """The re-plans: how many, how many did not solve, and each status's count."""
+
+    solves: int
+    failures: int
+    statuses: dict[str, int]
+
+
+@dataclass(frozen=True, slots=True)
+class CraneMetrics:
+    """What ``metrics.json`` holds for a crane flight (units in the names; angles in degrees;
+    the rope's tension per unit load mass [m/s^2]; ``None`` where there is no value: no finite
+    tension, no wall time). ``metrics["key"]`` reads an entry as in that file."""
+
+    scenario: str
+    controller: str
+    status: str
+    message: str
+    duration_s: float
+    tracking_rmse_m: float
+    plan_rmse_m: float
+    max_swing_deg: float
+    swing_within_limit_fraction: float
+    plan_max_swing_deg: float
+    swing_limit_deg: float
+    min_rope_tension: float | None
+    mpc: PlanCounts
+    wall_time_s: float
+    realtime_factor: float | None
+    system: str = "crane"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``metrics.json`` dictionary, ``system`` first."""
+        out = {"system": self.system, **dataclasses.asdict(self)}
+        return out
+
+    def __getitem__(self, key: str) -> Any:
+        return self.to_dict()[key]
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,23 +97,23 @@ class CraneFlight:
     scenario : CraneScenario — what was flown (with the controller flown)
     crane : GantryCrane
     run : FlatRun — the samples
-    metrics : dict — what ``metrics.json`` holds (:func:`crane_metrics`)
+    metrics : CraneMetrics — what ``metrics.json`` holds (:func:`crane_metrics`)
     """
 
     scenario: CraneScenario
     crane: GantryCrane
     run: FlatRun
-    metrics: dict[str, Any]
+    metrics: CraneMetrics
 
     @property
     def ok(self) -> bool:
         """Whether the flight completed."""
-        return bool(self.metrics["status"] == "completed")
+        return self.metrics.status == "completed"
 
     @property
     def message(self) -> str:
         """The verdict in words."""
-        return str(self.metrics["message"])
+        return self.metrics.message
 
 
 def build_controller(sc: CraneScenario, crane: GantryCrane) -> InnerLoop:
@@ -141,9 +191,7 @@ def crane_verdict(crane: GantryCrane, run: FlatRun) -> tuple[str, str, int]:
     return "diverged", f"diverged at t = {run.t[i]:.3f} s: {why}", i
 
 
-def crane_metrics(
-    sc: CraneScenario, crane: GantryCrane, run: FlatRun, wall: float
-) -> dict[str, Any]:
+def crane_metrics(sc: CraneScenario, crane: GantryCrane, run: FlatRun, wall: float) -> CraneMetrics:
     """The flight's figures: verdict, RMSE to the reference and to the plan, the largest swing
     flown and planned against the limit, the re-plans, the wall time.
 
@@ -164,35 +212,33 @@ def crane_metrics(
     to_ref = run.outputs[ok] - run.reference[ok]
     planned = np.arctan2(-run.sigma[:, 0, 2], run.sigma[:, 1, 2] + crane.params.gravity)
     statuses = [s.value for s in run.statuses]
-    return {
-        "scenario": sc.name,
-        "system": "crane",
-        "controller": sc.inner.controller,
-        "status": status,
-        "message": message,
-        "duration_s": sc.duration,
-        "tracking_rmse_m": float(np.sqrt(np.mean(np.sum(to_ref**2, axis=1)))),
-        "plan_rmse_m": float(np.sqrt(np.mean(np.sum(to_plan**2, axis=1)))),
-        "max_swing_deg": float(np.max(swing)),
-        "swing_within_limit_fraction": float(np.mean(swing <= crane.params.max_swing_deg)),
-        "plan_max_swing_deg": float(np.degrees(np.max(np.abs(planned)))),
-        "swing_limit_deg": crane.params.max_swing_deg,
-        "min_rope_tension": float(np.nanmin(tension)) if np.isfinite(tension).any() else None,
-        "mpc": {
-            "solves": len(statuses),
-            "failures": sum(s != PlanStatus.SOLVED.value for s in statuses),
-            "statuses": {v: statuses.count(v) for v in sorted(set(statuses))},
-        },
-        "wall_time_s": wall,
-        "realtime_factor": sc.duration / wall if wall > 0 else math.inf,
-    }
+    return CraneMetrics(
+        scenario=sc.name,
+        controller=sc.inner.controller,
+        status=status,
+        message=message,
+        duration_s=sc.duration,
+        tracking_rmse_m=float(np.sqrt(np.mean(np.sum(to_ref**2, axis=1)))),
+        plan_rmse_m=float(np.sqrt(np.mean(np.sum(to_plan**2, axis=1)))),
+        max_swing_deg=float(np.max(swing)),
+        swing_within_limit_fraction=float(np.mean(swing <= crane.params.max_swing_deg)),
+        plan_max_swing_deg=float(np.degrees(np.max(np.abs(planned)))),
+        swing_limit_deg=crane.params.max_swing_deg,
+        min_rope_tension=float(np.nanmin(tension)) if np.isfinite(tension).any() else None,
+        mpc=PlanCounts(
+            solves=len(statuses),
+            failures=sum(s != PlanStatus.SOLVED.value for s in statuses),
+            statuses={v: statuses.count(v) for v in sorted(set(statuses))},
+        ),
+        wall_time_s=wall,
+        realtime_factor=sc.duration / wall if wall > 0 else None,
+    )
 
 
 def fly_crane(
     sc: CraneScenario,
     controller: str | None = None,
     engine: str = "numpy",
-    progress: Callable[[float], None] | None = None,
 ) -> CraneFlight:
     """Fly ``sc`` (with ``controller`` in place of ``sc.inner.controller`` when given).
 
@@ -201,7 +247,6 @@ def fly_crane(
     sc : CraneScenario
     controller : {"chadc", "integral-lqr"}, optional
     engine : {"numpy", "compiled"} — the closed loop's engine
-    progress : callable, fraction -> None, optional — told 1.0 at the end
     """
     if controller is not None:
         sc = sc.with_controller(controller)
@@ -231,6 +276,4 @@ def fly_crane(
             engine=engine,
         )
     wall = time.perf_counter() - start
-    if progress is not None:
-        progress(1.0)
     return CraneFlight(sc, crane, run, crane_metrics(sc, crane, run, wall))

@@ -228,6 +228,30 @@ MODULES: dict[str, tuple[list[str], list[str], list[str]]] = {
     ),
     # (the wiring with a spy for the figures; tests/test_outputs.py draws them, too slowly)
     "outputs": (["cadc/report/outputs.py"], ["tests/test_outputs_wiring.py"], []),
+    # the crane's scenario files, its flight's wiring and outputs, and the dispatch of
+    # scenario.py by `system`; not the figure (plot_crane: its colours, labels and layout are
+    # drawn, not computed; its numbers are the metrics' and the run's arrays), nor the tests
+    # that fly `cadc run` (seconds each; the wiring's tests fake the flight or the figure)
+    "crane-scenario": (
+        [
+            "cadc/crane_scenario.py",
+            "cadc/sim/crane.py",
+            "cadc/report/crane.py",
+            "cadc/scenario.py",
+        ],
+        ["tests/test_crane_scenario.py", "-k", "not cadc_run"],
+        [
+            "cadc.crane_scenario.*",
+            "cadc.sim.crane.*",
+            "cadc.report.crane.x_crane_log_columns__mutmut_*",
+            "cadc.report.crane.x__table__mutmut_*",
+            "cadc.report.crane.x_write_crane_outputs__mutmut_*",
+            "cadc.scenario.x__read_raw__mutmut_*",
+            "cadc.scenario.x_load_scenario__mutmut_*",
+            "cadc.scenario.x__quadrotor__mutmut_*",
+            "cadc.scenario.x_load_any_scenario__mutmut_*",
+        ],
+    ),
 }
 
 #: a segfault is the tests crashing on the mutant (a compiled kernel reading a buffer the mutant

@@ -426,12 +426,18 @@ def test_simulate_refuses_a_crane_scenario_naming_what_flies_it():
         cadc.simulate(load_any_scenario("crane-transfer"))
 
 
-def test_an_infeasible_design_names_the_scenario_and_its_table():
+def test_an_infeasible_design_names_the_scenario_and_its_table(monkeypatch):
     from cadc.errors import SynthesisError
 
-    sc = CraneScenario.model_validate(_raw(inner={"gamma": 1e-4, "radius": 1.0}))
-    with pytest.raises(SynthesisError, match=r"^t: inner \(chadc\): \S"):
+    def infeasible(model, **kw):  # (no LMI solve: the solvers hang in mutmut's forked runs)
+        raise SynthesisError("LMI (50) has no solution for gamma = 0.0001")
+
+    monkeypatch.setattr(sim_crane, "synthesize_linear_chadc", infeasible)
+    sc = CraneScenario.model_validate(_raw(name="tight"))
+    with pytest.raises(SynthesisError) as exc:
         build_controller(sc, GantryCrane())
+    assert str(exc.value) == "tight: inner (chadc): LMI (50) has no solution for gamma = 0.0001"
+    assert isinstance(exc.value, ConfigError) is False and exc.value.__cause__ is None
 
 
 def test_the_metrics_are_the_run_s_recomputed_by_hand():

@@ -1016,3 +1016,40 @@ def test_a_bad_quadrotor_file_names_its_path_through_either_loader(tmp_path):
             load(path)
         msgs.append(str(exc.value))
     assert msgs[0] == msgs[1] == f"{path}: duration: Input should be greater than 0 (got -15.0)"
+
+
+def test_a_flight_lost_at_its_first_step_has_no_least_tension():
+    run = _run()
+    run.x[0, 1] = np.nan  # the rope's length is not finite from the start
+    m = sim_crane.crane_metrics(CraneScenario.model_validate(_raw()), GantryCrane(), run, 1.0)
+    assert m["status"] == "diverged" and m["min_rope_tension"] is None
+
+
+def test_the_metrics_of_a_blown_up_step_warn_of_nothing():
+    import warnings
+
+    run = _run()
+    run.x[4, 2] = np.inf  # cos(inf) in the tension: numpy's "invalid value", silenced
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = sim_crane.crane_metrics(CraneScenario.model_validate(_raw()), GantryCrane(), run, 1.0)
+    assert m["message"].startswith("diverged at t = 0.400 s") and m["min_rope_tension"] == 9.81
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_fly_crane_loads_the_compiled_engine_before_its_clock_starts(monkeypatch, engine):
+    import sys
+
+    monkeypatch.delitem(sys.modules, "cadc.sim.flatsys_numba", raising=False)
+    loaded = []
+
+    class Clock:
+        def perf_counter(self):
+            loaded.append("cadc.sim.flatsys_numba" in sys.modules)
+            return float(len(loaded))
+
+    monkeypatch.setattr(sim_crane, "time", Clock())
+    monkeypatch.setattr(sim_crane, "simulate_flat", lambda *a, **k: _run())
+    sc = CraneScenario.model_validate(_raw(inner={"controller": "integral-lqr"}))
+    fly_crane(sc, engine=engine)
+    assert loaded == [engine == "compiled"] * 2

@@ -291,3 +291,30 @@ def test_the_generic_loop_flies_the_quadrotor_near_its_plan():
     assert np.abs(run.d_hat[-1, 3:] - d[3:]).max() < 1e-3  # rotational: fast observer
     assert np.abs(run.d_hat[-1, :3] - d[:3]).max() < 0.25 * np.abs(d[:3]).max()
     assert off[-1].max() < 0.5 * off[~before].max()  # the observer takes the offset away
+
+
+def test_the_generic_compiled_engine_flies_the_quadrotor_as_the_numpy_engine():
+    dt, d = 2e-3, np.array([0.5, -0.3, 0.4, 0.2, -0.1, 0.05])
+    ref = StepReference(position=(1.0, -0.5, -1.0))
+    runs = {}
+    for engine in ("numpy", "compiled"):
+        ctl = CompositeController(QUAD.linearisation(), PAPER_K, PAPER_L, dt)
+        runs[engine] = simulate_flat(
+            QUAD, FlatMpc(QUAD, flat_mpc_settings(S)), ctl, ref.evaluate_many, 1.2, np.zeros(12),
+            lambda t: d if t >= 0.5 else np.zeros(6), dt=dt, engine=engine,
+        )  # fmt: skip
+    a, b = runs["numpy"], runs["compiled"]
+    assert a.statuses == b.statuses and len(a.statuses) == 2
+    for name in ("x", "u", "x_ref", "sigma", "d_hat", "outputs"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-9)
+    assert np.abs(a.d_hat[-1]).max() > 0.05  # the observer was at work
+
+
+def test_the_quadrotor_plant_twin_is_eq6():
+    rng = np.random.default_rng(3)
+    out = np.empty(12)
+    for _ in range(20):
+        x, d = rng.normal(size=12), rng.normal(size=6)
+        u = rng.normal(size=4) + np.array([5.0, 0, 0, 0])
+        QUAD.compiled_dynamics(0.7, x, u, d, QUAD.plant_parameters, out)
+        np.testing.assert_allclose(out, QUAD.dynamics(0.7, x, u, d), rtol=1e-13, atol=1e-13)

@@ -12,7 +12,10 @@ Every member calls the quadrotor's own code, so each equation keeps one home:
 - the hover linearisation of eq. (6) with ``Bd`` of eq. (7):
   :func:`cadc.models.hover_linearisation`, :func:`cadc.models.output_matrix`, with the paper's
   split ``d_1 = (d_z, d_phi, d_theta, d_psi)`` matched, ``d_2 = (d_x, d_y)`` mismatched;
-- the plant: the nominal model of eq. (6), :func:`cadc.models.nominal_dynamics`.
+- the plant: the nominal model of eq. (6), :func:`cadc.models.nominal_dynamics`, and for the
+  compiled engine its twin ``nominal_dynamics_nb`` (through :func:`quadrotor_plant_nb`, in the
+  plant signature of :class:`~cadc.flatsys.system.CompiledPlant`); the flat maps take a trailing
+  time axis one instant at a time.
 
 What the generic layers do not reproduce, and why (the quadrotor's stack keeps them): the rows
 shifted by the disturbance estimate (``disturbance_rows``: a :class:`FlatRow` has a constant
@@ -25,6 +28,7 @@ compensates the mismatched channels by a static gain instead.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from cadc._typing import FloatArray
@@ -46,12 +50,20 @@ from cadc.indices import (
     Z,
 )
 from cadc.models import hover_linearisation, nominal_dynamics, output_matrix
+from cadc.models.nominal import nominal_dynamics_nb
 from cadc.outer.rows import ROW_NAMES, TILT_ROWS, constraint_rows
 from cadc.params import QuadrotorParams
 from cadc.settings import MpcSettings
 
 #: the paper's matched channels ``d_1 = (d_z, d_phi, d_theta, d_psi)`` (section 5)
 MATCHED = (DZ, DPHI_D, DTHETA_D, DPSI_D)
+
+
+@numba.njit(cache=True, nogil=True)
+def quadrotor_plant_nb(t, x, u, d, p, out):  # pragma: no cover - compiled
+    """Eq. (6) into ``out`` (12,) for ``p = [mass kg, g m/s^2]``: ``nominal_dynamics_nb`` in
+    the compiled engine's plant signature ``f(t, x, u, d, p, out)`` (time-invariant)."""
+    nominal_dynamics_nb(x, u, d, p[0], p[1], out)
 
 
 def flat_mpc_settings(settings: MpcSettings) -> FlatMpcSettings:
@@ -102,6 +114,8 @@ class FlatQuadrotor:
     input_names = INPUT_NAMES
     disturbance_names = DIST_NAMES
     flat_order = 4
+    #: the plant's compiled twin (:class:`~cadc.flatsys.system.CompiledPlant`)
+    compiled_dynamics = staticmethod(quadrotor_plant_nb)
 
     def __init__(
         self, params: QuadrotorParams | None = None, settings: MpcSettings | None = None
@@ -115,9 +129,19 @@ class FlatQuadrotor:
 
         Parameters
         ----------
-        sigma : (4, 5) ndarray — x, y, z [m], psi [rad] and their derivatives 0 .. 4
+        sigma : (4, 5) or (4, 5, N) ndarray — x, y, z [m], psi [rad] and their derivatives
+            0 .. 4 (with a trailing time axis: state (12, N), input (4, N))
         """
-        return flat_to_state_input(sigma, self.params)
+        s = np.asarray(sigma, dtype=float)
+        if s.ndim == 2:
+            return flat_to_state_input(s, self.params)
+        pairs = [flat_to_state_input(s[..., i], self.params) for i in range(s.shape[-1])]
+        return np.stack([x for x, _ in pairs], -1), np.stack([u for _, u in pairs], -1)
+
+    @property
+    def plant_parameters(self) -> FloatArray:
+        """(2,) ``[mass kg, g m/s^2]``: what :func:`quadrotor_plant_nb` reads."""
+        return np.array([self.params.mass, self.params.gravity])
 
     def state_to_flat(self, x: FloatArray) -> FloatArray:
         """(4, 2) position, yaw [m, rad] and their rates [m/s, rad/s] of a state: what it fixes

@@ -17,7 +17,6 @@ plant (:class:`~cadc.flatsys.system.CompiledPlant`). The two agree to rounding
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -26,6 +25,7 @@ from cadc._typing import FloatArray
 from cadc.errors import ConfigError
 from cadc.flatsys.mpc import FlatMpc, PlanStatus, Reference
 from cadc.flatsys.system import FlatSystem
+from cadc.sim.flatrun import FlatRun
 
 #: the engines of :func:`simulate_flat`
 ENGINES = ("numpy", "compiled")
@@ -35,39 +35,6 @@ class InnerLoop(Protocol):
     def reset(self, e: FloatArray) -> None: ...
 
     def step(self, x: FloatArray, x_ref: FloatArray, u_ref: FloatArray) -> FloatArray: ...
-
-
-@dataclass(frozen=True, eq=False)
-class FlatRun:
-    """A flown closed loop, sampled every inner step.
-
-    Attributes
-    ----------
-    t : (N,) ndarray — [s]
-    x, x_ref : (N, n) ndarray — state and its reference
-    u : (N, m) ndarray — input applied over ``[t, t + dt)``
-    sigma : (N, q, k + 1) ndarray — the plan's flat outputs and derivatives
-    outputs : (N, q) ndarray — the flat outputs of the flown state
-    reference : (N, q) ndarray — the user's reference
-    d, d_hat : (N, l) ndarray — disturbance and its estimate (zeros without an observer)
-    statuses : tuple of PlanStatus — per re-plan
-    """
-
-    t: FloatArray
-    x: FloatArray
-    x_ref: FloatArray
-    u: FloatArray
-    sigma: FloatArray
-    outputs: FloatArray
-    reference: FloatArray
-    d: FloatArray
-    d_hat: FloatArray
-    statuses: tuple[PlanStatus, ...]
-
-    def rmse(self) -> float:
-        """Root mean square of the tracking error ``|outputs - reference|`` over the run."""
-        err = self.outputs - self.reference
-        return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
 def rk4(
@@ -133,19 +100,7 @@ def simulate_flat(
     if engine == "compiled":
         from cadc.sim.flatsys_numba import fly_compiled
 
-        c = fly_compiled(system, mpc, controller, reference, duration, x0, disturbance, dt)  # type: ignore[arg-type]
-        return FlatRun(
-            t=c.t,
-            x=c.x,
-            x_ref=c.x_ref,
-            u=c.u,
-            sigma=c.sigma,
-            outputs=c.outputs,
-            reference=np.asarray(reference(c.t), dtype=float).reshape(c.t.size, -1),
-            d=c.d,
-            d_hat=c.d_hat,
-            statuses=c.statuses,
-        )
+        return fly_compiled(system, mpc, controller, reference, duration, x0, disturbance, dt)  # type: ignore[arg-type]
     k = system.flat_order
     l_dist = len(system.disturbance_names)
     steps = round(duration / dt)

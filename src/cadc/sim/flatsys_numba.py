@@ -45,6 +45,7 @@ from cadc.errors import ConfigError
 from cadc.flatsys.control import LinearLaw, linear_law_step_nb
 from cadc.flatsys.mpc import FlatMpc, FlatPlan, PlanStatus, Reference
 from cadc.flatsys.system import CompiledPlant, FlatSystem
+from cadc.sim.flatrun import FlatRun
 
 _VEC, _MAT = types.float64[::1], types.float64[:, ::1]
 
@@ -174,20 +175,6 @@ class LinearInnerLoop(Protocol):
     def load_law_state(self, xi: FloatArray, z: FloatArray, d_hat: FloatArray) -> None: ...
 
 
-class CompiledFlight(NamedTuple):
-    """The compiled engine's logs (the numpy engine's, less what :class:`FlatRun` derives)."""
-
-    t: FloatArray
-    x: FloatArray
-    x_ref: FloatArray
-    u: FloatArray
-    sigma: FloatArray
-    outputs: FloatArray
-    d: FloatArray
-    d_hat: FloatArray
-    statuses: tuple[PlanStatus, ...]
-
-
 def compiled_parts(system: FlatSystem, controller: object) -> tuple[Any, FloatArray, LinearLaw]:
     """The plant's twin, its parameters and the controller's law, checked: a
     :class:`~cadc.errors.ConfigError` naming the class and the missing member otherwise.
@@ -287,7 +274,7 @@ def fly_compiled(
     x0: FloatArray,
     disturbance: Callable[[float], FloatArray] | None,
     dt: float,
-) -> CompiledFlight:
+) -> FlatRun:
     """The closed loop of :func:`cadc.sim.flatsys.simulate_flat`, compiled per segment.
 
     Parameters
@@ -336,5 +323,16 @@ def fly_compiled(
         fly_segment_nb(f, p, law, state, rows, i0, dt)
     if state is not None:
         controller.load_law_state(state.xi, state.z, DH[-1].copy())
-    Y = _outputs(system, X, mpc.q)
-    return CompiledFlight(np.arange(steps) * dt, X, XR, U, S, Y, D, DH, tuple(statuses))
+    t = np.arange(steps) * dt
+    return FlatRun(
+        t=t,
+        x=X,
+        x_ref=XR,
+        u=U,
+        sigma=S,
+        outputs=_outputs(system, X, mpc.q),
+        reference=np.asarray(reference(t), dtype=float).reshape(t.size, -1),
+        d=D,
+        d_hat=DH,
+        statuses=tuple(statuses),
+    )

@@ -1053,3 +1053,21 @@ def test_fly_crane_loads_the_compiled_engine_before_its_clock_starts(monkeypatch
     sc = CraneScenario.model_validate(_raw(inner={"controller": "integral-lqr"}))
     fly_crane(sc, engine=engine)
     assert loaded == [engine == "compiled"] * 2
+
+
+def test_seeded_gusts_fly_the_same_on_both_engines_and_differ_by_seed(tmp_path):
+    def flown(engine, seed):
+        sc = CraneScenario.model_validate(
+            _raw(
+                duration=1.0,
+                inner={"controller": "integral-lqr"},
+                wind=[{"kind": "gust", "sigma": 0.4, "time_constant": 0.3, "seed": seed}],
+            )
+        )
+        return fly_crane(sc, engine=engine).run
+
+    a, b, c = flown("numpy", 3), flown("compiled", 3), flown("compiled", 4)
+    np.testing.assert_array_equal(a.d, b.d)
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-11)
+    assert not np.allclose(c.d, b.d) and np.abs(c.x - b.x).max() > 1e-6
